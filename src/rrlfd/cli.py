@@ -1,0 +1,94 @@
+"""The ``rrlfd`` command: a thin dispatcher from subcommand names to the modules in ``rrlfd.commands``.
+
+Each command module defines a frozen dataclass ``Args`` (tyro turns its fields and docstrings into flags and
+``--help``) and ``run(args) -> dict``; the dict is the command's summary, already printed as its last line of
+JSON. Modules are imported only when their command runs, so ``rrlfd --help`` is instant.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+from rrlfd.errors import RrlfdError
+
+# name -> module in rrlfd.commands (nested dicts are command groups: `rrlfd ingest hand-dapg ...`).
+COMMANDS: dict[str, str | dict[str, str]] = {
+    "envs": "envs",
+    "rollout": "rollout",
+    "collect": "collect",
+    "ingest": {"hand-dapg": "ingest_hand_dapg", "minari": "ingest_minari"},
+    "export": "export",
+    "train-bc": "train_bc",
+    "eval": "evaluate",
+    "train-residual": "train_residual",
+    "quickstart": "quickstart",
+}
+
+_SUMMARIES = {
+    "envs": "list the tasks with their observation and action spaces",
+    "rollout": "run a policy (an expert, a BC or residual run) for some episodes and report success",
+    "collect": "record expert demonstrations into an HDF5 dataset",
+    "ingest": "convert existing demonstrations (hand_dapg pickles, Minari datasets) into an HDF5 dataset",
+    "export": "export an HDF5 dataset to another format (LeRobot)",
+    "train-bc": "train the BC base policy on a dataset",
+    "eval": "evaluate a BC or residual run on the fixed held-out initial states",
+    "train-residual": "train a residual policy with DMPO on top of a frozen BC run",
+    "quickstart": "run the whole pipeline (demos, BC, residual, report) at small scale",
+}
+
+
+def _usage(group: str | None = None) -> str:
+    if group is None:
+        lines = ["usage: rrlfd COMMAND [--help] [ARGS...]", "", "commands:"]
+        lines += [f"  {name:<16}{_SUMMARIES[name]}" for name in COMMANDS]
+    else:
+        sub = COMMANDS[group]
+        assert isinstance(sub, dict)
+        lines = [f"usage: rrlfd {group} SOURCE [--help] [ARGS...]", "", "sources:"]
+        lines += [f"  {name}" for name in sub]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` (default: ``sys.argv[1:]``), run the command and return the exit code."""
+    import tyro
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"error: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
+        return 2
+    target = COMMANDS[name]
+    prog = f"rrlfd {name}"
+    if isinstance(target, dict):
+        if not rest or rest[0] in ("-h", "--help"):
+            print(_usage(name))
+            return 0
+        if rest[0] not in target:
+            print(f"error: unknown source {rest[0]!r} for `rrlfd {name}`.\n\n{_usage(name)}", file=sys.stderr)
+            return 2
+        prog, module_name, rest = f"{prog} {rest[0]}", target[rest[0]], rest[1:]
+    else:
+        module_name = target
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    module = importlib.import_module(f"rrlfd.commands.{module_name}")
+    args = tyro.cli(module.Args, args=rest, prog=prog)
+    try:
+        module.run(args)
+    except RrlfdError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted.", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,74 @@
+"""Small helpers shared by every layer: seeding, JSON output, shape checks."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def seed_everything(seed: int, deterministic: bool = False) -> None:
+    """Seed Python, NumPy and torch (and make cuDNN deterministic if asked).
+
+    Args:
+        seed: the seed.
+        deterministic: also ask torch for deterministic kernels (slower).
+    """
+    import torch
+
+    os.environ.setdefault("PYTHONHASHSEED", str(seed))
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if deterministic:
+        torch.backends.cudnn.deterministic = True
+        torch.backends.cudnn.benchmark = False
+
+
+def check_shape(array: Any, expected: tuple[int | None, ...], name: str) -> None:
+    """Raise ``ValueError`` unless ``array.shape`` matches ``expected`` (``None`` matches any size).
+
+    Args:
+        array: a NumPy array or torch tensor.
+        expected: the expected shape; ``None`` entries are wildcards.
+        name: what the array is, for the message.
+    """
+    shape = tuple(array.shape)
+    if len(shape) != len(expected) or any(
+        e is not None and e != s for e, s in zip(expected, shape, strict=False)
+    ):
+        want = "[" + ", ".join("*" if e is None else str(e) for e in expected) + "]"
+        raise ValueError(f"{name}: expected shape {want}, got {list(shape)}.")
+
+
+def to_jsonable(value: Any) -> Any:
+    """Turn NumPy scalars/arrays, paths and tuples into plain JSON types."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def print_json_line(summary: dict[str, Any], path: Path | None = None) -> None:
+    """Print ``summary`` as one line of JSON on stdout (and write it to ``path`` if given).
+
+    Every CLI command ends with this line so that scripts can read its key figures.
+    """
+    data = to_jsonable(summary)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2) + "\n")
+    sys.stdout.write(json.dumps(data) + "\n")
+    sys.stdout.flush()
