@@ -1,1 +1,71 @@
+"""Demonstration datasets (HDF5 format, reader, writer) and the BC data pipeline (split, stats, augment)."""
 
+from rrlfd.data.augment import (
+    AugmentParams,
+    augment_frames,
+    center_crop,
+    channels_per_frame,
+    crop_margin,
+    draw_augment_params,
+    fuse_frames,
+    preprocess_frames,
+    scale_to_unit,
+    stack_indices,
+)
+from rrlfd.data.bc_dataset import (
+    BCDataConfig,
+    BCDataset,
+    DemoArrays,
+    SeededSampler,
+    compute_bc_stats,
+    make_bc_dataloaders,
+)
+from rrlfd.data.hdf5 import FORMAT_VERSION, DatasetInfo, DatasetReader, EpisodeData, open_dataset
+from rrlfd.data.hdf5_writer import DatasetWriter
+from rrlfd.data.split import DataSplit, make_split
+from rrlfd.data.stats import ArrayStats, Normalizer, NormStats, compute_norm_stats
+from rrlfd.data.targets import (
+    GRIP_CLOSE,
+    GRIP_OPEN,
+    continuous_dims,
+    early_closing,
+    gripper_labels,
+    offset_indices,
+)
+
+__all__ = [
+    "FORMAT_VERSION",
+    "GRIP_CLOSE",
+    "GRIP_OPEN",
+    "ArrayStats",
+    "AugmentParams",
+    "BCDataConfig",
+    "BCDataset",
+    "DataSplit",
+    "DatasetInfo",
+    "DatasetReader",
+    "DatasetWriter",
+    "DemoArrays",
+    "EpisodeData",
+    "NormStats",
+    "Normalizer",
+    "SeededSampler",
+    "augment_frames",
+    "center_crop",
+    "channels_per_frame",
+    "compute_bc_stats",
+    "compute_norm_stats",
+    "continuous_dims",
+    "crop_margin",
+    "draw_augment_params",
+    "early_closing",
+    "fuse_frames",
+    "gripper_labels",
+    "make_bc_dataloaders",
+    "make_split",
+    "offset_indices",
+    "open_dataset",
+    "preprocess_frames",
+    "scale_to_unit",
+    "stack_indices",
+]
