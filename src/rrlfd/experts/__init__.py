@@ -7,6 +7,8 @@ from pathlib import Path
 from rrlfd.envs import get_task
 from rrlfd.envs.rollout import Policy
 from rrlfd.errors import ConfigError
+from rrlfd.experts.dapg import load_dapg_policy
+from rrlfd.experts.state_policy import StateMLP, StatePolicy, load_state_expert, save_state_policy
 
 
 def make_expert(task: str, path: Path | None = None) -> Policy:
@@ -35,9 +37,14 @@ def make_expert(task: str, path: Path | None = None) -> Policy:
             f"task {task!r} needs an expert policy file; pass `--expert PATH` (for example a DAPG "
             f"`{spec.name}-v0.pickle`, or a state policy trained by rrlfd)."
         )
-    from rrlfd.experts.state_policy import load_state_expert
-
     return load_state_expert(Path(path), task=spec.name)
 
 
-__all__ = ["make_expert"]
+__all__ = [
+    "StateMLP",
+    "StatePolicy",
+    "load_dapg_policy",
+    "load_state_expert",
+    "make_expert",
+    "save_state_policy",
+]
