@@ -1,0 +1,69 @@
+"""``rrlfd eval``: evaluate a BC or residual run (or an expert) on the fixed held-out initial states."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED
+from rrlfd.utils import print_json_line
+
+
+@dataclass(frozen=True)
+class Args:
+    """Evaluate a policy on the held-out initial states (seeds 5000-5099 by default), deterministically."""
+
+    policy: str
+    """A run directory (from `rrlfd train-bc` or `rrlfd train-residual`) or `expert`."""
+    task: str | None = None
+    """Task name; optional for a run directory (checked against the run's task)."""
+    expert: Path | None = None
+    """Expert policy file, for `--policy expert` on Adroit tasks."""
+    episodes: int = DEFAULT_EVAL_EPISODES
+    """Number of episodes."""
+    seed: int = DEFAULT_EVAL_SEED
+    """Seed of the first episode; episode e uses seed + e."""
+    workers: int = 0
+    """Worker processes (0: one per core)."""
+    video: Path | None = None
+    """Directory for MP4s of the first `num-videos` episodes."""
+    num_videos: int = 5
+    """How many episodes to film when `--video` is given."""
+    out: Path | None = None
+    """Where to write `episodes.csv` and `summary.json` (default: RUN/eval/seed{seed}_n{episodes})."""
+
+
+def run(args: Args) -> dict[str, Any]:
+    """Evaluate and print the summary line."""
+    from tqdm import tqdm
+
+    from rrlfd.errors import ConfigError
+    from rrlfd.eval.policies import resolve_policy
+    from rrlfd.eval.protocol import EvalConfig, evaluate
+
+    if args.episodes < 1:
+        raise ConfigError(f"`--episodes` must be at least 1; got {args.episodes}.")
+    task, factory, env_kwargs = resolve_policy(args.policy, args.task, args.expert)
+    cfg = EvalConfig(
+        episodes=args.episodes,
+        seed=args.seed,
+        workers=args.workers,
+        video_dir=args.video,
+        num_videos=args.num_videos,
+    )
+    out = args.out
+    if out is None and args.policy != "expert":
+        out = Path(args.policy) / "eval" / f"seed{args.seed}_n{args.episodes}"
+    with tqdm(total=args.episodes, desc=f"eval {task}", unit="ep", leave=False) as bar:
+
+        def progress(result: Any) -> None:
+            bar.update(1)
+            bar.set_postfix(success=result.success)
+
+        result = evaluate(task, env_kwargs, factory, cfg, progress=progress)
+    summary = {"policy": args.policy, **result.summary(), "videos": [str(v) for v in result.videos]}
+    if out is not None:
+        summary["episodes_csv"] = str(result.write_csv(out / "episodes.csv"))
+    print_json_line(summary, out / "summary.json" if out is not None else None)
+    return summary

@@ -1,0 +1,59 @@
+import csv
+import functools
+import json
+
+import pytest
+
+from rrlfd.cli import main
+from rrlfd.eval.protocol import EvalConfig, evaluate
+from rrlfd.experts import make_expert
+
+STATE_ONLY = {"image_size": None}  # no camera: the protocol, not rendering, is under test
+
+
+def test_same_seeds_same_results_any_number_of_workers():
+    factory = functools.partial(make_expert, "pick")
+    one = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=1))
+    two = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=2))
+    assert [e.seed for e in one.episodes] == [5000, 5001, 5002, 5003]
+    assert [(e.seed, e.success, e.length) for e in one.episodes] == [
+        (e.seed, e.success, e.length) for e in two.episodes
+    ]
+    other = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=6000, workers=1))
+    assert [e.length for e in other.episodes] != [e.length for e in one.episodes]
+
+
+def test_summary_and_csv(tmp_path):
+    result = evaluate(
+        "pick", STATE_ONLY, functools.partial(make_expert, "pick"), EvalConfig(episodes=3, workers=1)
+    )
+    summary = result.summary()
+    assert summary["episodes"] == 3 and summary["success_rate"] == 1.0
+    assert summary["ci95"][0] < 1.0 == summary["ci95"][1]
+    assert summary["mean_success_length"] == pytest.approx(sum(e.length for e in result.episodes) / 3)
+    rows = list(csv.DictReader(result.write_csv(tmp_path / "e.csv").open()))
+    assert [int(r["seed"]) for r in rows] == [5000, 5001, 5002] and all(r["success"] == "1" for r in rows)
+
+
+def test_eval_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="episodes"):
+        EvalConfig(episodes=0)
+    with pytest.raises(ValueError, match="workers"):
+        EvalConfig(workers=-1)
+
+
+def test_eval_command_on_expert(tmp_path, capsys):
+    code = main(["eval", "--policy", "expert", "--task", "push", "--episodes", "2", "--workers", "1",
+                 "--out", str(tmp_path)])  # fmt: skip
+    assert code == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert line["episodes"] == 2 and set(line) >= {"success_rate", "ci95", "mean_success_length"}
+    assert (tmp_path / "episodes.csv").is_file() and json.loads((tmp_path / "summary.json").read_text())
+
+
+def test_eval_command_errors_are_one_line(tmp_path, capsys):
+    assert main(["eval", "--policy", str(tmp_path / "nope")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: no training run at") and "\n" not in err
+    assert main(["eval", "--policy", "expert", "--task", "lift"]) == 2
+    assert "unknown task 'lift'" in capsys.readouterr().err
