@@ -20,8 +20,19 @@ from rrlfd.data.bc_dataset import (
     compute_bc_stats,
     make_bc_dataloaders,
 )
+from rrlfd.data.collect import CollectConfig, CollectionError, CollectSummary, EpisodeRecorder, collect_demos
+from rrlfd.data.export import ExportSummary, MinariExportConfig, export_minari
 from rrlfd.data.hdf5 import FORMAT_VERSION, DatasetInfo, DatasetReader, EpisodeData, open_dataset
 from rrlfd.data.hdf5_writer import DatasetWriter
+from rrlfd.data.ingest import (
+    HandDapgDemo,
+    HandDapgIngestConfig,
+    IngestSummary,
+    ingest_hand_dapg,
+    load_hand_dapg_demos,
+    recorded_goal_flags,
+)
+from rrlfd.data.ingest_minari import MinariIngestConfig, ingest_minari, load_minari_dataset
 from rrlfd.data.split import DataSplit, make_split
 from rrlfd.data.stats import ArrayStats, Normalizer, NormStats, compute_norm_stats
 from rrlfd.data.targets import (
@@ -68,4 +79,25 @@ __all__ = [
     "preprocess_frames",
     "scale_to_unit",
     "stack_indices",
+]
+
+# Collection, ingestion and export (issue 7, second half).
+__all__ += [
+    "CollectConfig",
+    "CollectSummary",
+    "CollectionError",
+    "EpisodeRecorder",
+    "ExportSummary",
+    "HandDapgDemo",
+    "HandDapgIngestConfig",
+    "IngestSummary",
+    "MinariExportConfig",
+    "MinariIngestConfig",
+    "collect_demos",
+    "export_minari",
+    "ingest_hand_dapg",
+    "ingest_minari",
+    "load_hand_dapg_demos",
+    "load_minari_dataset",
+    "recorded_goal_flags",
 ]

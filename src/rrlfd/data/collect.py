@@ -1,0 +1,618 @@
+"""Record expert demonstrations into an HDF5 dataset (``rrlfd collect``), as the original's ``collect_demos``.
+
+What one attempt records (reference/rrlfd_spec.md §1.2, §1.3 and pitfall 7):
+
+* UR5 (scripted expert): the env is built with ``end_on_success=False`` and the episode goes on after success
+  until the script is exhausted (the expert's ``finished``; the step on which it finishes is not recorded, as
+  the original stops when ``get_action()`` returns None) or the horizon. The episode is kept if
+  ``info["success"]`` holds at its last step.
+* Adroit (a state-based expert policy, ``--expert``): the episode runs to the time limit and is kept if it
+  succeeded by the DAPG rule (``info["success"]`` at the last step: the goal held on more than 25 steps, Pen
+  20).
+* Each step stores the observation seen before the action, the action, the reward it earned and the simulator
+  state at the observation (``get_sim_state`` before ``step``).
+* Views: view 0 is the env's default camera (the frame of the observation). UR5 episodes add V - 1 random
+  viewpoints (``sample_viewpoints``) drawn once per episode from a generator seeded by the episode seed
+  (salted, so that it is independent of the scene's random stream), rendered at every step with
+  ``render_views``. Each episode's ``viewpoints`` attribute lists the V camera poses. Adroit records one
+  view.
+
+Seeds K, K+1, ... are tried in order until N episodes are kept, failed ones are skipped (and counted), and the
+collection gives up after a cap of attempts. With several worker processes (spawn context; each builds its env
+and expert once) attempts run ahead in a bounded window, but their results are consumed in seed order, so the
+kept episodes are the same for any number of workers; only the main process writes the file, one committed
+episode at a time (a crash keeps every episode written so far).
+
+Shapes: T steps, V viewpoints, S image size, D action dims, Z simulator state size.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import time
+from collections import deque
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rrlfd import keys as K
+from rrlfd.data.hdf5 import EpisodeData, open_dataset
+from rrlfd.data.hdf5_writer import DatasetWriter
+from rrlfd.envs import TaskSpec, get_task, make_env
+from rrlfd.errors import ConfigError, DataError, RrlfdError
+
+DEFAULT_UR5_VIEWS = 5
+"""Views per UR5 demo (the paper records each demo from 5 viewpoints)."""
+ATTEMPTS_PER_EPISODE = 10
+"""The default cap of attempts is this many per requested episode (plus ``_EXTRA_ATTEMPTS``)."""
+SCRIPTED_EXPERT = "scripted"
+"""The ``expert`` root attribute of datasets recorded with a UR5 scripted expert."""
+_EXTRA_ATTEMPTS = 10
+_VIEWPOINT_SALT = 0x5EED_7135
+"""Mixed into the episode seed for the viewpoint generator (the env's own stream is seeded by the seed)."""
+_WINDOW_PER_WORKER = 2
+"""Attempts in flight per worker process."""
+_WORKER_EXIT_PRIORITY = 10
+"""``multiprocessing`` runs finalizers with a priority at worker exit, before ``atexit`` handlers."""
+
+
+class CollectionError(RrlfdError):
+    """Demo collection could not record the requested number of successful episodes."""
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What ``collect_demos`` records.
+
+    Args:
+        task: task name of the registry (``pick``, ``door``, ...).
+        episodes: N, the number of successful episodes to record.
+        out: the HDF5 dataset to write.
+        image_size: S, the camera resolution; ``None`` takes the env's default (UR5 240, Adroit 128), or the
+            dataset's when appending.
+        viewpoints: V, views per step (UR5 default 5; Adroit only 1); ``None`` takes the default, or the
+            dataset's when appending.
+        seed: K, the first reset seed; ``None`` starts at 0, or after the largest seed of the dataset when
+            appending.
+        workers: worker processes that roll out episodes (1: everything in this process).
+        expert: the expert policy file of an Adroit task (a DAPG pickle or an rrlfd state policy); UR5 tasks
+            use their scripted expert and take none.
+        append: add to an existing dataset (which must match), instead of refusing an existing ``out``.
+        max_attempts: give up after this many attempts; ``None``: ``10 * episodes + 10``.
+        max_episode_steps: override the task's horizon while recording (``None``: the registry's).
+
+    Raises:
+        ConfigError: an option is invalid or does not fit the task.
+    """
+
+    task: str
+    episodes: int
+    out: Path
+    image_size: int | None = None
+    viewpoints: int | None = None
+    seed: int | None = None
+    workers: int = 1
+    expert: Path | None = None
+    append: bool = False
+    max_attempts: int | None = None
+    max_episode_steps: int | None = None
+
+    def __post_init__(self) -> None:
+        spec = get_task(self.task)
+        for name in ("episodes", "workers"):
+            _check_positive(name, getattr(self, name))
+        for name in ("image_size", "viewpoints", "max_attempts", "max_episode_steps"):
+            if getattr(self, name) is not None:
+                _check_positive(name, getattr(self, name))
+        if self.seed is not None and (not _is_int(self.seed) or self.seed < 0):
+            raise ConfigError(f"`seed` must be a non-negative integer; got {self.seed!r}.")
+        if spec.suite == "adroit" and self.viewpoints is not None and self.viewpoints > 1:
+            raise ConfigError(
+                f"task {spec.name!r} records one camera view per step; got `--viewpoints {self.viewpoints}`, "
+                "drop it or pass 1 (multi-view recording is for the UR5 tasks)."
+            )
+        if spec.suite == "ur5" and self.expert is not None:
+            raise ConfigError(f"task {spec.name!r} uses its scripted expert; drop `--expert {self.expert}`.")
+        if spec.suite == "adroit" and self.expert is None:
+            raise ConfigError(
+                f"task {spec.name!r} needs a state-based expert policy; pass `--expert PATH` (for example a "
+                f"DAPG `{spec.name}-v0.pickle`, or a state policy trained by rrlfd)."
+            )
+        if self.max_attempts is not None and self.max_attempts < self.episodes:
+            raise ConfigError(
+                f"`max_attempts` ({self.max_attempts}) must be at least `episodes` ({self.episodes})."
+            )
+
+    @property
+    def spec(self) -> TaskSpec:
+        """The task's registry entry."""
+        return get_task(self.task)
+
+    @property
+    def attempt_cap(self) -> int:
+        """The number of attempts after which the collection gives up."""
+        if self.max_attempts is not None:
+            return self.max_attempts
+        return ATTEMPTS_PER_EPISODE * self.episodes + _EXTRA_ATTEMPTS
+
+    @property
+    def expert_name(self) -> str:
+        """The ``expert`` root attribute: ``scripted`` or the expert file's absolute path."""
+        return SCRIPTED_EXPERT if self.expert is None else str(Path(self.expert).resolve())
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """The outcome of recording one seed.
+
+    Args:
+        seed: the reset seed.
+        success: whether the episode is kept (successful at its last step).
+        length: T, the number of recorded steps.
+        episode: the recorded episode if it is kept, else ``None`` (failed episodes are not shipped back).
+        reason: why a failed episode failed.
+    """
+
+    seed: int
+    success: bool
+    length: int
+    episode: EpisodeData | None
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class CollectSummary:
+    """What a collection did (the fields of the command's JSON line).
+
+    Args:
+        task: the task.
+        file: the dataset.
+        episodes: episodes written by this call.
+        steps: their steps.
+        skipped: failed attempts skipped before the last kept episode.
+        attempts: attempts up to and including the last kept episode.
+        first_seed: the first seed tried.
+        last_seed: the seed of the last kept episode.
+        image_size: S.
+        num_views: V.
+        total_episodes: episodes in the file afterwards.
+        seconds: wall-clock time.
+    """
+
+    task: str
+    file: str
+    episodes: int
+    steps: int
+    skipped: int
+    attempts: int
+    first_seed: int
+    last_seed: int
+    image_size: int
+    num_views: int
+    total_episodes: int
+    seconds: float
+
+    @property
+    def success_rate(self) -> float:
+        """Kept episodes over attempts."""
+        return self.episodes / self.attempts if self.attempts else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """The summary as a JSON-able dict (with ``success_rate``)."""
+        return {**dataclasses.asdict(self), "success_rate": round(self.success_rate, 4)}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Helpers shared with ingestion and export (viewpoints, multi-view frames, the env of a dataset).
+
+
+def viewpoints_to_attr(viewpoints: Sequence[Any]) -> list[dict[str, Any]]:
+    """Turn UR5 ``Viewpoint`` objects (or camera names) into the JSON-able ``viewpoints`` attribute."""
+    out: list[dict[str, Any]] = []
+    for view in viewpoints:
+        if isinstance(view, str):
+            out.append({"camera": view})
+        else:
+            out.append({name: _jsonable(value) for name, value in dataclasses.asdict(view).items()})
+    return out
+
+
+def viewpoints_from_attr(attr: Sequence[Mapping[str, Any]]) -> list[Any]:
+    """Rebuild the UR5 ``Viewpoint`` objects of a ``viewpoints`` episode attribute.
+
+    Raises:
+        DataError: an entry is not a UR5 camera pose.
+    """
+    from rrlfd.envs.ur5 import Viewpoint
+
+    views = []
+    for entry in attr:
+        try:
+            values = dict(entry)
+            values["target"] = tuple(float(v) for v in values["target"])
+            views.append(Viewpoint(**values))
+        except (KeyError, TypeError, ValueError) as err:
+            raise DataError(f"the viewpoint {dict(entry)!r} is not a UR5 camera pose ({err}).") from err
+    return views
+
+
+def stack_views(env: gym.Env, obs: Mapping[str, np.ndarray], extra_views: Sequence[Any]) -> np.ndarray:
+    """The frames of one step from every view: view 0 from ``obs``, the others rendered now.
+
+    Args:
+        env: the env, at the state of ``obs``.
+        obs: the observation; its image is view 0.
+        extra_views: the viewpoints of views 1 ... V - 1 (UR5 ``Viewpoint`` objects; empty for one view).
+
+    Returns:
+        uint8 [V, S, S] (depth) or [V, S, S, 3] (colour).
+    """
+    key = get_task(task_of(env)).image_key
+    first = np.asarray(obs[key])[None]
+    if not extra_views:
+        return first.copy()
+    others = env.unwrapped.render_views(list(extra_views), key)
+    return np.concatenate([first, others])
+
+
+def describe_camera(env: gym.Env) -> tuple[str, list[Any]]:
+    """Return the ``camera`` root attribute of ``env`` and its view 0 (a ``Viewpoint`` or a camera name)."""
+    raw = env.unwrapped
+    if hasattr(raw, "default_viewpoint"):
+        view = raw.default_viewpoint
+        return json.dumps(viewpoints_to_attr([view])[0], sort_keys=True), [view]
+    return str(raw.camera), [str(raw.camera)]
+
+
+def eval_env_config(env: gym.Env) -> dict[str, Any]:
+    """The ``make_env`` keyword arguments a policy trained on data from ``env`` must be evaluated with.
+
+    The camera resolution, and for Adroit the camera name; recording-only settings (``end_on_success=False``,
+    the horizon) are left out.
+    """
+    raw = env.unwrapped
+    config: dict[str, Any] = {"image_size": int(raw.config.image_size)}
+    if get_task(task_of(env)).suite == "adroit":
+        config["camera"] = str(raw.camera)
+    return config
+
+
+def task_of(env: gym.Env) -> str:
+    """The registry name of the task of an env built by ``make_env``."""
+    if env.spec is None:
+        raise ValueError("the env has no spec; build it with `rrlfd.envs.make_env`.")
+    return get_task(env.spec.id).name
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Recording.
+
+
+class EpisodeRecorder:
+    """An env and its expert, built once, that record one episode per seed (see the module docstring).
+
+    Args:
+        task: the task.
+        image_size: S (``None``: the env's default).
+        num_views: V (UR5 only; Adroit needs 1).
+        expert: the expert policy file (Adroit), ``None`` for a UR5 scripted expert.
+        max_episode_steps: override of the horizon (``None``: the registry's).
+
+    Raises:
+        ConfigError, DataError, MissingFileError: the expert cannot be loaded for the task.
+    """
+
+    def __init__(
+        self,
+        task: str,
+        *,
+        image_size: int | None,
+        num_views: int,
+        expert: Path | None,
+        max_episode_steps: int | None = None,
+    ) -> None:
+        from rrlfd.experts import make_expert
+
+        self.spec = get_task(task)
+        if num_views > 1 and self.spec.suite != "ur5":
+            raise ConfigError(f"task {self.spec.name!r} records one view; got {num_views} views.")
+        self.num_views = num_views
+        self.expert = make_expert(self.spec.name, expert)
+        kwargs: dict[str, Any] = {} if image_size is None else {"image_size": image_size}
+        if self.spec.suite == "ur5":
+            kwargs["end_on_success"] = False  # pitfall 7: recording goes on until the script ends
+        if max_episode_steps is not None:
+            kwargs["max_episode_steps"] = max_episode_steps
+        self.env = make_env(self.spec.name, **kwargs)
+        self.horizon = max_episode_steps or self.spec.max_episode_steps
+        self.env_config = eval_env_config(self.env)
+        self.image_size = int(self.env_config["image_size"])
+        self.camera, self._view0 = describe_camera(self.env)
+
+    def draw_viewpoints(self, seed: int) -> list[Any]:
+        """The V viewpoints of the episode of ``seed``: the default camera, then V - 1 random ones."""
+        if self.num_views == 1:
+            return list(self._view0)
+        rng = np.random.default_rng([seed, _VIEWPOINT_SALT])
+        return list(self._view0) + self.env.unwrapped.sample_viewpoints(rng, self.num_views - 1)
+
+    def record(self, seed: int) -> Attempt:
+        """Roll out the expert from ``env.reset(seed=seed)`` and return the attempt (the episode if kept)."""
+        env, expert, raw = self.env, self.expert, self.env.unwrapped
+        obs, info = env.reset(seed=seed)
+        expert.reset(env)
+        viewpoints = self.draw_viewpoints(seed)
+        keys = (self.spec.image_key, *self.spec.proprio_keys, *self.spec.full_state_keys)
+        columns: dict[str, list[np.ndarray]] = {key: [] for key in keys}
+        actions: list[np.ndarray] = []
+        rewards: list[float] = []
+        states: list[np.ndarray] = []
+        success_any = False
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action = expert.act(obs)
+            if getattr(expert, "finished", False):
+                break  # the script is exhausted: the original stops here without recording
+            states.append(raw.get_sim_state())
+            columns[self.spec.image_key].append(stack_views(env, obs, viewpoints[1:]))
+            for key in keys[1:]:
+                columns[key].append(np.array(obs[key], dtype=np.float32))
+            actions.append(np.asarray(action, dtype=np.float32))
+            obs, reward, terminated, truncated, info = env.step(action)
+            rewards.append(float(reward))
+            success_any = success_any or bool(info.get(K.INFO_SUCCESS_ANY, info[K.INFO_SUCCESS]))
+        length = len(actions)
+        success = length > 0 and bool(info[K.INFO_SUCCESS])
+        if not success:
+            failure = str(info.get(K.INFO_FAILURE, "") or "")
+            reason = failure or ("no steps" if length == 0 else "not successful at the last step")
+            return Attempt(seed=seed, success=False, length=length, episode=None, reason=reason)
+        episode = EpisodeData(
+            obs={key: np.stack(values) for key, values in columns.items()},
+            actions=np.stack(actions),
+            rewards=np.asarray(rewards, dtype=np.float32),
+            sim_states=np.stack(states),
+            seed=seed,
+            success=True,
+            attrs={
+                "success_any": success_any,
+                "viewpoints": viewpoints_to_attr(viewpoints),
+                "horizon": int(self.horizon),
+                "source": "collect",
+            },
+        )
+        return Attempt(seed=seed, success=True, length=length, episode=episode)
+
+    def close(self) -> None:
+        """Close the env."""
+        self.env.close()
+
+
+_WORKER_RECORDER: EpisodeRecorder | None = None
+
+
+def _init_worker(task: str, kwargs: dict[str, Any]) -> None:
+    """Build the worker's recorder once (the spawned process imports everything afresh)."""
+    from multiprocessing import util
+
+    import torch
+
+    global _WORKER_RECORDER
+    torch.set_num_threads(1)  # one core per worker; the expert networks are tiny
+    _WORKER_RECORDER = EpisodeRecorder(task, **kwargs)
+    # Close the env when the worker exits, before the interpreter tears down OpenGL (EGL) and PyBullet.
+    util.Finalize(_WORKER_RECORDER, _WORKER_RECORDER.close, exitpriority=_WORKER_EXIT_PRIORITY)
+
+
+def _record_in_worker(seed: int) -> Attempt:
+    assert _WORKER_RECORDER is not None, "the worker initializer did not run"
+    return _WORKER_RECORDER.record(seed)
+
+
+def _attempts_in_order(
+    config: CollectConfig, recorder_kwargs: dict[str, Any], recorder: EpisodeRecorder | None, first_seed: int
+) -> Iterator[Attempt]:
+    """Yield the attempts of seeds ``first_seed``, ``first_seed + 1``, ... in seed order, up to the cap."""
+    seeds = range(first_seed, first_seed + config.attempt_cap)
+    if recorder is not None:
+        for seed in seeds:
+            yield recorder.record(seed)
+        return
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    executor = ProcessPoolExecutor(
+        max_workers=config.workers,
+        mp_context=context,
+        initializer=_init_worker,
+        initargs=(config.spec.name, recorder_kwargs),
+    )
+    pending: deque[Future[Attempt]] = deque()
+    todo = iter(seeds)
+    try:
+        for seed in todo:
+            pending.append(executor.submit(_record_in_worker, seed))
+            if len(pending) >= _WINDOW_PER_WORKER * config.workers:
+                break
+        while pending:
+            attempt = pending.popleft().result()
+            next_seed = next(todo, None)
+            if next_seed is not None:
+                pending.append(executor.submit(_record_in_worker, next_seed))
+            yield attempt
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+
+
+def _existing(config: CollectConfig) -> tuple[int | None, int | None, int | None, str | None, dict | None]:
+    """(image size, views, next seed, expert, env_config) of the dataset to append to (``None``s if none)."""
+    if not (config.append and Path(config.out).exists()):
+        return None, None, None, None, None
+    with open_dataset(config.out, task=config.spec.name) as reader:
+        info = reader.info
+        seeds = [int(reader.episode_attrs(i)["seed"]) for i in range(len(reader))]
+    next_seed = max(seeds) + 1 if seeds else 0
+    if config.seed is not None and seeds and config.seed <= max(seeds):
+        raise ConfigError(
+            f"{config.out} already holds seeds up to {max(seeds)}; start after them with "
+            f"`--seed {next_seed}` (or leave `--seed` out), so that no demo is recorded twice."
+        )
+    return info.image_size, info.num_views, next_seed, info.expert, info.env_config
+
+
+def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSummary:
+    """Record ``config.episodes`` successful expert episodes into ``config.out``.
+
+    Args:
+        config: what to record.
+        progress: show a tqdm progress bar on stderr.
+
+    Returns:
+        The summary (episodes, steps, skipped failures, ...).
+
+    Raises:
+        DataError: ``out`` exists and ``append`` is not set, or the dataset to append to does not match.
+        ConfigError, MissingFileError: the expert cannot be loaded.
+        CollectionError: fewer than ``episodes`` successes within the cap of attempts (the episodes kept
+            until then are in the file).
+    """
+    from tqdm import tqdm
+
+    start = time.perf_counter()
+    spec, out = config.spec, Path(config.out)
+    if out.exists() and not config.append:
+        raise DataError(
+            f"{out} already exists; pass `--append` to add episodes to it or choose another `--out` "
+            "(existing data is never overwritten)."
+        )
+    created_here = not out.exists()
+    old_size, old_views, next_seed, old_expert, old_env_config = _existing(config)
+    image_size = config.image_size if config.image_size is not None else old_size
+    num_views = config.viewpoints or old_views or (DEFAULT_UR5_VIEWS if spec.suite == "ur5" else 1)
+    first_seed = config.seed if config.seed is not None else (next_seed or 0)
+    recorder_kwargs: dict[str, Any] = {
+        "image_size": image_size,
+        "num_views": num_views,
+        "expert": config.expert,
+        "max_episode_steps": config.max_episode_steps,
+    }
+    # The main process builds a recorder either way: it records when there is one worker, and it checks the
+    # expert and resolves the env's defaults (image size, camera) for the file's attributes.
+    recorder = EpisodeRecorder(spec.name, **recorder_kwargs)
+    try:
+        if old_expert is not None and old_expert != config.expert_name:
+            raise DataError(
+                f"cannot append to {out}: it was recorded with expert {old_expert!r}, not "
+                f"{config.expert_name!r}; write to a new file or use the same expert."
+            )
+        if old_env_config is not None and old_env_config != recorder.env_config:
+            raise DataError(
+                f"cannot append to {out}: its env_config is {old_env_config}, not {recorder.env_config}; "
+                "write to a new file or match its image size and camera."
+            )
+        writer = DatasetWriter(
+            out,
+            spec.name,
+            recorder.image_size,
+            num_views=num_views,
+            camera=recorder.camera,
+            expert=config.expert_name,
+            env_config=recorder.env_config,
+            mode="a" if config.append else "x",
+        )
+        if config.workers > 1:
+            recorder.close()
+            recorder_for_loop = None
+        else:
+            recorder_for_loop = recorder
+        kept = steps = attempts = 0
+        last_seed = first_seed
+        bar = tqdm(total=config.episodes, desc=f"collect {spec.name}", unit="ep", disable=not progress)
+        stream = _attempts_in_order(config, recorder_kwargs, recorder_for_loop, first_seed)
+        try:
+            with writer, contextlib.closing(stream):
+                for attempt in stream:
+                    attempts += 1
+                    if attempt.success:
+                        assert attempt.episode is not None
+                        writer.add_episode(attempt.episode)
+                        kept += 1
+                        steps += attempt.length
+                        last_seed = attempt.seed
+                        bar.update(1)
+                    bar.set_postfix(skipped=attempts - kept)
+                    if kept == config.episodes:
+                        break
+                total = writer.num_episodes
+        finally:
+            bar.close()
+    finally:
+        recorder.close()
+    if kept < config.episodes:
+        if not created_here or kept:
+            where = f"the {kept} kept are in {out}"
+        else:
+            out.unlink()  # this call created the file and wrote nothing into it
+            where = "nothing was written"
+        raise CollectionError(
+            f"only {kept} of {config.episodes} {spec.name} episodes succeeded in {attempts} attempts (seeds "
+            f"{first_seed}-{first_seed + attempts - 1}); {where}; raise `--max-attempts` or check the expert."
+        )
+    return CollectSummary(
+        task=spec.name,
+        file=str(out),
+        episodes=kept,
+        steps=steps,
+        skipped=attempts - kept,
+        attempts=attempts,
+        first_seed=first_seed,
+        last_seed=last_seed,
+        image_size=recorder.image_size,
+        num_views=num_views,
+        total_episodes=total,
+        seconds=round(time.perf_counter() - start, 3),
+    )
+
+
+def _check_positive(name: str, value: Any) -> None:
+    if not _is_int(value) or value < 1:
+        raise ConfigError(f"`{name}` must be a positive integer; got {value!r}.")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"viewpoint value {value} is not finite.")
+    return value
+
+
+__all__ = [
+    "ATTEMPTS_PER_EPISODE",
+    "DEFAULT_UR5_VIEWS",
+    "SCRIPTED_EXPERT",
+    "Attempt",
+    "CollectConfig",
+    "CollectSummary",
+    "CollectionError",
+    "EpisodeRecorder",
+    "collect_demos",
+    "describe_camera",
+    "eval_env_config",
+    "stack_views",
+    "task_of",
+    "viewpoints_from_attr",
+    "viewpoints_to_attr",
+]
