@@ -1,0 +1,161 @@
+"""DMPO hyper-parameters: one frozen dataclass and the two sets of MPO constants as presets.
+
+The defaults are Acme's TF DMPO defaults as RRLfD ran them (Acme before 2022-05-24; spec 5.5, 6.1, 6.2), with
+the RRLfD network and critic settings (run.sh: policy 3×256, critic 3×512, σ₀ = 0.1, atoms on [0, 1]).
+RRLfD's run.sh used learning rates of 3.3e-4; Acme's default, kept here, is 1e-4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from rrlfd.errors import ConfigError
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+@dataclass(frozen=True)
+class DMPOConfig:
+    """Distributional MPO (Abdolmaleki et al. 2018; Acme's ``DistributionalMPO``) settings.
+
+    Every field is documented below; the documentation doubles as the ``--help`` text.
+    """
+
+    # Networks.
+    policy_hidden_sizes: tuple[int, ...] = (256, 256, 256)
+    """Layer sizes of the policy's LayerNormMLP torso."""
+    critic_hidden_sizes: tuple[int, ...] = (512, 512, 512)
+    """Layer sizes of the critic's LayerNormMLP torso."""
+    policy_init_std: float = 0.1
+    """Initial standard deviation of the Gaussian policy, per action dimension (RRLfD run.sh: 0.1)."""
+    policy_min_std: float = 1e-10
+    """Floor added to the policy's standard deviation (RRLfD passes 1e-10; Acme's head default is 1e-6)."""
+    num_atoms: int = 51
+    """K: atoms of the categorical critic."""
+    vmin: float = 0.0
+    """Value of the lowest critic atom (RRLfD run.sh: 0; its flag default was -2)."""
+    vmax: float = 1.0
+    """Value of the highest critic atom (RRLfD run.sh: 1; its flag default was 2)."""
+
+    # Policy evaluation and improvement (E-step).
+    num_samples: int = 20
+    """N: actions drawn from the target policy at each next state (critic bootstrap and E-step)."""
+    epsilon: float = 0.1
+    """KL bound between the non-parametric (re-weighted) policy and the target policy."""
+    init_log_temperature: float = 1.0
+    """Initial temperature (and penalty temperature) before softplus; Acme changed 1 to 10 in 2022."""
+    action_penalization: bool = True
+    """MO-MPO action penalization: an extra objective -|a - clip(a, -1, 1)| with its own temperature."""
+    epsilon_penalty: float = 1e-3
+    """KL bound of the action-penalization objective."""
+
+    # Policy fitting (M-step).
+    epsilon_mean: float = 1e-3
+    """KL bound on the change of the policy mean (per dimension); Acme changed 1e-3 to 2.5e-3 in 2022."""
+    epsilon_std: float = 1e-6
+    """KL bound on the change of the policy standard deviation (per dimension)."""
+    init_log_alpha_mean: float = 1.0
+    """Initial Lagrange multiplier of the mean constraint before softplus; Acme changed 1 to 10 in 2022."""
+    init_log_alpha_std: float = 10.0
+    """Initial Lagrange multiplier of the std constraint before softplus; Acme changed 10 to 1000 in 2022."""
+    per_dim_constraining: bool = True
+    """Constrain the KL of each action dimension separately (one multiplier per dimension)."""
+
+    # Optimization.
+    policy_lr: float = 1e-4
+    """Adam learning rate of the policy (RRLfD run.sh: 3.3e-4)."""
+    critic_lr: float = 1e-4
+    """Adam learning rate of the critic (RRLfD run.sh: 3.3e-4)."""
+    dual_lr: float = 1e-2
+    """Adam learning rate of the temperatures and Lagrange multipliers."""
+    max_grad_norm: float | None = 40.0
+    """Clip the policy and the critic gradients (separately, not the duals) to this global norm; None: off."""
+    target_update_period: int = 100
+    """Copy the online policy and critic into their targets every this many learner steps (from step 0)."""
+    use_bf16: bool = False
+    """Run the network passes of an update under bfloat16 autocast (losses and duals stay float32)."""
+
+    # Replay and update schedule.
+    discount: float = 0.99
+    """γ: per-step discount."""
+    n_step: int = 5
+    """Length of the n-step returns stored in replay."""
+    batch_size: int = 256
+    """B: transitions per learner step."""
+    min_replay_size: int = 1000
+    """No learner step before this many env steps (and before ``batch_size`` of them)."""
+    max_replay_size: int = 1_000_000
+    """Capacity of the FIFO replay buffer."""
+    samples_per_insert: float = 32.0
+    """Samples replayed per transition inserted: a learner step per batch_size / samples_per_insert steps."""
+
+    def __post_init__(self) -> None:
+        """Check every field; raises ``ConfigError`` naming the field and the value received."""
+        for name in ("policy_hidden_sizes", "critic_hidden_sizes"):
+            sizes = getattr(self, name)
+            _require(
+                len(sizes) > 0 and all(s >= 1 for s in sizes),
+                f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
+            )
+        _require(self.policy_init_std > 0, f"`policy_init_std` must be > 0, got {self.policy_init_std}.")
+        _require(self.policy_min_std >= 0, f"`policy_min_std` must be >= 0, got {self.policy_min_std}.")
+        _require(self.num_atoms >= 2, f"`num_atoms` must be at least 2, got {self.num_atoms}.")
+        _require(
+            self.vmin < self.vmax, f"`vmin` must be below `vmax`, got vmin={self.vmin} and vmax={self.vmax}."
+        )
+        _require(self.num_samples >= 1, f"`num_samples` must be at least 1, got {self.num_samples}.")
+        for name in ("epsilon", "epsilon_penalty", "epsilon_mean", "epsilon_std"):
+            value = getattr(self, name)
+            _require(value > 0, f"`{name}` must be > 0, got {value}.")
+        for name in ("policy_lr", "critic_lr", "dual_lr"):
+            value = getattr(self, name)
+            _require(value > 0, f"`{name}` must be > 0, got {value}.")
+        _require(
+            self.max_grad_norm is None or self.max_grad_norm > 0,
+            f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
+        )
+        _require(
+            self.target_update_period >= 1,
+            f"`target_update_period` must be at least 1, got {self.target_update_period}.",
+        )
+        _require(0 < self.discount <= 1, f"`discount` must be in (0, 1], got {self.discount}.")
+        _require(self.n_step >= 1, f"`n_step` must be at least 1, got {self.n_step}.")
+        _require(self.batch_size >= 1, f"`batch_size` must be at least 1, got {self.batch_size}.")
+        _require(
+            self.min_replay_size >= 1, f"`min_replay_size` must be at least 1, got {self.min_replay_size}."
+        )
+        _require(
+            self.max_replay_size >= self.batch_size,
+            f"`max_replay_size` must be >= `batch_size` ({self.batch_size}), got {self.max_replay_size}.",
+        )
+        _require(
+            self.samples_per_insert > 0, f"`samples_per_insert` must be > 0, got {self.samples_per_insert}."
+        )
+
+    @property
+    def min_observations(self) -> int:
+        """Env steps before the first learner step: max(batch_size, min_replay_size), as in Acme."""
+        return max(self.batch_size, self.min_replay_size)
+
+    @property
+    def observations_per_step(self) -> float:
+        """Env steps per learner step: batch_size / samples_per_insert (8 at Acme's defaults)."""
+        return self.batch_size / self.samples_per_insert
+
+
+DMPO_PRESETS: dict[str, DMPOConfig] = {
+    # Acme's MPO loss defaults before 2022-05-24 (commit ba77250), which RRLfD (2021) ran with.
+    "paper": DMPOConfig(),
+    # Acme's current defaults ("match Acme paper experiments").
+    "acme": replace(
+        DMPOConfig(),
+        epsilon_mean=2.5e-3,
+        init_log_temperature=10.0,
+        init_log_alpha_mean=10.0,
+        init_log_alpha_std=1000.0,
+    ),
+}
+"""The two sets of MPO constants; every other field is the same in both."""

@@ -1,0 +1,247 @@
+"""The DMPO learner: one gradient update of the critic, the policy and the MPO duals per batch.
+
+Shapes: B batch, N sampled actions, D action dims, K critic atoms, F observation features.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+from collections.abc import Iterable
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from rrlfd.errors import DataError
+from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.dmpo.losses import categorical_critic_loss, mpo_policy_loss
+from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
+from rrlfd.rl.replay import Transition
+from rrlfd.utils import check_shape
+
+_STATE_VERSION = 1
+
+
+def _adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
+    """Adam with the fused kernel where torch has one for the device (CPU since torch 2.4), else foreach."""
+    parameters = list(parameters)
+    try:
+        return torch.optim.Adam(parameters, lr=lr, fused=True)
+    except RuntimeError:
+        return torch.optim.Adam(parameters, lr=lr, foreach=True)
+
+
+class DMPOLearner:
+    """Distributional MPO learner (Abdolmaleki et al. 2018; Acme ``acme/agents/tf/dmpo/learning.py``).
+
+    Each ``update(batch)`` runs, in this order:
+
+    1. targets under ``no_grad``: the target policy at the *next* observation o_t, N actions sampled from it,
+       and the target critic's distributions for them (used both for the critic bootstrap and as the E-step's
+       Q-values, as in Acme's TF DMPO, spec pitfall 19);
+    2. the critic step: categorical TD loss against the projected mixture, clipped to ``max_grad_norm``;
+    3. the policy step: MPO loss with the online policy at o_t, clipped to ``max_grad_norm``;
+    4. the dual step: temperatures and multipliers (not clipped), then clamped to the log-space floor;
+    5. the target sync: hard copies when the step count reaches a multiple of ``target_update_period``.
+
+    The targets are copies of the online networks at construction, so with P = ``target_update_period``
+    learner step k uses the online weights from the start of step P·⌊k/P⌋: the same as Acme, which copies at
+    the start of step k when k % P == 0 (step 0 included). If the online weights are changed after
+    construction but before the first update (e.g. loaded from a checkpoint), call ``sync_targets()``.
+
+    Args:
+        cfg: the DMPO settings.
+        networks: the online policy and critic (moved to ``device``).
+        device: where the networks and the update run (``cpu`` or ``cuda``).
+        seed: seed of the learner's own generator for the sampled actions.
+    """
+
+    def __init__(
+        self, cfg: DMPOConfig, networks: DMPONetworks, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.policy: GaussianPolicy = networks.policy.to(self.device)
+        self.critic: CategoricalCritic = networks.critic.to(self.device)
+        self.target_policy: GaussianPolicy = copy.deepcopy(self.policy).requires_grad_(False)
+        self.target_critic: CategoricalCritic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.duals = DualVariables(self.policy.action_dim, cfg).to(self.device)
+        self.policy_optimizer = _adam(self.policy.parameters(), cfg.policy_lr)
+        self.critic_optimizer = _adam(self.critic.parameters(), cfg.critic_lr)
+        self.dual_optimizer = _adam(self.duals.parameters(), cfg.dual_lr)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+        self.num_steps = 0
+
+    # ------------------------------------------------------------------------------------------ update
+
+    def update(self, batch: Transition) -> dict[str, Tensor]:
+        """Run one learner step on ``batch``.
+
+        Args:
+            batch: B transitions (on any device; moved to the learner's), ``discount_t`` being the full
+                bootstrap discount.
+
+        Returns:
+            Metrics as detached 0-d tensors on the learner's device (no host sync here), with names
+            ``loss/...``, ``dual/...``, ``kl/...``, ``q/...``, ``policy/...``, ``opt/...``.
+        """
+        cfg = self.cfg
+        o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
+        num_samples, batch_size, action_dim = cfg.num_samples, o_t.shape[0], self.policy.action_dim
+        atoms = self.critic.atoms
+
+        # 1. Targets: π′(·|o_t), a_j ~ π′, Z′(o_t, a_j).
+        with torch.no_grad():
+            with self._autocast():
+                target_mean, target_std = self.target_policy(o_t)  # [B, D] each
+                noise = torch.randn(
+                    (num_samples, batch_size, action_dim),
+                    generator=self.generator,
+                    device=self.device,
+                    dtype=target_mean.dtype,
+                )
+                sampled_actions = target_mean + target_std * noise  # [N, B, D]
+                target_logits = self.target_critic.forward_tiled(o_t, sampled_actions)  # [N, B, K]
+            q_values = self.target_critic.mean(target_logits)  # [N, B]
+
+        # 2. Critic step.
+        with self._autocast():
+            logits_tm1 = self.critic(o_tm1, a_tm1)  # [B, K]
+        critic_loss, critic_stats = categorical_critic_loss(logits_tm1, r_t, discount_t, target_logits, atoms)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        grad_norm_critic = self._clip_gradients(self.critic.parameters())
+        self.critic_optimizer.step()
+
+        # 3. Policy step and 4. dual step: one backward; the loss's stop-gradients keep the two apart.
+        with self._autocast():
+            online_mean, online_std = self.policy(o_t)  # [B, D] each
+        duals = self.duals()
+        policy_loss, policy_stats = mpo_policy_loss(
+            online_mean, online_std, target_mean, target_std, sampled_actions, q_values, duals, cfg
+        )
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        self.dual_optimizer.zero_grad(set_to_none=True)
+        policy_loss.backward()
+        grad_norm_policy = self._clip_gradients(self.policy.parameters())
+        self.policy_optimizer.step()
+        self.dual_optimizer.step()
+        self.duals.clamp_()
+
+        # 5. Target sync (the copy made at construction served steps 0 ... period - 1).
+        self.num_steps += 1
+        if self.num_steps % cfg.target_update_period == 0:
+            self.sync_targets()
+
+        metrics = {
+            "loss/critic": critic_loss.detach(),
+            "loss/policy": policy_stats.loss_policy,
+            "loss/policy_mean": policy_stats.loss_policy_mean,
+            "loss/policy_std": policy_stats.loss_policy_std,
+            "loss/kl_penalty": policy_stats.loss_kl_penalty,
+            "loss/alpha": policy_stats.loss_alpha,
+            "loss/temperature": policy_stats.loss_temperature,
+            "loss/penalty_temperature": policy_stats.loss_penalty_temperature,
+            "dual/temperature": policy_stats.temperature,
+            "dual/penalty_temperature": policy_stats.penalty_temperature,
+            "dual/alpha_mean": policy_stats.alpha_mean,
+            "dual/alpha_std": policy_stats.alpha_std,
+            "kl/q_rel": policy_stats.kl_q_rel,
+            "kl/mean_rel": policy_stats.kl_mean_rel,
+            "kl/std_rel": policy_stats.kl_std_rel,
+            "q/mean": q_values.mean(),
+            "q/min": policy_stats.q_min,
+            "q/max": policy_stats.q_max,
+            "q/online_tm1": critic_stats.q_tm1,
+            "q/target_tm1": critic_stats.target_q,
+            "policy/std_mean": online_std.detach().mean(),
+            "policy/std_min": policy_stats.std_min,
+            "policy/std_max": policy_stats.std_max,
+            "policy/mean_abs": online_mean.detach().abs().mean(),
+            "policy/out_of_bound_rate": policy_stats.out_of_bound_rate,
+            "opt/grad_norm_critic": grad_norm_critic,
+            "opt/grad_norm_policy": grad_norm_policy,
+        }
+        return {name: value for name, value in metrics.items() if value is not None}
+
+    def _check_batch(self, batch: Transition) -> Transition:
+        batch = Transition(*(x.to(self.device, non_blocking=True) for x in batch))
+        batch_size = batch.o_tm1.shape[0]
+        obs_dim, action_dim = self.policy.obs_dim, self.policy.action_dim
+        check_shape(batch.o_tm1, (batch_size, obs_dim), "batch o_tm1")
+        check_shape(batch.a_tm1, (batch_size, action_dim), "batch a_tm1")
+        check_shape(batch.r_t, (batch_size,), "batch r_t")
+        check_shape(batch.discount_t, (batch_size,), "batch discount_t")
+        check_shape(batch.o_t, (batch_size, obs_dim), "batch o_t")
+        return batch
+
+    def _autocast(self) -> contextlib.AbstractContextManager[Any]:
+        if not self.cfg.use_bf16:
+            return contextlib.nullcontext()
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+
+    def _clip_gradients(self, parameters: Iterable[nn.Parameter]) -> Tensor:
+        """Clip to ``max_grad_norm`` and return the global norm before clipping (no host sync)."""
+        grads = [p for p in parameters if p.grad is not None]
+        max_norm = self.cfg.max_grad_norm
+        if max_norm is None:
+            return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in grads]))
+        return torch.nn.utils.clip_grad_norm_(grads, max_norm)
+
+    # ------------------------------------------------------------------------------------------ state
+
+    @torch.no_grad()
+    def sync_targets(self) -> None:
+        """Copy the online policy and critic into the target networks."""
+        self.target_policy.load_state_dict(self.policy.state_dict())
+        self.target_critic.load_state_dict(self.critic.state_dict())
+
+    def policy_state(self) -> dict[str, Tensor]:
+        """The online policy's weights, copied to the CPU, for an actor's ``update_weights``."""
+        return {k: v.detach().to("cpu", copy=True) for k, v in self.policy.state_dict().items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: networks, targets, duals, optimizers, generator and step count."""
+        return {
+            "version": _STATE_VERSION,
+            "num_steps": self.num_steps,
+            "policy": self.policy.state_dict(),
+            "critic": self.critic.state_dict(),
+            "target_policy": self.target_policy.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
+            "duals": self.duals.state_dict(),
+            "policy_optimizer": self.policy_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "dual_optimizer": self.dual_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a ``state_dict()`` (from a learner with the same config and network sizes).
+
+        Raises:
+            DataError: if the state is of another format version or does not fit the networks.
+        """
+        if state.get("version") != _STATE_VERSION:
+            raise DataError(
+                f"learner state has format version {state.get('version')!r}, expected {_STATE_VERSION}; "
+                "it was written by another rrlfd version."
+            )
+        try:
+            self.policy.load_state_dict(state["policy"])
+            self.critic.load_state_dict(state["critic"])
+            self.target_policy.load_state_dict(state["target_policy"])
+            self.target_critic.load_state_dict(state["target_critic"])
+            self.duals.load_state_dict(state["duals"])
+        except RuntimeError as error:
+            raise DataError(
+                f"learner state does not fit these networks ({str(error).splitlines()[0]}); build the "
+                "learner with the config the state was saved with."
+            ) from error
+        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.dual_optimizer.load_state_dict(state["dual_optimizer"])
+        self.generator.set_state(state["generator"])
+        self.num_steps = int(state["num_steps"])

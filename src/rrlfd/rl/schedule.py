@@ -1,0 +1,72 @@
+"""When to run learner steps while acting: Acme's rule from ``acme/agents/agent.py`` (spec 6.1).
+
+With n = observations − min_observations: no step while n < 0; if observations_per_step > 1, one step when
+n is a multiple of int(observations_per_step); otherwise int(1 / observations_per_step) steps per observation.
+An observation is one env step; the counter is advanced before the rule is applied, so the first learner step
+comes at observation ``min_observations``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rrlfd.errors import ConfigError
+
+
+def num_learner_steps(num_observations: int, min_observations: int, observations_per_step: float) -> int:
+    """Return how many learner steps to run after an observation (Acme's ``_calculate_num_learner_steps``).
+
+    Args:
+        num_observations: env steps observed so far, this one included.
+        min_observations: env steps before the first learner step.
+        observations_per_step: env steps per learner step (may be below 1: several steps per env step).
+
+    Returns:
+        How many learner steps to run now.
+    """
+    n = num_observations - min_observations
+    if n < 0:
+        return 0
+    if observations_per_step > 1:
+        return int(n % int(observations_per_step) == 0)
+    return int(1 / observations_per_step)
+
+
+@dataclass(frozen=True)
+class UpdateSchedule:
+    """Acme's update schedule.
+
+    Args:
+        min_observations: env steps before the first learner step (Acme: max(batch_size, min_replay_size)).
+        observations_per_step: env steps per learner step (Acme: batch_size / samples_per_insert).
+    """
+
+    min_observations: int
+    observations_per_step: float
+
+    def __post_init__(self) -> None:
+        """Check the fields; raises ``ConfigError``."""
+        if self.min_observations < 0:
+            raise ConfigError(f"`min_observations` must be >= 0, got {self.min_observations}.")
+        if not self.observations_per_step > 0:
+            raise ConfigError(f"`observations_per_step` must be > 0, got {self.observations_per_step}.")
+
+    @classmethod
+    def from_rates(cls, batch_size: int, min_replay_size: int, samples_per_insert: float) -> UpdateSchedule:
+        """Build the schedule as Acme's DMPO agent does.
+
+        Args:
+            batch_size: transitions per learner step.
+            min_replay_size: env steps before learning starts (raised to ``batch_size`` if smaller).
+            samples_per_insert: replayed samples per inserted transition.
+
+        Returns:
+            The schedule (batch 256 and 32 samples per insert: one step every 8 env steps after 1000).
+        """
+        if not samples_per_insert > 0:
+            raise ConfigError(f"`samples_per_insert` must be > 0, got {samples_per_insert}.")
+        return cls(max(batch_size, min_replay_size), batch_size / samples_per_insert)
+
+    def num_learner_steps(self, num_observations: int) -> int:
+        """Learner steps to run after the ``num_observations``-th observation (see ``num_learner_steps``)."""
+        return num_learner_steps(num_observations, self.min_observations, self.observations_per_step)
