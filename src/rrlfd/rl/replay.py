@@ -11,6 +11,7 @@ again; the product is the same.
 from __future__ import annotations
 
 import json
+import os
 from collections import deque
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -253,10 +254,15 @@ class ReplayBuffer:
         self.rng.bit_generator.state = json.loads(str(state["rng_state"]))
 
     def save(self, path: Path) -> None:
-        """Write ``state_dict()`` to an ``.npz`` file."""
+        """Write ``state_dict()`` to an ``.npz`` file (atomically: an interrupted save keeps the old file)."""
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("wb") as f:
-            np.savez(f, **self.state_dict())
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        try:
+            with tmp.open("wb") as f:
+                np.savez(f, **self.state_dict())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def load(self, path: Path) -> None:
         """Restore the buffer from a file written by ``save``.

@@ -1,0 +1,139 @@
+"""Residual policy checkpoints (safetensors + JSON) and loading a residual run as an evaluation policy.
+
+A residual run directory holds ``checkpoints/{final,latest,residual_<frames>}.safetensors`` with the policy
+network, and its JSON the network sizes, the residual action map (σ, gripper column, scale c, env bounds), the
+task and the base run. ``rrlfd eval --policy RUN`` rebuilds the frozen base from the base run and adds the
+policy's mean residual.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rrlfd import checkpoint as ckpt
+from rrlfd import runs
+from rrlfd.base_policy import BasePolicy
+from rrlfd.errors import DataError, MissingFileError
+from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy
+
+RESIDUAL_KIND = "residual"
+RESIDUAL_FORMAT_VERSION = 1
+_DEFAULT_CHECKPOINTS = ("final", "latest")
+
+
+def save_residual_checkpoint(
+    stem: Path,
+    policy: GaussianPolicy,
+    *,
+    dmpo: DMPOConfig,
+    action_map: ResidualActionMap,
+    task: str,
+    base_run: Path | None,
+    frames: int,
+) -> Path:
+    """Write the residual policy's weights and what is needed to rebuild the agent around them."""
+    metadata = {
+        "kind": RESIDUAL_KIND,
+        "residual_format_version": RESIDUAL_FORMAT_VERSION,
+        "task": task,
+        "base_run": None if base_run is None else str(base_run),
+        "frames": frames,
+        "policy": {
+            "obs_dim": policy.obs_dim,
+            "action_dim": policy.action_dim,
+            "hidden_sizes": list(dmpo.policy_hidden_sizes),
+            "init_std": dmpo.policy_init_std,
+            "min_std": dmpo.policy_min_std,
+        },
+        "action_map": {
+            "action_std": action_map.action_std,
+            "gripper_index": action_map.gripper_index,
+            "residual_scale": action_map.residual_scale,
+            "low": action_map.low,
+            "high": action_map.high,
+        },
+    }
+    return ckpt.save_weights(stem, policy.state_dict(), metadata)
+
+
+def _checkpoint_stem(run_dir: Path, checkpoint: str | None) -> Path:
+    folder = runs.RunDir(run_dir)
+    names = (checkpoint,) if checkpoint is not None else _DEFAULT_CHECKPOINTS
+    for name in names:
+        stem = folder.checkpoint(name)
+        if stem.with_suffix(".safetensors").is_file():
+            return stem
+    raise MissingFileError(
+        f"no residual checkpoint {' or '.join(names)} in {folder.path / runs.CHECKPOINT_DIR}; the run has "
+        "not saved a policy yet (train longer, or pass an existing checkpoint name)."
+    )
+
+
+def load_residual_policy(
+    run_dir: Path,
+    device: str = "cpu",
+    checkpoint: str | None = None,
+    base_factory: Callable[[], BasePolicy] | None = None,
+) -> ResidualPolicy:
+    """Load a residual run as a deterministic policy (base + mean residual).
+
+    Args:
+        run_dir: a run directory of ``rrlfd train-residual``.
+        device: where the base runs (the residual policy runs on the CPU).
+        checkpoint: the checkpoint name (default: ``final``, else ``latest``).
+        base_factory: builds the base instead of loading the run's base run (a black-box base in tests).
+
+    Raises:
+        MissingFileError: no checkpoint, or the base run is gone.
+        DataError: the checkpoint is not a residual policy or does not fit its base.
+    """
+    import torch
+
+    state, meta = ckpt.load_weights(_checkpoint_stem(Path(run_dir), checkpoint))
+    if meta.get("kind") != RESIDUAL_KIND or meta.get("residual_format_version") != RESIDUAL_FORMAT_VERSION:
+        raise DataError(f"{run_dir}: the checkpoint is not an rrlfd residual policy (format version 1).")
+    if base_factory is not None:
+        base = base_factory()
+    else:
+        from rrlfd.bc.policy import load_bc_policy
+
+        if meta["base_run"] is None:
+            raise DataError(f"{run_dir} was trained on a base that is not a run; pass `base_factory`.")
+        base_run = Path(meta["base_run"])
+        if not base_run.is_dir():
+            raise MissingFileError(
+                f"the base run {base_run} of {run_dir} does not exist any more; the residual needs its base."
+            )
+        base = load_bc_policy(base_run, device=device)
+    p = meta["policy"]
+    policy = GaussianPolicy(p["obs_dim"], p["action_dim"], p["hidden_sizes"], p["init_std"], p["min_std"])
+    try:
+        policy.load_state_dict(state)
+    except RuntimeError as err:
+        raise DataError(f"{run_dir}: the residual weights do not fit their metadata ({err}).") from err
+    a = meta["action_map"]
+    action_map = ResidualActionMap(
+        action_std=np.asarray(a["action_std"], np.float32),
+        gripper_index=a["gripper_index"],
+        residual_scale=float(a["residual_scale"]),
+        low=np.asarray(a["low"], np.float32),
+        high=np.asarray(a["high"], np.float32),
+    )
+    base_std = np.asarray(torch.as_tensor(base.action_std).cpu(), np.float32)
+    if base_std.shape != action_map.action_std.shape or not np.allclose(base_std, action_map.action_std):
+        raise DataError(
+            f"{run_dir}: the base's action σ {base_std.tolist()} differs from the σ the residual was "
+            f"trained with ({action_map.action_std.tolist()}); the base run changed after that."
+        )
+    return ResidualPolicy(base, policy, action_map)
+
+
+def read_residual_metadata(run_dir: Path, checkpoint: str | None = None) -> dict[str, Any]:
+    """The JSON description of a residual checkpoint."""
+    return ckpt.load_weights(_checkpoint_stem(Path(run_dir), checkpoint))[1]

@@ -1,0 +1,98 @@
+"""Settings of residual training (on top of the DMPO settings) and the named presets.
+
+``paper`` is the original's run.sh (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on 100
+held-out states); ``cpu`` is what this project's 2-core machine runs in about an hour; ``tiny`` is for tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from rrlfd.errors import ConfigError
+from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED
+from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
+
+RRLFD_LEARNING_RATE = 3.3e-4
+"""Policy and critic learning rate of the original's run.sh."""
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    """How the residual is trained and evaluated (the DMPO settings are separate: ``DMPOConfig``)."""
+
+    # Action composition.
+    residual_scale: float = 1.0
+    """c: env action = base + [r_grip, c·σ·r_continuous] (the original: 1, `residual_action_norm_scale`)."""
+
+    # Budget.
+    frames: int = 300_000
+    """Env steps to train for."""
+    train_seed: int = 1_000_000
+    """Seed of the first training episode (episode i uses train_seed + i; far from the 5000+ test seeds)."""
+    end_on_success: bool = True
+    """Adroit: end training episodes at the first DAPG success, so returns stay in the critic's [0, 1]."""
+
+    # Evaluation (the shared protocol: fixed held-out seeds, deterministic policy).
+    eval_every: int = 100_000
+    """Evaluate at frame 0 and every this many frames (and at the end)."""
+    eval_episodes: int = DEFAULT_EVAL_EPISODES
+    """Episodes per evaluation (seeds eval_seed ... eval_seed + eval_episodes − 1)."""
+    eval_seed: int = DEFAULT_EVAL_SEED
+    """Seed of the first evaluation episode."""
+    eval_workers: int = 0
+    """Worker processes per evaluation (0: one per core)."""
+
+    # Bookkeeping.
+    checkpoint_every: int = 50_000
+    """Save the resumable state (learner, replay, counters) every this many frames, at an episode end."""
+    log_every: int = 1_000
+    """Write averaged training metrics every this many frames."""
+    seed: int = 0
+    """Seed of the networks, the learner's and actor's samplers and the replay."""
+    device: str = "cpu"
+    """Where the learner runs (`cpu` or `cuda`); acting stays on the CPU."""
+
+    def __post_init__(self) -> None:
+        """Check every field; raises ``ConfigError`` naming the field and the value."""
+        if self.residual_scale <= 0:
+            raise ConfigError(f"`residual_scale` (`--c`) must be > 0; got {self.residual_scale}.")
+        for name in ("frames", "eval_every", "eval_episodes", "checkpoint_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"`{name}` must be at least 1; got {getattr(self, name)}.")
+        if self.eval_workers < 0:
+            raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
+
+
+@dataclass(frozen=True)
+class ResidualPreset:
+    """A named pair of settings."""
+
+    residual: ResidualConfig
+    dmpo: DMPOConfig
+
+
+_PAPER_DMPO = replace(DMPO_PRESETS["paper"], policy_lr=RRLFD_LEARNING_RATE, critic_lr=RRLFD_LEARNING_RATE)
+
+RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
+    # run.sh: batch 256, lr 3.3e-4, σ0 = 0.1, critic on [0, 1], Acme's pre-2022 MPO constants.
+    "paper": ResidualPreset(ResidualConfig(), _PAPER_DMPO),
+    # This machine: ~100k frames in about an hour, evaluations every 25k frames.
+    "cpu": ResidualPreset(
+        ResidualConfig(frames=100_000, eval_every=25_000, checkpoint_every=10_000),
+        _PAPER_DMPO,
+    ),
+    # Tests: a few hundred frames, small networks, 2-episode evaluations.
+    "tiny": ResidualPreset(
+        ResidualConfig(frames=300, eval_every=150, eval_episodes=2, checkpoint_every=100, log_every=50),
+        replace(
+            _PAPER_DMPO,
+            policy_hidden_sizes=(32, 32),
+            critic_hidden_sizes=(32, 32),
+            num_samples=4,
+            batch_size=16,
+            min_replay_size=50,
+            samples_per_insert=4.0,
+            target_update_period=10,
+        ),
+    ),
+}
