@@ -1,0 +1,167 @@
+import functools
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from rrlfd.base_policy import BaseOutput
+from rrlfd.envs import make_env
+from rrlfd.errors import ConfigError
+from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.residual import (
+    RESIDUAL_PRESETS,
+    ResidualActionMap,
+    ResidualConfig,
+    ResidualPolicy,
+    ResidualTrainer,
+    ScriptedBase,
+    load_residual_policy,
+    residual_observation,
+)
+from rrlfd.rl.residual.agent import ResidualActor
+
+PICK_HIGH = np.array([2.0, 0.075, 0.075, 0.075], np.float32)
+SIGMA = np.array([1.0, 0.03, 0.02, 0.05], np.float32)
+
+
+def _map(scale=1.0):
+    return ResidualActionMap(SIGMA, 0, scale, -PICK_HIGH, PICK_HIGH)
+
+
+def test_composition_is_centered_with_a_raw_gripper():
+    base_env = np.array([2.0, 0.01, -0.02, 0.0], np.float32)
+    residual = np.array([-0.5, 1.0, -1.0, 0.5], np.float32)
+    action = _map(scale=0.5).compose(base_env, residual)
+    # gripper: raw sum; continuous: base + c·σ·r (no mean shift)
+    np.testing.assert_allclose(
+        action, [1.5, 0.01 + 0.5 * 0.03, -0.02 - 0.5 * 0.02, 0.5 * 0.5 * 0.05], rtol=1e-6
+    )
+    # clipped to the env bounds
+    np.testing.assert_allclose(
+        _map().compose(base_env, np.array([-9.0, 9.0, 0, 0])), [-2.0, 0.075, -0.02, 0.0]
+    )
+    # the base's discrete gripper choice flips only when |r_grip| > 2 (spec pitfall 16)
+    assert (
+        _map().compose(base_env, np.array([-1.9, 0, 0, 0]))[0]
+        > 0
+        > _map().compose(base_env, [-2.1, 0, 0, 0])[0]
+    )
+
+
+def test_critic_bounds_cancel_any_base_action():
+    low, high = _map().critic_bounds()
+    np.testing.assert_allclose(
+        high, [4.0, 0.15 / 0.03, 0.15 / 0.02, 0.15 / 0.05], rtol=1e-6
+    )  # spec 5.3 for Pick
+    np.testing.assert_allclose(low, -high)
+
+
+def test_observation_order_is_base_action_features_proprio():
+    out = BaseOutput(
+        torch.full((2, 4), 1.0), torch.zeros(2, 4), torch.full((2, 3), 2.0), torch.full((2, 5), 3.0)
+    )
+    obs = residual_observation(out)
+    assert obs.shape == (2, 12)
+    assert obs[0].tolist() == [1.0] * 4 + [2.0] * 3 + [3.0] * 5
+
+
+def test_initial_residual_is_near_zero_so_the_agent_starts_as_its_base():
+    env = make_env("pick", image_size=None)
+    base = ScriptedBase("pick")
+    policy = GaussianPolicy(4 + 8, 4, (32, 32), init_std=0.1, min_std=1e-10)
+    agent = ResidualPolicy(base, policy, _map())
+    obs, _ = env.reset(seed=3)
+    agent.reset(env)
+    reference = ScriptedBase("pick")
+    reference.reset(env)
+    expected = reference.base_outputs({k: np.asarray(v)[None] for k, v in obs.items()}).env_action[0].numpy()
+    np.testing.assert_allclose(agent.act(obs), expected, atol=5e-3)  # head weights ~ VarianceScaling(1e-4)
+    env.close()
+
+
+def test_actor_stores_the_raw_residual_not_the_env_action():
+    env = make_env("pick", image_size=None)
+    stored = []
+
+    class Sink:
+        def add(self, o_tm1, a_tm1, r_t, discount_t, o_t):
+            stored.append(a_tm1)
+
+    from rrlfd.rl.replay import NStepTransitionAdder
+
+    policy = GaussianPolicy(12, 4, (32,), init_std=3.0, min_std=1e-10)  # wide: residuals beyond the bounds
+    actor = ResidualActor(
+        env, ScriptedBase("pick"), policy, _map(), NStepTransitionAdder(Sink(), 1, 0.99), 0, 7
+    )
+    steps = [actor.step() for _ in range(20)]
+    assert actor.episode.seed == 7 and len(stored) == 20
+    np.testing.assert_array_equal(np.stack(stored), np.stack([s.residual for s in steps]))
+    assert np.abs(np.stack(stored)).max() > 2.0  # unclipped
+    env.close()
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="residual_scale"):
+        ResidualConfig(residual_scale=0.0)
+    with pytest.raises(ConfigError, match="eval_every"):
+        ResidualConfig(eval_every=0)
+
+
+def _trainer(run_dir, frames):
+    preset = RESIDUAL_PRESETS["tiny"]
+    cfg = replace(preset.residual, frames=frames, eval_every=120, eval_episodes=1, eval_workers=1,
+                  checkpoint_every=60, log_every=40)  # fmt: skip
+    factory = functools.partial(ScriptedBase, "pick")
+    return ResidualTrainer(
+        run_dir, factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
+    )
+
+
+def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
+    summary = _trainer(tmp_path / "run", 240).train(progress=False)
+    assert summary["frames"] == 240 and summary["learner_steps"] > 0
+    evals = [0, 120, 240]
+    history = __import__("json").loads((tmp_path / "run" / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in history] == evals
+    assert history[0]["success_rate"] == 1.0  # the scripted base solves seed 5000; the residual starts at ~0
+    policy = load_residual_policy(tmp_path / "run", base_factory=functools.partial(ScriptedBase, "pick"))
+    env = make_env("pick", image_size=None)
+    obs, _ = env.reset(seed=0)
+    policy.reset(env)
+    assert policy.act(obs).shape == (4,)
+    env.close()
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert "loss/critic" in rows[0] and "eval/success_rate" in rows[0] and "charts/sps" in rows[0]
+
+
+def test_resume_continues_to_the_same_weights(tmp_path):
+    # Training episodes of the noisy open-loop script run to the 200-step horizon: saves at frames 200 and 400.
+    straight = _trainer(tmp_path / "a", 480)
+    straight.train(progress=False)
+
+    interrupted = _trainer(tmp_path / "b", 480)
+    calls = {"n": 0}
+    original_step = interrupted.actor.step
+
+    def failing_step():
+        calls["n"] += 1
+        if calls["n"] > 430:
+            raise KeyboardInterrupt
+        return original_step()
+
+    interrupted.actor.step = failing_step
+    with pytest.raises(KeyboardInterrupt):
+        interrupted.train(progress=False)
+    resumed = _trainer(tmp_path / "b", 480)
+    assert resumed.resuming and resumed.frames == 400
+    resumed.train(progress=False)
+    for key, value in straight.learner.policy.state_dict().items():
+        torch.testing.assert_close(resumed.learner.policy.state_dict()[key], value, rtol=0, atol=0)
+    assert resumed.learner_steps == straight.learner_steps
+
+
+def test_a_different_run_in_the_same_directory_is_refused(tmp_path):
+    _trainer(tmp_path / "run", 60).train(progress=False)
+    with pytest.raises(ConfigError, match="different run"):
+        _trainer(tmp_path / "run", 80)
