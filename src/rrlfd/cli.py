@@ -3,6 +3,10 @@
 Each command module defines a frozen dataclass ``Args`` (tyro turns its fields and docstrings into flags and
 ``--help``) and ``run(args) -> dict``; the dict is the command's summary, already printed as its last line of
 JSON. Modules are imported only when their command runs, so ``rrlfd --help`` is instant.
+
+A module that also defines ``PRESETS`` (name -> ``Args`` instance) and ``DEFAULT_PRESET`` gets a preset:
+``--preset NAME`` picks the instance whose values are the defaults, and explicit flags override them
+(``tyro.cli(..., default=PRESETS[name])``, STYLE rule 7). ``--help`` shows the chosen preset's values.
 """
 
 from __future__ import annotations
@@ -52,6 +56,17 @@ def _usage(group: str | None = None) -> str:
     return "\n".join(lines)
 
 
+def _preset_name(argv: Sequence[str], default: str) -> str:
+    """The value of the last ``--preset NAME`` or ``--preset=NAME`` in ``argv`` (``default`` if none)."""
+    name = default
+    for index, arg in enumerate(argv):
+        if arg == "--preset" and index + 1 < len(argv):
+            name = argv[index + 1]
+        elif arg.startswith("--preset="):
+            name = arg.split("=", 1)[1]
+    return name
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``), run the command and return the exit code."""
     import tyro
@@ -78,7 +93,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         module_name = target
     os.environ.setdefault("MUJOCO_GL", "egl")
     module = importlib.import_module(f"rrlfd.commands.{module_name}")
-    args = tyro.cli(module.Args, args=rest, prog=prog)
+    presets = getattr(module, "PRESETS", None)
+    if presets is None:
+        args = tyro.cli(module.Args, args=rest, prog=prog)
+    else:  # an unknown name falls back to the default preset; tyro then rejects the `--preset` value
+        default = presets.get(_preset_name(rest, module.DEFAULT_PRESET), presets[module.DEFAULT_PRESET])
+        args = tyro.cli(module.Args, args=rest, prog=prog, default=default)
     try:
         module.run(args)
     except RrlfdError as err:

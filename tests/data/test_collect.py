@@ -48,7 +48,8 @@ def test_collect_keeps_successes_records_views_and_is_reproducible(tmp_path: Pat
     info, episodes = read_all(out)
     assert (info.task, info.image_key, info.num_views, info.image_size) == ("pick", K.DEPTH, 3, S)
     assert info.expert == SCRIPTED_EXPERT
-    assert info.env_config == {"image_size": S}  # no recording-only settings such as end_on_success
+    # no recording-only settings such as end_on_success
+    assert info.env_config == {"image_size": S, "camera": "mime"}
     assert json.loads(info.camera)["yaw"] == 90.0
     assert [e.seed for e in episodes] == [0, 2]
     assert summary.steps == sum(e.length for e in episodes)

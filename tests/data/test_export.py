@@ -57,7 +57,7 @@ def test_export_ur5_multiview_round_trip(tmp_path: Path) -> None:
     assert dataset.total_episodes == 2 and dataset.total_steps == summary.steps
     meta = dataset.storage.metadata
     assert meta["rrlfd"]["task"] == "pick" and meta["algorithm_name"] == "scripted"
-    assert meta["rrlfd"]["env_config"] == {"image_size": S}
+    assert meta["rrlfd"]["env_config"] == {"image_size": S, "camera": "mime"}
     episode_meta = list(dataset.storage.get_episode_metadata(range(2)))
     with open_dataset(source) as reader:
         for index, exported in enumerate(dataset.iterate_episodes()):

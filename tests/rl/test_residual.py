@@ -138,7 +138,8 @@ def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
 
 
 def test_resume_continues_to_the_same_weights(tmp_path):
-    # Training episodes of the noisy open-loop script run to the 200-step horizon: saves at frames 200 and 400.
+    # Training episodes of the noisy open-loop script run to the 200-step horizon:
+    # saves at frames 200 and 400.
     straight = _trainer(tmp_path / "a", 480)
     straight.train(progress=False)
 

@@ -41,6 +41,8 @@ class Args:
     """Give up after this many attempts (default: 10 per requested episode, plus 10)."""
     max_episode_steps: int | None = None
     """Override the task's horizon while recording (default: the registry's)."""
+    camera: str | None = None
+    """Camera: UR5 `mime` (the paper's) or `workspace` (closer, for low resolutions); Adroit a camera name."""
     progress: bool = True
     """Show a progress bar on stderr."""
 
@@ -61,6 +63,7 @@ def run(args: Args) -> dict[str, Any]:
         append=args.append,
         max_attempts=args.max_attempts,
         max_episode_steps=args.max_episode_steps,
+        camera=args.camera,
     )
     summary = collect_demos(config, progress=args.progress).to_dict()
     print_json_line(summary)

@@ -102,6 +102,10 @@ class BCDataConfig:
     split_seed: int | None = None
     """Seed of the split; none takes the last timesteps or episodes, as the original."""
 
+    # Normalization.
+    proprio_std_floor: float | None = None
+    """Proprioception dimensions whose std is below this are only centred (std 1); none: the original."""
+
     def __post_init__(self) -> None:
         if self.num_frames < 1:
             raise ConfigError(f"`num_frames` must be at least 1; got {self.num_frames}.")
@@ -118,6 +122,8 @@ class BCDataConfig:
             raise ConfigError(f"`max_episodes` must be at least 1; got {self.max_episodes}.")
         if self.val_size <= 0:
             raise ConfigError(f"`val_size` must be positive; got {self.val_size}.")
+        if self.proprio_std_floor is not None and self.proprio_std_floor <= 0:
+            raise ConfigError(f"`proprio_std_floor` must be positive or None; got {self.proprio_std_floor}.")
 
 
 @dataclass(frozen=True)
@@ -203,12 +209,19 @@ class DemoArrays:
         return int(self.frames.shape[2])
 
 
-def compute_bc_stats(arrays: DemoArrays, spec: TaskSpec, data_split: DataSplit) -> NormStats:
-    """Compute the normalization statistics of the training timesteps of ``data_split``."""
+def compute_bc_stats(
+    arrays: DemoArrays, spec: TaskSpec, data_split: DataSplit, proprio_std_floor: float | None = None
+) -> NormStats:
+    """Compute the normalization statistics of the training timesteps of ``data_split``.
+
+    ``proprio_std_floor`` is ``BCDataConfig.proprio_std_floor`` (see ``compute_norm_stats``).
+    """
     data_split.check_matches(arrays.episode_lengths, "the dataset")
     rows = data_split.indices("train")
     proprio = {key: arrays.proprio[key][rows] for key in spec.proprio_keys}
-    return compute_norm_stats(arrays.actions[rows], proprio, spec.gripper_index)
+    return compute_norm_stats(
+        arrays.actions[rows], proprio, spec.gripper_index, proprio_std_floor=proprio_std_floor
+    )
 
 
 @contextmanager
@@ -283,7 +296,9 @@ class BCDataset(Dataset[dict[str, Tensor]]):
             split,
             data_split,
         )
-        self.stats = compute_bc_stats(arrays, task_spec, data_split) if stats is None else stats
+        if stats is None:
+            stats = compute_bc_stats(arrays, task_spec, data_split, cfg.proprio_std_floor)
+        self.stats = stats
         self.margin = crop_margin(arrays.image_size, cfg.crop_margin)
         self.indices = data_split.indices(split)
         self._augment = cfg.augment if split == "train" else cfg.augment_val
@@ -441,7 +456,7 @@ def make_bc_dataloaders(
             arrays.episode_lengths, val_size=cfg.val_size, by=cfg.split_by, seed=cfg.split_seed
         )
     data_split.check_matches(arrays.episode_lengths, str(path))
-    stats = compute_bc_stats(arrays, spec, data_split)
+    stats = compute_bc_stats(arrays, spec, data_split, cfg.proprio_std_floor)
     train = BCDataset(arrays, spec, cfg, "train", stats, data_split)
     val = BCDataset(arrays, spec, cfg, "val", stats, data_split)
     train_loader = DataLoader(

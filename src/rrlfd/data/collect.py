@@ -88,6 +88,8 @@ class CollectConfig:
         append: add to an existing dataset (which must match), instead of refusing an existing ``out``.
         max_attempts: give up after this many attempts; ``None``: ``10 * episodes + 10``.
         max_episode_steps: override the task's horizon while recording (``None``: the registry's).
+        camera: the env's camera (UR5: ``mime`` or ``workspace``; Adroit: a camera name of the model);
+            ``None``: the task's default.
 
     Raises:
         ConfigError: an option is invalid or does not fit the task.
@@ -104,6 +106,7 @@ class CollectConfig:
     append: bool = False
     max_attempts: int | None = None
     max_episode_steps: int | None = None
+    camera: str | None = None
 
     def __post_init__(self) -> None:
         spec = get_task(self.task)
@@ -275,13 +278,15 @@ def describe_camera(env: gym.Env) -> tuple[str, list[Any]]:
 def eval_env_config(env: gym.Env) -> dict[str, Any]:
     """The ``make_env`` keyword arguments a policy trained on data from ``env`` must be evaluated with.
 
-    The camera resolution, and for Adroit the camera name; recording-only settings (``end_on_success=False``,
-    the horizon) are left out.
+    The camera resolution and the camera (Adroit: its name; UR5: ``mime`` or ``workspace``); recording-only
+    settings (``end_on_success=False``, the horizon) are left out.
     """
     raw = env.unwrapped
     config: dict[str, Any] = {"image_size": int(raw.config.image_size)}
     if get_task(task_of(env)).suite == "adroit":
         config["camera"] = str(raw.camera)
+    else:
+        config["camera"] = str(raw.config.camera)
     return config
 
 
@@ -305,6 +310,7 @@ class EpisodeRecorder:
         num_views: V (UR5 only; Adroit needs 1).
         expert: the expert policy file (Adroit), ``None`` for a UR5 scripted expert.
         max_episode_steps: override of the horizon (``None``: the registry's).
+        camera: the env's camera (``None``: the task's default).
 
     Raises:
         ConfigError, DataError, MissingFileError: the expert cannot be loaded for the task.
@@ -318,6 +324,7 @@ class EpisodeRecorder:
         num_views: int,
         expert: Path | None,
         max_episode_steps: int | None = None,
+        camera: str | None = None,
     ) -> None:
         from rrlfd.experts import make_expert
 
@@ -331,6 +338,8 @@ class EpisodeRecorder:
             kwargs["end_on_success"] = False  # pitfall 7: recording goes on until the script ends
         if max_episode_steps is not None:
             kwargs["max_episode_steps"] = max_episode_steps
+        if camera is not None:
+            kwargs["camera"] = camera
         self.env = make_env(self.spec.name, **kwargs)
         self.horizon = max_episode_steps or self.spec.max_episode_steps
         self.env_config = eval_env_config(self.env)
@@ -503,6 +512,7 @@ def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSum
         "num_views": num_views,
         "expert": config.expert,
         "max_episode_steps": config.max_episode_steps,
+        "camera": config.camera,
     }
     # The main process builds a recorder either way: it records when there is one worker, and it checks the
     # expert and resolves the env's defaults (image size, camera) for the file's attributes.

@@ -7,6 +7,11 @@ The gripper command (action dim ``gripper_index``) and the ``grip_velocity`` inp
 stay ±2 everywhere (spec pitfall 9). Denormalization follows the original: n ↦ n·σ + μ, and the ``centered``
 scheme of residual actions r ↦ r·σ (no mean shift).
 
+Optional std floor (``proprio_std_floor``, off by default = the original): a proprioception dimension whose
+σ is below the floor is stored with σ = 1, so it is only centred. Without it, a dimension that never varies
+in the demos (σ = 0, e.g. an Adroit tactile sensor never touched) maps any change at evaluation to about
+Δx·1e8. Actions are not floored: σ = 0 correctly means the demos never moved that dimension.
+
 Shapes: B batch (any leading dims), D action dims, n size of one proprioception key, P concatenated
 proprioception size.
 """
@@ -78,6 +83,11 @@ class ArrayStats:
             tuple(bool(v) for v in data["normalized"]),
         )
 
+    def with_std_floor(self, floor: float) -> ArrayStats:
+        """Return a copy in which every normalized dimension with σ < ``floor`` has σ = 1 (only centred)."""
+        std = tuple(1.0 if n and s < floor else s for s, n in zip(self.std, self.normalized, strict=True))
+        return ArrayStats(self.mean, std, self.normalized)
+
 
 @dataclass(frozen=True)
 class NormStats:
@@ -123,6 +133,7 @@ def compute_norm_stats(
     proprio: Mapping[str, np.ndarray],
     gripper_index: int | None,
     unnormalized_keys: Sequence[str] = UNNORMALIZED_KEYS,
+    proprio_std_floor: float | None = None,
 ) -> NormStats:
     """Compute the statistics of the training timesteps.
 
@@ -131,6 +142,8 @@ def compute_norm_stats(
         proprio: key -> [N, n] proprioception of the same timesteps, in concatenation order.
         gripper_index: the action dimension of the gripper command (not normalized), or ``None``.
         unnormalized_keys: proprioception keys that are passed through unchanged.
+        proprio_std_floor: if given, proprioception dimensions with σ below it get σ = 1 (see the module
+            docstring); ``None`` keeps every σ (the original).
 
     Returns:
         The statistics.
@@ -143,6 +156,8 @@ def compute_norm_stats(
             raise ValueError(f"proprio {key!r} has {np.shape(values)[0]} rows, the actions {num_samples}.")
         width = np.shape(values)[1]
         stats[key] = ArrayStats.from_array(values, [key not in unnormalized_keys] * width)
+        if proprio_std_floor is not None:
+            stats[key] = stats[key].with_std_floor(proprio_std_floor)
     return NormStats(ArrayStats.from_array(actions, action_mask), stats, int(num_samples))
 
 

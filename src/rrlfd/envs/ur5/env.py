@@ -36,10 +36,11 @@ from rrlfd import keys as K
 from rrlfd.envs.ur5 import robot as R
 from rrlfd.envs.ur5.model import NUM_ARM_JOINTS, NUM_FINGERS, ur5_urdf
 from rrlfd.envs.ur5.rewards import DenseRewardType
-from rrlfd.envs.ur5.scene import DEFAULT_VIEWPOINT, Camera, Viewpoint, add_table, sample_viewpoints
+from rrlfd.envs.ur5.scene import VIEWPOINTS, Camera, Viewpoint, add_table, sample_viewpoints
 from rrlfd.errors import ConfigError
 
 RewardKind = Literal["sparse", "dense"]
+CameraName = Literal["mime", "workspace"]
 SUBSTEPS = 24
 """Physics substeps per 10 Hz control step."""
 CONTROL_DT = SUBSTEPS * R.SIM_DT
@@ -88,6 +89,8 @@ class UR5EnvConfig:
             +-0.05 m, yaw +-20 deg, pitch +-6 deg).
         ik_substeps: physics substeps per IK solve, a divisor of 24 (24: once per control step).
         render_size: frame size of ``render()``; ``None``: ``image_size`` (240 for a state-only env).
+        camera: the fixed camera: ``"mime"`` (spec 3.1.4: look-at origin, 1.62 m, yaw 90, pitch -28) or
+            ``"workspace"`` (closer, framing the workspace; for low resolutions, see ``WORKSPACE_VIEWPOINT``).
     """
 
     image_size: int | None = 240
@@ -99,6 +102,7 @@ class UR5EnvConfig:
     random_viewpoint: bool = False
     ik_substeps: int = SUBSTEPS
     render_size: int | None = None
+    camera: CameraName = "mime"
 
     def __post_init__(self) -> None:
         for name in ("image_size", "render_size"):
@@ -107,6 +111,8 @@ class UR5EnvConfig:
                 raise ConfigError(f"`{name}` must be a positive number of pixels or None; got {value!r}.")
         if self.rgb and self.image_size is None:
             raise ConfigError("`rgb=True` needs a camera; pass an `image_size` (for example 84).")
+        if self.camera not in VIEWPOINTS:
+            raise ConfigError(f"`camera` must be one of {sorted(VIEWPOINTS)}; got {self.camera!r}.")
         if self.reward not in ("sparse", "dense"):
             raise ConfigError(f"`reward` must be 'sparse' or 'dense'; got {self.reward!r}.")
         if self.dense_reward_type not in (1, 2):
@@ -168,6 +174,7 @@ class UR5Env(gym.Env):
         random_viewpoint: bool = False,
         ik_substeps: int = SUBSTEPS,
         render_size: int | None = None,
+        camera: CameraName = "mime",
     ) -> None:
         self.config = UR5EnvConfig(
             image_size=image_size,
@@ -179,6 +186,7 @@ class UR5Env(gym.Env):
             random_viewpoint=random_viewpoint,
             ik_substeps=ik_substeps,
             render_size=render_size,
+            camera=camera,
         )
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"`render_mode` must be None or 'rgb_array'; got {render_mode!r}.")
@@ -192,7 +200,7 @@ class UR5Env(gym.Env):
         self._client: int | None = p.connect(p.DIRECT)
         self._camera = Camera(self._client, image_size) if image_size is not None else None
         self._render_camera: Camera | None = None
-        self.viewpoint = DEFAULT_VIEWPOINT
+        self.viewpoint = self.default_viewpoint
         """The camera of the current episode (random per episode with ``random_viewpoint``)."""
         self.table = -1
         """PyBullet body id of the table (valid after ``reset``)."""
@@ -219,9 +227,10 @@ class UR5Env(gym.Env):
         self._gripper = R.Gripper(self._ids, client)
         self._objects = self._reset_task(self.np_random)
         self._gripper.reset(graspable=tuple(self._objects))
-        self.viewpoint = (
-            sample_viewpoints(self.np_random, 1)[0] if self.config.random_viewpoint else DEFAULT_VIEWPOINT
-        )
+        if self.config.random_viewpoint:
+            self.viewpoint = self.sample_viewpoints(self.np_random, 1)[0]
+        else:
+            self.viewpoint = self.default_viewpoint
         return self.get_obs(), self._info(success=self.is_success(), failure="")
 
     def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
@@ -257,7 +266,7 @@ class UR5Env(gym.Env):
                 self._require_client(),
                 self.config.render_size or self.config.image_size or _DEFAULT_RENDER_SIZE,
             )
-        return self._render_camera.render(DEFAULT_VIEWPOINT)[0]
+        return self._render_camera.render(self.default_viewpoint)[0]
 
     def close(self) -> None:
         """Disconnect the PyBullet client (safe to call twice)."""
@@ -288,12 +297,12 @@ class UR5Env(gym.Env):
 
     @property
     def default_viewpoint(self) -> Viewpoint:
-        """The fixed camera of the spec (look-at origin, 1.62 m, yaw 90, pitch -28)."""
-        return DEFAULT_VIEWPOINT
+        """The fixed camera (the spec's by default: look-at origin, 1.62 m, yaw 90, pitch -28)."""
+        return VIEWPOINTS[self.config.camera]
 
     def sample_viewpoints(self, rng: np.random.Generator, n: int) -> list[Viewpoint]:
         """Draw ``n`` random perturbations of the default camera within the spec's ranges."""
-        return sample_viewpoints(rng, n, DEFAULT_VIEWPOINT)
+        return sample_viewpoints(rng, n, self.default_viewpoint)
 
     def render_views(self, viewpoints: Sequence[Viewpoint], key: str = K.DEPTH) -> np.ndarray:
         """Render the current state from several cameras, in the format of observation ``key``.

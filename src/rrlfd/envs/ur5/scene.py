@@ -111,6 +111,17 @@ class Viewpoint:
 DEFAULT_VIEWPOINT = Viewpoint()
 """The fixed camera of Mime's ``...CamEnv`` (spec 3.1.4)."""
 
+WORKSPACE_VIEWPOINT = Viewpoint(
+    target=(0.525, 0.0, 0.05), distance=0.9, yaw=90.0, pitch=-45.0, near=0.3, far=1.5
+)
+"""A closer camera for low resolutions (``camera="workspace"``): it frames the tool workspace instead of the
+robot base, so that a 3-8 cm cube spans about twice as many pixels as from Mime's camera, and its depth range
+(0.3-1.5 m) gives finer depth steps. At the paper's 240 px Mime's camera is fine; at 64-84 px the cube covers
+2-4 pixels there, which makes BC from few demos hard (``benchmarks/bc_success.md``)."""
+
+VIEWPOINTS = {"mime": DEFAULT_VIEWPOINT, "workspace": WORKSPACE_VIEWPOINT}
+"""The named fixed cameras (``camera=`` of the UR5 envs)."""
+
 
 def sample_viewpoints(
     rng: np.random.Generator, n: int, base: Viewpoint = DEFAULT_VIEWPOINT

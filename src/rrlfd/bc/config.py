@@ -1,0 +1,176 @@
+"""The BC training config (``BCConfig``) and its named presets (``BC_PRESETS``: ``paper``, ``cpu``, ``tiny``).
+
+``paper`` is the original's run.sh (spec 1.4, 4.6): frames at the original's size (240 px UR5, 128 px
+Adroit), 100 epochs of Adam (lr 1e-3, ε 1e-7, batch 64) in fp32, validation on the last 5 % of the
+timesteps (the tail of the last demo, no seed, augmented as the original, pitfalls 10–11), no std floor.
+
+``cpu`` is what the project's 2-core machine trains in minutes (``benchmarks/bc_train_speed.md``):
+channels_last, bf16 autocast only where the CPU computes bf16 natively (AMX or AVX512-BF16: 1.2–2.3× faster
+than fp32, feasibility.md §5a; without them autocast emulates bf16 and is about 7× *slower*, measured on an
+AVX2-only AMD EPYC), 64 or 84 px data (any size is accepted), 30 epochs, and a seeded split of whole
+episodes (10 %), so that the validation loss — which picks the ``best`` checkpoint — measures generalization
+to unseen initial states instead of the end of one demo; validation frames are centre-cropped, not
+augmented, so the selection is not noisy. Proprioception dimensions that never vary in the demos are only
+centred (``proprio_std_floor``, see ``rrlfd.data.stats``).
+
+``tiny`` is for tests: a couple of epochs of a few small batches, fp32, any image size.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from rrlfd.bc.loss import DEFAULT_L2_WEIGHT
+from rrlfd.bc.network import EncoderName, HeadName
+from rrlfd.data import BCDataConfig
+from rrlfd.errors import ConfigError
+
+PresetName = Literal["paper", "cpu", "tiny"]
+
+ORIGINAL_IMAGE_SIZES = {"ur5": 240, "adroit": 128}
+"""The original's frame size for each suite (spec 1.4 ``image_size``), used by ``image_size="original"``."""
+KERAS_ADAM_EPS = 1e-7
+"""Adam's ε in Keras (the original's optimizer); PyTorch's default is 1e-8 (pitfall 13)."""
+DEFAULT_STD_FLOOR = 1e-6
+"""The ``cpu``/``tiny`` proprioception std floor: dimensions with σ below it are only centred."""
+
+_ENCODERS = ("resnet18_narrow", "handvil")
+_HEADS = ("linear", "handvil")
+_NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+_CPUINFO = Path("/proc/cpuinfo")
+
+
+@functools.cache
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bf16 natively (AMX or AVX512-BF16; Linux ``/proc/cpuinfo`` flags).
+
+    Without them ``torch.autocast("cpu", dtype=torch.bfloat16)`` emulates bf16 and runs several times slower
+    than fp32, so the ``cpu`` preset turns bf16 on only where this returns True.
+    """
+    if not _CPUINFO.is_file():
+        return False
+    flags = {
+        flag
+        for line in _CPUINFO.read_text().splitlines()
+        if line.startswith("flags")
+        for flag in line.split()
+    }
+    return any(flag in flags for flag in _NATIVE_BF16_FLAGS)
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """How to train the BC base policy of RRLfD (Alakuijala et al. 2021); defaults are the ``paper`` preset.
+
+    Validation runs once before training and after every epoch; the checkpoint of the lowest validation
+    loss is kept as ``best`` (the original's ``ckpt``) and the last one as ``last``.
+    """
+
+    # Data.
+    data: BCDataConfig = field(default_factory=lambda: BCDataConfig(augment_val=True))
+    """Frames, augmentation, targets, split and normalization (``rrlfd.data.BCDataConfig``)."""
+    image_size: int | Literal["original"] | None = "original"
+    """S the dataset's frames must have: a size, `original` (240 px UR5, 128 px Adroit) or None (any)."""
+
+    # Network.
+    encoder: EncoderName = "resnet18_narrow"
+    """Image encoder: the half-width ResNet-18 of the original, or the hand_vil convnet."""
+    head: HeadName | None = None
+    """Action head: `linear` (the ResNet's), `handvil` (Dense-tanh-Dense), or None for the encoder's own."""
+
+    # Loss.
+    l2_weight: float = DEFAULT_L2_WEIGHT
+    """λ: weight of the regression term; the gripper cross-entropy gets 1 − λ (no gripper: MSE only)."""
+
+    # Optimization.
+    epochs: int = 100
+    """Passes over the training split."""
+    batch_size: int = 64
+    """Samples per gradient step."""
+    learning_rate: float = 1e-3
+    """Adam learning rate (no schedule, no weight decay, no gradient clipping)."""
+    adam_eps: float = KERAS_ADAM_EPS
+    """Adam ε (the Keras default of the original)."""
+    max_batches_per_epoch: int | None = None
+    """Stop each epoch after this many batches (None: the whole training split)."""
+
+    # Precision.
+    bf16: bool = False
+    """Train and validate under bf16 autocast (the loss is computed in fp32)."""
+    channels_last: bool = False
+    """Keep the network and its images in channels_last memory format (faster convolutions on CPU)."""
+
+    # Reproducibility.
+    seed: int = 0
+    """Seed of the network initialization, the sample order and the augmentations."""
+
+    def __post_init__(self) -> None:
+        if self.encoder not in _ENCODERS:
+            raise ConfigError(f"`encoder` must be one of {_ENCODERS}; got {self.encoder!r}.")
+        if self.head is not None and self.head not in _HEADS:
+            raise ConfigError(f"`head` must be one of {_HEADS} or None; got {self.head!r}.")
+        if isinstance(self.image_size, str) and self.image_size != "original":
+            raise ConfigError(f"`image_size` must be a size, 'original' or None; got {self.image_size!r}.")
+        if isinstance(self.image_size, int) and self.image_size < 1:
+            raise ConfigError(f"`image_size` must be positive; got {self.image_size}.")
+        if not 0.0 <= self.l2_weight <= 1.0:
+            raise ConfigError(f"`l2_weight` must be in [0, 1]; got {self.l2_weight}.")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(
+                f"`epochs` and `batch_size` must be at least 1; got epochs={self.epochs}, "
+                f"batch_size={self.batch_size}."
+            )
+        if self.learning_rate <= 0 or self.adam_eps <= 0:
+            raise ConfigError(
+                f"`learning_rate` and `adam_eps` must be positive; got {self.learning_rate}, {self.adam_eps}."
+            )
+        if self.max_batches_per_epoch is not None and self.max_batches_per_epoch < 1:
+            raise ConfigError(
+                f"`max_batches_per_epoch` must be at least 1; got {self.max_batches_per_epoch}."
+            )
+
+    def expected_image_size(self, suite: str) -> int | None:
+        """The frame size the dataset must have for a task of ``suite`` (``None``: any)."""
+        if self.image_size == "original":
+            return ORIGINAL_IMAGE_SIZES[suite]
+        return self.image_size
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return a JSON-able (and YAML-able) dict; ``from_dict`` rebuilds the identical config."""
+        out = asdict(self)
+        out["data"]["target_offsets"] = list(self.data.target_offsets)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> BCConfig:
+        """Rebuild a config from ``to_dict``'s output."""
+        values = dict(data)
+        data_values = dict(values.pop("data"))
+        data_values["target_offsets"] = tuple(data_values["target_offsets"])
+        return cls(data=BCDataConfig(**data_values), **values)
+
+
+BC_PRESETS: dict[str, BCConfig] = {
+    "paper": BCConfig(),
+    "cpu": BCConfig(
+        data=BCDataConfig(
+            val_size=0.1, split_by="episode", split_seed=0, proprio_std_floor=DEFAULT_STD_FLOOR
+        ),
+        image_size=None,
+        epochs=30,
+        bf16=cpu_has_native_bf16(),
+        channels_last=True,
+    ),
+    "tiny": BCConfig(
+        data=BCDataConfig(val_size=0.1, split_seed=0, proprio_std_floor=DEFAULT_STD_FLOOR),
+        image_size=None,
+        epochs=2,
+        batch_size=8,
+        max_batches_per_epoch=3,
+    ),
+}
+"""The named configs: ``paper`` (the original), ``cpu`` (this 2-core machine; bf16 where native), ``tiny``."""
+DEFAULT_PRESET: PresetName = "cpu"

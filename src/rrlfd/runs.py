@@ -1,0 +1,200 @@
+"""Run directories: the files every training run writes, and the check that an existing one is the same run.
+
+A run directory ``runs/<name>/`` holds (DESIGN.md "Run directories"):
+
+- ``config.yaml``: the resolved config and what identifies the run (task, data), enough to reproduce it;
+- ``run.json``: ``{"kind", "task", "env"}``, what ``rrlfd eval --policy RUN`` needs (``rrlfd.eval.policies``);
+- ``summary.json``: the final JSON line of the command;
+- ``metrics.csv`` and ``tb/`` (TensorBoard events): the same namespaced metrics (``rrlfd.logging``);
+- ``checkpoints/NAME.safetensors`` + ``NAME.json``: weights and their description (``rrlfd.checkpoint``);
+- ``train_state.pt``: optimizer, RNG and counters for resuming; ``split.json``: the train/validation split.
+
+Every JSON and YAML file is written atomically (temporary name, then rename).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rrlfd.errors import ConfigError, DataError
+from rrlfd.utils import to_jsonable
+
+CONFIG_FILE = "config.yaml"
+RUN_FILE = "run.json"
+"""The name ``rrlfd.eval.policies`` reads (``RUN_FILE`` there)."""
+SUMMARY_FILE = "summary.json"
+SPLIT_FILE = "split.json"
+METRICS_FILE = "metrics.csv"
+TRAIN_STATE_FILE = "train_state.pt"
+CHECKPOINT_DIR = "checkpoints"
+TENSORBOARD_DIR = "tb"
+_MAX_DIFFS_SHOWN = 3
+
+
+@dataclass(frozen=True)
+class RunDir:
+    """The paths of one run directory (nothing is created until a file is written).
+
+    Args:
+        path: the directory, e.g. ``runs/pick_bc``.
+    """
+
+    path: Path
+
+    @property
+    def config(self) -> Path:
+        """``config.yaml``."""
+        return self.path / CONFIG_FILE
+
+    @property
+    def run_info(self) -> Path:
+        """``run.json``."""
+        return self.path / RUN_FILE
+
+    @property
+    def summary(self) -> Path:
+        """``summary.json``."""
+        return self.path / SUMMARY_FILE
+
+    @property
+    def split(self) -> Path:
+        """``split.json``."""
+        return self.path / SPLIT_FILE
+
+    @property
+    def metrics(self) -> Path:
+        """``metrics.csv``."""
+        return self.path / METRICS_FILE
+
+    @property
+    def train_state(self) -> Path:
+        """``train_state.pt``."""
+        return self.path / TRAIN_STATE_FILE
+
+    @property
+    def tensorboard(self) -> Path:
+        """``tb/``, the TensorBoard event directory."""
+        return self.path / TENSORBOARD_DIR
+
+    def checkpoint(self, name: str) -> Path:
+        """The stem (no suffix) of checkpoint ``name`` (``best``, ``last``)."""
+        return self.path / CHECKPOINT_DIR / name
+
+    def is_empty(self) -> bool:
+        """Whether the directory does not exist or holds nothing."""
+        return not self.path.exists() or not any(self.path.iterdir())
+
+
+def _atomic_write_text(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+    return path
+
+
+def write_json(path: Path, data: Mapping[str, Any]) -> Path:
+    """Write ``data`` as indented JSON, atomically."""
+    return _atomic_write_text(path, json.dumps(to_jsonable(dict(data)), indent=2) + "\n")
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    """Read a JSON file of a run.
+
+    Raises:
+        DataError: if the file is not valid JSON.
+    """
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise DataError(f"{path} is not valid JSON ({err}); the run directory is damaged.") from err
+
+
+def write_yaml(path: Path, data: Mapping[str, Any]) -> Path:
+    """Write ``data`` as YAML (keys in insertion order), atomically."""
+    return _atomic_write_text(path, yaml.safe_dump(to_jsonable(dict(data)), sort_keys=False))
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML file of a run.
+
+    Raises:
+        DataError: if the file is not valid YAML or not a mapping.
+    """
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise DataError(f"{path} is not valid YAML ({err}); the run directory is damaged.") from err
+    if not isinstance(data, dict):
+        raise DataError(f"{path} does not hold a mapping; the run directory is damaged.")
+    return data
+
+
+def write_run_info(run: RunDir, kind: str, task: str, env: Mapping[str, Any]) -> Path:
+    """Write ``run.json``: the run's kind, task and the ``make_env`` keyword arguments its policy needs."""
+    return write_json(run.run_info, {"kind": kind, "task": task, "env": dict(env)})
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(data, dict):
+        out: dict[str, Any] = {}
+        for key, value in data.items():
+            out.update(_flatten(value, f"{prefix}{key}."))
+        return out
+    return {prefix.rstrip("."): data}
+
+
+def describe_differences(stored: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """List the differing leaves of two nested dicts as ``key: stored -> current`` (sorted by key)."""
+    old, new = _flatten(to_jsonable(dict(stored))), _flatten(to_jsonable(dict(current)))
+    missing = object()
+    keys = sorted(set(old) | set(new))
+    return [
+        f"{key}: {old.get(key, '(absent)')!r} -> {new.get(key, '(absent)')!r}"
+        for key in keys
+        if old.get(key, missing) != new.get(key, missing)
+    ]
+
+
+def check_same_run(run: RunDir, identity: Mapping[str, Any]) -> bool:
+    """Check whether ``run`` is new or already holds the run described by ``identity``.
+
+    Args:
+        run: the run directory (``--out``).
+        identity: what makes a run itself (kind, task, data, resolved config), as written to ``config.yaml``;
+            other keys of the stored file are not compared.
+
+    Returns:
+        ``False`` if the directory is new (absent or empty), ``True`` if it holds this run.
+
+    Raises:
+        ConfigError: if the directory holds something else: files but no ``config.yaml``, or a run with a
+            different identity (the message lists the first differences).
+    """
+    if run.is_empty():
+        return False
+    if not run.config.is_file():
+        raise ConfigError(
+            f"{run.path} exists and is not an rrlfd run (no {CONFIG_FILE}); pass a new `--out` instead of "
+            "overwriting it."
+        )
+    stored = read_yaml(run.config)
+    current = to_jsonable(dict(identity))
+    stored_identity = {key: stored.get(key) for key in current}
+    # Round-trip through YAML so that tuples, floats and paths compare as they are stored.
+    current = yaml.safe_load(yaml.safe_dump(current, sort_keys=False))
+    diffs = describe_differences(stored_identity, current)
+    if diffs:
+        shown = "; ".join(diffs[:_MAX_DIFFS_SHOWN]) + ("; ..." if len(diffs) > _MAX_DIFFS_SHOWN else "")
+        raise ConfigError(
+            f"{run.path} holds a different run ({shown}); pass a new `--out`, or the stored settings to "
+            "resume or report it."
+        )
+    return True
