@@ -1,0 +1,65 @@
+"""The quickstart pipeline end to end at the ``tiny`` preset: every artifact exists and reads back."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import imageio.v3 as iio
+import pytest
+
+from rrlfd.commands.quickstart import Args, run
+from rrlfd.data import open_dataset
+from rrlfd.errors import ConfigError
+from rrlfd.eval.report import CURVE_FILE, VIDEO_FILE
+
+
+def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys):
+    out = tmp_path / "qs"
+    summary = run(Args(task="pick", out=out, preset="tiny", workers=1, progress=False))
+
+    # The summary line: both success rates, the frame budget, the time and the report.
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed["frames"] == summary["frames"] == 200
+    for key in ("bc_success", "residual_success"):
+        assert 0.0 <= printed[key] <= 1.0
+    assert set(printed["stages"]) == {
+        "collect demos",
+        "train BC",
+        "evaluate BC",
+        "train + evaluate residual",
+        "report",
+    }
+    assert printed["seconds"] > 0
+    assert json.loads((out / "summary.json").read_text()) == printed
+
+    # 1. demos, 2. BC checkpoint, 3. BC evaluation.
+    with open_dataset(out / "demos.h5", task="pick", image_size=32) as reader:
+        assert len(reader) == 2
+    assert (out / "bc" / "summary.json").is_file()
+    bc_eval = next((out / "bc" / "eval").glob("*/summary.json"))
+    assert json.loads(bc_eval.read_text())["episodes"] == 2
+    with (bc_eval.parent / "episodes.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == 2
+    # 4-5. residual training with its evaluations at frames 0, 100 and 200.
+    evaluations = json.loads((out / "residual" / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in evaluations] == [0, 100, 200]
+    # 6. the report: page, curve and a readable side-by-side video.
+    index = (out / "report" / "index.html").read_text()
+    assert CURVE_FILE in index and VIDEO_FILE in index
+    assert (out / "report" / CURVE_FILE).stat().st_size > 0
+    frames = iio.imread(out / "report" / VIDEO_FILE)
+    assert frames.ndim == 4 and len(frames) > 1
+
+    # Running again reuses every training stage instead of repeating it.
+    again = run(Args(task="pick", out=out, preset="tiny", workers=1, progress=False))
+    assert again["bc_success"] == summary["bc_success"]
+    assert again["residual_success"] == summary["residual_success"]
+    stages = json.loads((out / "stages.json").read_text())
+    assert all(stages[name]["reused"] for name in ("collect demos", "train BC", "evaluate BC"))
+    assert stages["train + evaluate residual"]["reused"]
+
+
+def test_adroit_quickstart_needs_an_expert(tmp_path):
+    with pytest.raises(ConfigError, match="--expert"):
+        run(Args(task="door", out=tmp_path / "qs", preset="tiny", progress=False))
