@@ -36,7 +36,7 @@ _SUMMARIES = {
     "rollout": "run a policy (an expert, a BC or residual run) for some episodes and report success",
     "collect": "record expert demonstrations into an HDF5 dataset",
     "ingest": "convert existing demonstrations (hand_dapg pickles, Minari datasets) into an HDF5 dataset",
-    "export": "export an HDF5 dataset to another format (LeRobot)",
+    "export": "export an HDF5 dataset to another format (Minari)",
     "train-bc": "train the BC base policy on a dataset",
     "eval": "evaluate a BC or residual run on the fixed held-out initial states",
     "train-residual": "train a residual policy with DMPO on top of a frozen BC run",
