@@ -46,6 +46,8 @@ class Args:
     """Number of demonstrations (default: the preset's)."""
     image_size: int | None = None
     """Camera resolution (default: the preset's)."""
+    camera: Literal["mime", "workspace"] | None = None
+    """UR5 fixed camera (default: the preset's; `workspace` frames the table closely, for small images)."""
     epochs: int | None = None
     """BC epochs (default: the preset's)."""
     frames: int | None = None
@@ -66,6 +68,7 @@ class QuickstartPreset:
 
     demos: int
     image_size: int
+    camera: str
     viewpoints: int
     bc_preset: str
     epochs: int
@@ -79,6 +82,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     "cpu": QuickstartPreset(
         demos=20,
         image_size=64,
+        camera="workspace",
         viewpoints=5,
         bc_preset="cpu",
         epochs=20,
@@ -90,6 +94,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     "tiny": QuickstartPreset(
         demos=2,
         image_size=32,
+        camera="workspace",
         viewpoints=2,
         bc_preset="tiny",
         epochs=1,
@@ -136,6 +141,7 @@ def run(args: Args) -> dict[str, Any]:
     if spec.suite == "adroit" and args.expert is None:
         raise ConfigError(f"task {spec.name!r} needs an expert policy for its demos; pass `--expert PATH`.")
     viewpoints = preset.viewpoints if spec.suite == "ur5" else 1
+    camera = args.camera or preset.camera
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     stages_path = out / STAGES_FILE
@@ -157,6 +163,7 @@ def run(args: Args) -> dict[str, Any]:
                 out=data,
                 image_size=image_size,
                 viewpoints=viewpoints,
+                **({"camera": camera} if spec.suite == "ur5" else {}),
                 seed=None if have else args.seed * 100_000,
                 expert=args.expert,
                 append=have > 0,
@@ -254,6 +261,7 @@ def run(args: Args) -> dict[str, Any]:
         settings={
             "demonstrations": f"{demos} (viewpoints: {viewpoints})",
             "image size": f"{image_size} px",
+            **({"camera": camera} if spec.suite == "ur5" else {}),
             "BC epochs": epochs,
             "residual frames": frames,
             "held-out episodes": eval_episodes,
