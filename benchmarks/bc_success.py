@@ -40,7 +40,7 @@ def demos_file(cache: Path, task: str, size: int, camera: str, episodes: int) ->
     return path
 
 
-def run_one(data: Path, out: Path, task: str, demos: int, epochs: int | None, eval_workers: int) -> dict:
+def run_one(data: Path, out: Path, task: str, demos: int, epochs: int | None, eval_cfg: EvalConfig) -> dict:
     cpu = BC_PRESETS["cpu"]
     cfg = dataclasses.replace(
         cpu, data=dataclasses.replace(cpu.data, max_episodes=demos), epochs=epochs or cpu.epochs
@@ -50,9 +50,7 @@ def run_one(data: Path, out: Path, task: str, demos: int, epochs: int | None, ev
     train_s = time.perf_counter() - started
     env_kwargs = dict(read_run_info(out).get("env", {}))
     started = time.perf_counter()
-    result = evaluate(
-        task, env_kwargs, functools.partial(load_bc_policy, out), EvalConfig(workers=eval_workers)
-    )
+    result = evaluate(task, env_kwargs, functools.partial(load_bc_policy, out), eval_cfg)
     result.write_csv(out / "eval_episodes.csv")
     row = {
         "task": task,
@@ -77,6 +75,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=None, help="default: the cpu preset's")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--eval-workers", type=int, default=0)
+    parser.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes per run")
     parser.add_argument("--cache", type=Path, default=Path("runs/bench_bc_success"))
     args = parser.parse_args()
     if args.threads:
@@ -87,7 +86,8 @@ def main() -> None:
         data = demos_file(args.cache, task, args.image_size, args.camera, max(args.demos))
         for n in args.demos:
             out = args.cache / f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
-            rows.append(run_one(data, out, task, n, args.epochs, args.eval_workers))
+            eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
+            rows.append(run_one(data, out, task, n, args.epochs, eval_cfg))
     print("\n| task | demos | epochs | train time | success (95 % CI) | mean success length |")
     print("|---|---|---|---|---|---|")
     for r in rows:

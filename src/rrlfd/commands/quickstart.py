@@ -79,15 +79,17 @@ class QuickstartPreset:
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
+    # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 20-35 % on Pick (30 demos
+    # give 1 %), and 12 epochs over them take about 10 minutes on 2 cores; DMPO then runs ~40 frames/s.
     "cpu": QuickstartPreset(
-        demos=20,
+        demos=100,
         image_size=64,
         camera="workspace",
         viewpoints=5,
         bc_preset="cpu",
-        epochs=20,
+        epochs=12,
         residual_preset="cpu",
-        frames=30_000,
+        frames=20_000,
         eval_every=10_000,
         eval_episodes=100,
     ),
