@@ -29,7 +29,7 @@ STAGES_FILE = "stages.json"
 class Args:
     """Run the whole pipeline (demos, BC, BC eval, residual RL, residual eval, report) at small scale.
 
-    The `cpu` preset is sized for a 2-core laptop-class CPU (about 30 minutes); `tiny` checks the plumbing
+    The `cpu` preset is sized for a 2-core laptop-class CPU (27 minutes measured); `tiny` checks the plumbing
     in a minute or two. Running it again in the same `--out` reuses the finished stages and resumes an
     interrupted one.
     """
@@ -79,8 +79,8 @@ class QuickstartPreset:
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
-    # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 20-35 % on Pick (30 demos
-    # give 1 %), and 12 epochs over them take about 10 minutes on 2 cores; DMPO then runs ~40 frames/s.
+    # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 25-55 % on Pick
+    # (30 demos give 1 %); 12 epochs over them take 9.4 min on 2 cores; DMPO then runs ~38 frames/s.
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,
