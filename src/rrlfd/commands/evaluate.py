@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED
+from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED, default_eval_dir
 from rrlfd.utils import print_json_line
 
 
@@ -54,7 +54,7 @@ def run(args: Args) -> dict[str, Any]:
     )
     out = args.out
     if out is None and args.policy != "expert":
-        out = Path(args.policy) / "eval" / f"seed{args.seed}_n{args.episodes}"
+        out = default_eval_dir(Path(args.policy), args.seed, args.episodes)
     with tqdm(total=args.episodes, desc=f"eval {task}", unit="ep", leave=False) as bar:
 
         def progress(result: Any) -> None:

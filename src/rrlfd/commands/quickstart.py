@@ -127,7 +127,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.envs import get_task
     from rrlfd.errors import ConfigError
     from rrlfd.eval.policies import read_run_info
-    from rrlfd.eval.protocol import EvalConfig, evaluate
+    from rrlfd.eval.protocol import EvalConfig, default_eval_dir, evaluate
     from rrlfd.eval.report import VIDEO_FILE, film_comparison, write_report
     from rrlfd.rl.residual.checkpoint import load_residual_policy
     from rrlfd.rl.residual.config import RESIDUAL_PRESETS
@@ -194,7 +194,7 @@ def run(args: Args) -> dict[str, Any]:
 
     # 3. BC evaluation on the held-out states.
     eval_cfg = EvalConfig(episodes=eval_episodes, workers=args.workers)
-    bc_eval_dir = bc_dir / "eval" / f"seed{eval_cfg.seed}_n{eval_cfg.episodes}"
+    bc_eval_dir = default_eval_dir(bc_dir, eval_cfg.seed, eval_cfg.episodes)
     started = time.perf_counter()
     reused = (bc_eval_dir / "summary.json").is_file()
     if reused:

@@ -55,6 +55,11 @@ class EvalConfig:
             raise ValueError(f"`num_videos` must be >= 0; got {self.num_videos}.")
 
 
+def default_eval_dir(run_dir: Path, seed: int, episodes: int) -> Path:
+    """Where a run's evaluation on seeds ``seed ... seed + episodes - 1`` is written by default."""
+    return Path(run_dir) / "eval" / f"seed{seed}_n{episodes}"
+
+
 @dataclass
 class EvalResult:
     """Outcome of an evaluation.
