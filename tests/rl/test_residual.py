@@ -110,10 +110,10 @@ def test_config_validation():
         ResidualConfig(eval_every=0)
 
 
-def _trainer(run_dir, frames):
+def _trainer(run_dir, frames, **overrides):
     preset = RESIDUAL_PRESETS["tiny"]
     cfg = replace(preset.residual, frames=frames, eval_every=120, eval_episodes=1, eval_workers=1,
-                  checkpoint_every=60, log_every=40)  # fmt: skip
+                  checkpoint_every=60, log_every=40, **overrides)  # fmt: skip
     factory = functools.partial(ScriptedBase, "pick")
     return ResidualTrainer(
         run_dir, factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
@@ -135,6 +135,13 @@ def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
     env.close()
     rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
     assert "loss/critic" in rows[0] and "eval/success_rate" in rows[0] and "charts/sps" in rows[0]
+
+
+def test_evaluation_at_frame_zero_can_be_left_to_the_caller(tmp_path):
+    # The quickstart evaluates the BC base itself, so the residual run starts evaluating after learning.
+    _trainer(tmp_path / "run", 130, eval_at_start=False).train(progress=False)
+    history = __import__("json").loads((tmp_path / "run" / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in history] == [120, 130]
 
 
 def test_resume_continues_to_the_same_weights(tmp_path):

@@ -129,6 +129,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.eval.policies import read_run_info
     from rrlfd.eval.protocol import EvalConfig, default_eval_dir, evaluate
     from rrlfd.eval.report import VIDEO_FILE, film_comparison, write_report
+    from rrlfd.eval.stats import paired_sign_test
     from rrlfd.rl.residual.checkpoint import load_residual_policy
     from rrlfd.rl.residual.config import RESIDUAL_PRESETS
     from rrlfd.rl.residual.trainer import train_residual
@@ -235,6 +236,8 @@ def run(args: Args) -> dict[str, Any]:
     final = evaluations[-1]
     final_csv = res_dir / "eval" / f"residual_{final['frames']:09d}.csv"
     residual_success = _per_seed_success(final_csv)
+    base_success = {int(k): v for k, v in bc_eval.get("per_seed_success", {}).items()}
+    paired = paired_sign_test(base_success, residual_success) if base_success and residual_success else None
     env_kwargs = dict(read_run_info(bc_dir).get("env", {}))
     report_dir = out / "report"
     comparison = film_comparison(
@@ -244,7 +247,7 @@ def run(args: Args) -> dict[str, Any]:
         functools.partial(load_residual_policy, res_dir),
         [eval_cfg.seed + e for e in range(eval_episodes)],
         report_dir / VIDEO_FILE,
-        base_success={int(k): v for k, v in bc_eval.get("per_seed_success", {}).items()},
+        base_success=base_success,
         residual_success=residual_success,
     )
     _stage(stages, "report", started, reused=False)
@@ -260,6 +263,7 @@ def run(args: Args) -> dict[str, Any]:
         evaluations=evaluations,
         stages=stage_seconds,
         comparison=comparison,
+        paired=paired,
         settings={
             "demonstrations": f"{demos} (viewpoints: {viewpoints})",
             "image size": f"{image_size} px",
@@ -283,6 +287,11 @@ def run(args: Args) -> dict[str, Any]:
         f"BC success {bc_eval['success_rate']:.2f} -> residual success {final['success_rate']:.2f} "
         f"after {final['frames']} frames; report: {index}"
     )
+    if paired is not None:
+        print(
+            f"paired on the same states: {paired.gained} gained, {paired.lost} lost "
+            f"(sign test p = {paired.p_value:.3f})"
+        )
     summary = {
         "task": spec.name,
         "bc_success": bc_eval["success_rate"],
@@ -290,6 +299,7 @@ def run(args: Args) -> dict[str, Any]:
         "residual_success": final["success_rate"],
         "residual_ci95": final["ci95"],
         "frames": final["frames"],
+        **({"paired": paired.as_dict()} if paired is not None else {}),
         "seconds": round(sum(stage_seconds.values()), 1),
         "seconds_this_call": round(time.perf_counter() - start_all, 1),
         "stages": stage_seconds,

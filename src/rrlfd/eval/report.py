@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd.envs import Policy, make_env, run_episode
+from rrlfd.eval.stats import PairedComparison
 from rrlfd.eval.video import side_by_side, write_video
 
 CURVE_FILE = "curve.png"
@@ -139,6 +140,7 @@ def write_report(
     evaluations: Sequence[Mapping[str, Any]],
     stages: Mapping[str, float],
     comparison: Comparison | None = None,
+    paired: PairedComparison | None = None,
     settings: Mapping[str, Any] | None = None,
     links: Mapping[str, Path] | None = None,
 ) -> Path:
@@ -153,6 +155,7 @@ def write_report(
         evaluations: the residual run's evaluation history (for the curve).
         stages: seconds per pipeline stage, in order.
         comparison: the filmed side-by-side episode, if any.
+        paired: the episode-by-episode comparison of base and residual on the same states, if known.
         settings: key settings to list (demos, image size, frames, ...).
         links: files to link (run directories, CSVs), shown relative to the report.
 
@@ -175,6 +178,13 @@ def write_report(
         f'<li><a href="{esc(_relative(p, out_dir))}">{esc(name)}</a></li>'
         for name, p in (links or {}).items()
     )
+    paired_line = ""
+    if paired is not None:
+        paired_line = (
+            f"<p>On the same states the residual solved <b>{paired.gained}</b> that the base failed and "
+            f"failed <b>{paired.lost}</b> that the base solved (exact sign test, two-sided p = "
+            f"{paired.p_value:.3f}).</p>"
+        )
     video = ""
     if comparison is not None:
         video = (
@@ -197,6 +207,7 @@ td, th {{ border-bottom: 1px solid #ddd; padding: 0.3em 1em 0.3em 0; text-align:
 Generated {when} on {esc(platform.node())} ({esc(platform.processor() or platform.machine())}).</p>
 <table><tr><th>policy</th><th>success</th><th>episodes</th><th>mean length of successes</th></tr>
 {"".join(rows)}</table>
+{paired_line}
 <img src="{CURVE_FILE}" alt="evaluation success against training frames" width="640">
 {video}
 <h2>Time per stage</h2><table>{stage_rows}<tr><td><b>total</b></td><td><b>{total:.0f} s</b></td></tr></table>

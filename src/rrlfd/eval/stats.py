@@ -1,9 +1,10 @@
-"""Statistics for success rates: Wilson intervals per run, t intervals of the mean across seeds."""
+"""Statistics for success rates: Wilson intervals per run, t intervals across seeds, paired sign tests."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 # Two-sided 95 % normal quantile.
 _Z95 = 1.959963984540054
@@ -57,3 +58,43 @@ def mean_ci95(values: Sequence[float]) -> tuple[float, float, float]:
     t = _T95[n - 2] if n - 1 <= len(_T95) else _Z95
     half = t * math.sqrt(var / n)
     return mean, mean - half, mean + half
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two policies evaluated on the same initial states, compared episode by episode."""
+
+    gained: int
+    """States the second policy solves and the first does not."""
+    lost: int
+    """States the first policy solves and the second does not."""
+    p_value: float
+    """Exact two-sided sign test of gained against lost (ties, solved by both or neither, are dropped)."""
+
+    def as_dict(self) -> dict[str, float | int]:
+        """The three numbers, for JSON summaries."""
+        return {"gained": self.gained, "lost": self.lost, "p_value": self.p_value}
+
+
+def paired_sign_test(first: Mapping[int, bool], second: Mapping[int, bool]) -> PairedComparison:
+    """Compare per-seed successes of two policies on the seeds both were evaluated on.
+
+    On the same held-out states the paired test is far more sensitive than comparing two Wilson intervals:
+    most states are solved by both or by neither, and only the discordant ones carry information.
+
+    Args:
+        first: seed -> success of the reference policy (e.g. the BC base).
+        second: seed -> success of the other policy (e.g. base + residual).
+
+    Returns:
+        The counts of gained and lost states and the exact two-sided binomial p-value (each discordant
+        state is a fair coin under the null hypothesis).
+    """
+    seeds = sorted(set(first) & set(second))
+    if not seeds:
+        raise ValueError("the two evaluations share no seed; evaluate both on the same held-out states.")
+    gained = sum(1 for s in seeds if second[s] and not first[s])
+    lost = sum(1 for s in seeds if first[s] and not second[s])
+    n = gained + lost
+    tail = sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2**n
+    return PairedComparison(gained, lost, min(1.0, 2 * tail))

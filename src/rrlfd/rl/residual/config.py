@@ -35,6 +35,8 @@ class ResidualConfig:
     # Evaluation (the shared protocol: fixed held-out seeds, deterministic policy).
     eval_every: int = 100_000
     """Evaluate at frame 0 and every this many frames (and at the end)."""
+    eval_at_start: bool = True
+    """Evaluate at frame 0, before any learning (off when the caller evaluated the base itself)."""
     eval_episodes: int = DEFAULT_EVAL_EPISODES
     """Episodes per evaluation (seeds eval_seed ... eval_seed + eval_episodes − 1)."""
     eval_seed: int = DEFAULT_EVAL_SEED

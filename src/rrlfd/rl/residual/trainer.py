@@ -242,7 +242,7 @@ class ResidualTrainer:
         start = time.perf_counter()
         start_frames = self.frames
         bar = tqdm(total=cfg.frames, initial=self.frames, unit="frame", desc="training", disable=not progress)
-        if not self.evaluations:
+        if not self.evaluations and self.frames == 0 and cfg.eval_at_start:
             self.evaluate(bar)
         next_eval = (self.frames // cfg.eval_every + 1) * cfg.eval_every
         next_checkpoint = (self.frames // cfg.checkpoint_every + 1) * cfg.checkpoint_every
@@ -306,7 +306,7 @@ class ResidualTrainer:
                     next_checkpoint = (self.frames // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         finally:
             bar.close()
-        if self.evaluations[-1]["frames"] != self.frames:
+        if not self.evaluations or self.evaluations[-1]["frames"] != self.frames:
             self.evaluate()
         self._save_policy("final")
         self._save_state()
