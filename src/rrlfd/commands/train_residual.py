@@ -49,8 +49,13 @@ class Args:
     """Replayed samples per inserted transition (Acme: 32)."""
     num_samples: int = _DEFAULT.dmpo.num_samples
     """N: actions sampled from the target policy per state (Acme: 20)."""
-    mpo_constants: Literal["paper", "acme"] = "paper"
-    """MPO dual constants: `paper` = Acme before May 2022 (what RRLfD ran), `acme` = Acme's current ones."""
+    mpo_constants: Literal["paper", "acme"] | None = None
+    """MPO dual constants: `paper` = Acme before May 2022 (what RRLfD ran), `acme` = Acme's current ones
+    (default: the preset's)."""
+    epsilon_mean: float | None = None
+    """KL bound on the policy mean's change per target period, per dimension (default: the preset's)."""
+    init_log_temperature: float | None = None
+    """Initial E-step temperature before softplus (default: the preset's)."""
     eval_every: int = _DEFAULT.residual.eval_every
     """Evaluate every this many frames (and at frame 0 and at the end)."""
     eval_episodes: int = _DEFAULT.residual.eval_episodes
@@ -69,13 +74,22 @@ class Args:
     def configs(self) -> tuple[ResidualConfig, DMPOConfig]:
         """The preset's configs with this command's overrides."""
         preset = RESIDUAL_PRESETS[self.preset]
-        constants = DMPO_PRESETS[self.mpo_constants]
+        dmpo = preset.dmpo
+        if self.mpo_constants is not None:
+            constants = DMPO_PRESETS[self.mpo_constants]
+            dmpo = dataclasses.replace(
+                dmpo,
+                epsilon_mean=constants.epsilon_mean,
+                init_log_temperature=constants.init_log_temperature,
+                init_log_alpha_mean=constants.init_log_alpha_mean,
+                init_log_alpha_std=constants.init_log_alpha_std,
+            )
+        if self.epsilon_mean is not None:
+            dmpo = dataclasses.replace(dmpo, epsilon_mean=self.epsilon_mean)
+        if self.init_log_temperature is not None:
+            dmpo = dataclasses.replace(dmpo, init_log_temperature=self.init_log_temperature)
         dmpo = dataclasses.replace(
-            preset.dmpo,
-            epsilon_mean=constants.epsilon_mean,
-            init_log_temperature=constants.init_log_temperature,
-            init_log_alpha_mean=constants.init_log_alpha_mean,
-            init_log_alpha_std=constants.init_log_alpha_std,
+            dmpo,
             policy_init_std=self.init_std,
             policy_lr=self.lr,
             critic_lr=self.lr,

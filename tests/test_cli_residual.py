@@ -1,0 +1,29 @@
+from pathlib import Path
+
+import pytest
+
+from rrlfd.commands.train_residual import PRESETS
+from rrlfd.rl.dmpo.config import DMPO_PRESETS
+from rrlfd.rl.residual.config import RESIDUAL_PRESETS
+
+
+def _args(preset="cpu", **flags):
+    return PRESETS[preset].__class__(
+        **{**PRESETS[preset].__dict__, "bc": Path("bc"), "out": Path("out"), **flags}
+    )
+
+
+@pytest.mark.parametrize("preset", sorted(RESIDUAL_PRESETS))
+def test_each_preset_keeps_its_own_mpo_constants_by_default(preset):
+    _, dmpo = _args(preset).configs()
+    assert dmpo == RESIDUAL_PRESETS[preset].dmpo
+
+
+def test_mpo_constants_then_explicit_bounds_override_the_preset():
+    _, dmpo = _args(mpo_constants="acme").configs()
+    acme = DMPO_PRESETS["acme"]
+    assert (dmpo.epsilon_mean, dmpo.init_log_alpha_mean) == (acme.epsilon_mean, acme.init_log_alpha_mean)
+    # An explicit bound wins over the named constants.
+    _, dmpo = _args(mpo_constants="acme", epsilon_mean=0.02, init_log_temperature=-2.0).configs()
+    assert (dmpo.epsilon_mean, dmpo.init_log_temperature) == (0.02, -2.0)
+    assert dmpo.init_log_alpha_std == acme.init_log_alpha_std
