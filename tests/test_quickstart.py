@@ -41,12 +41,15 @@ def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys)
     assert json.loads(bc_eval.read_text())["episodes"] == 2
     with (bc_eval.parent / "episodes.csv").open() as f:
         assert len(list(csv.DictReader(f))) == 2
-    # 4-5. residual training with its evaluations at frames 0, 100 and 200.
+    # 4-5. residual training with its evaluations at frames 100 and 200 (the BC evaluation is frame 0).
     evaluations = json.loads((out / "residual" / "evaluations.json").read_text())["evaluations"]
-    assert [e["frames"] for e in evaluations] == [0, 100, 200]
+    assert [e["frames"] for e in evaluations] == [100, 200]
+    # Base and residual compared state by state: at most the 2 evaluated states can differ.
+    assert printed["paired"]["gained"] + printed["paired"]["lost"] <= 2
+    assert 0.0 < printed["paired"]["p_value"] <= 1.0
     # 6. the report: page, curve and a readable side-by-side video.
     index = (out / "report" / "index.html").read_text()
-    assert CURVE_FILE in index and VIDEO_FILE in index
+    assert CURVE_FILE in index and VIDEO_FILE in index and "sign test" in index
     assert (out / "report" / CURVE_FILE).stat().st_size > 0
     frames = iio.imread(out / "report" / VIDEO_FILE)
     assert frames.ndim == 4 and len(frames) > 1

@@ -80,7 +80,8 @@ class QuickstartPreset:
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 25-55 % on Pick
-    # (30 demos give 1 %); 12 epochs over them take 9.4 min on 2 cores; DMPO then runs ~38 frames/s.
+    # (30 demos give 1 %); 12 epochs over them take 9.4 min on 2 cores. The `fast` residual learner beat a
+    # 25 % base by 13 points within 20k frames (benchmarks/residual_tuning.md); the paper's needed 45k.
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,
@@ -88,9 +89,9 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         viewpoints=5,
         bc_preset="cpu",
         epochs=12,
-        residual_preset="cpu",
-        frames=20_000,
-        eval_every=10_000,
+        residual_preset="fast",
+        frames=25_000,
+        eval_every=12_500,
         eval_episodes=100,
     ),
     "tiny": QuickstartPreset(
@@ -210,7 +211,8 @@ def run(args: Args) -> dict[str, Any]:
     _stage(stages, "evaluate BC", started, reused)
     runs.write_json(stages_path, stages)
 
-    # 4-5. Residual RL, evaluated at frame 0, during training and at the end.
+    # 4-5. Residual RL, evaluated during training and at the end (the BC evaluation above is its frame 0:
+    # evaluating the barely-initialized residual as well would cost a stage's worth of time and say the same).
     res_dir = out / "residual"
     started = time.perf_counter()
     res_preset = RESIDUAL_PRESETS[preset.residual_preset]
@@ -220,6 +222,7 @@ def run(args: Args) -> dict[str, Any]:
         eval_every=preset.eval_every,
         eval_episodes=eval_episodes,
         eval_workers=args.workers,
+        eval_at_start=False,
         seed=args.seed,
     )
     done_before = (res_dir / "summary.json").is_file()

@@ -13,7 +13,7 @@ from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
 from rrlfd.rl.residual.config import RESIDUAL_PRESETS, ResidualConfig
 from rrlfd.utils import print_json_line
 
-PresetName = Literal["paper", "cpu", "tiny"]
+PresetName = Literal["paper", "cpu", "fast", "tiny"]
 DEFAULT_PRESET: PresetName = "cpu"
 _DEFAULT = RESIDUAL_PRESETS[DEFAULT_PRESET]
 
@@ -24,7 +24,8 @@ class Args:
 
     Evaluates at frame 0 and every `--eval-every` frames on the held-out states (base + mean residual), logs
     curves to OUT/metrics.csv and TensorBoard, checkpoints, and resumes from OUT after an interruption. The
-    preset gives the defaults (`paper`: the original's run.sh, `cpu`: about an hour here, `tiny`: tests).
+    preset gives the defaults (`paper`: the original's run.sh, `cpu`: about an hour here, `fast`: a cheaper
+    critic stepped twice as often, for short budgets, `tiny`: tests).
     """
 
     bc: Path
@@ -32,7 +33,7 @@ class Args:
     out: Path
     """The residual run directory; an existing one must hold this same run (it is resumed)."""
     preset: PresetName = DEFAULT_PRESET
-    """Defaults for every other flag: `paper`, `cpu` or `tiny`."""
+    """Defaults for every other flag: `paper`, `cpu`, `fast` (short CPU budgets) or `tiny`."""
     task: str | None = None
     """Checked against the BC run's task if given."""
     frames: int = _DEFAULT.residual.frames

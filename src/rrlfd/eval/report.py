@@ -55,6 +55,10 @@ def plot_curve(
     if base is not None:
         ax.axhspan(base["ci95"][0], base["ci95"][1], color="tab:gray", alpha=0.15, linewidth=0)
         ax.axhline(base["success_rate"], color="tab:gray", linestyle="--", label="BC base")
+        # Before any learning the agent is its base: the curve starts from the base's evaluation.
+        rate, (low, high) = base["success_rate"], base["ci95"]
+        ax.errorbar([0], [rate], yerr=[[rate - low], [high - rate]], fmt="s", color="tab:gray", capsize=3)
+    ax.set_xlim(left=-0.02 * max(frames, default=1))
     ax.set_xlabel("training frames (env steps)")
     ax.set_ylabel("success rate on held-out states")
     ax.set_ylim(-0.02, 1.02)

@@ -1,7 +1,9 @@
 """Settings of residual training (on top of the DMPO settings) and the named presets.
 
 ``paper`` is the original's run.sh (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on 100
-held-out states); ``cpu`` is what this project's 2-core machine runs in about an hour; ``tiny`` is for tests.
+held-out states); ``cpu`` is the same learner on what this project's 2-core machine runs in about an hour;
+``fast`` trades the paper's critic width for twice the learner steps per env step, which learns about twice as
+fast per frame at the same cost per frame on a CPU (benchmarks/residual_tuning.md); ``tiny`` is for tests.
 """
 
 from __future__ import annotations
@@ -82,6 +84,13 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     "cpu": ResidualPreset(
         ResidualConfig(frames=100_000, eval_every=25_000, checkpoint_every=10_000),
         _PAPER_DMPO,
+    ),
+    # Short budgets on a CPU (the quickstart): a 3x256 critic (about 3x cheaper than 3x512, and measured to
+    # learn as fast per frame) and one learner step per 4 env steps instead of 8, so the critic, which is what
+    # holds the residual back early on, fits the sparse returns in half the frames.
+    "fast": ResidualPreset(
+        ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
+        replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0),
     ),
     # Tests: a few hundred frames, small networks, 2-episode evaluations.
     "tiny": ResidualPreset(

@@ -1,0 +1,79 @@
+"""Which DMPO settings let the residual beat its base within a short CPU budget (UR5 Pick, 64 px).
+
+Trains one residual run per variant on the same frozen BC run, evaluating on the 100 held-out states
+(seeds 5000-5099) every `--eval-every` frames, and compares each evaluation with the BC run's own evaluation
+state by state (gained / lost states, exact sign test). The results we measured are in `residual_tuning.md`.
+
+    rrlfd quickstart --out runs/qs                 # or any `rrlfd train-bc` run evaluated with `rrlfd eval`
+    python benchmarks/residual_tuning.py --bc runs/qs/bc --variants fast paper --frames 40000
+
+The variants start from the `cpu` residual preset (the paper's run.sh learner) and change only what their
+name says. Run two side by side with `OMP_NUM_THREADS=1` on a 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+from pathlib import Path
+
+from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED, default_eval_dir
+from rrlfd.eval.stats import paired_sign_test
+from rrlfd.rl.residual.config import RESIDUAL_PRESETS
+from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, train_residual
+
+VARIANTS: dict[str, dict] = {
+    "paper": {},
+    "eps_mean_1e-2": {"epsilon_mean": 1e-2},
+    "eps_mean_1e-2_cold": {"epsilon_mean": 1e-2, "init_log_temperature": -3.0},
+    "critic_256": {"critic_hidden_sizes": (256, 256, 256)},
+    "fast": dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo),
+}
+"""DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames)."""
+
+
+def _per_seed(path: Path) -> dict[int, bool]:
+    with path.open(newline="") as f:
+        return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bc", type=Path, required=True, help="a BC run evaluated on the held-out states")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--frames", type=int, default=40_000)
+    parser.add_argument("--eval-every", type=int, default=20_000)
+    parser.add_argument("--eval-workers", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("runs/bench_residual_tuning"))
+    args = parser.parse_args()
+
+    base_csv = default_eval_dir(args.bc, DEFAULT_EVAL_SEED, DEFAULT_EVAL_EPISODES) / "episodes.csv"
+    if not base_csv.is_file():
+        raise SystemExit(f"error: {base_csv} is missing; run `rrlfd eval --policy {args.bc} ...` first.")
+    base = _per_seed(base_csv)
+    preset = RESIDUAL_PRESETS["cpu"]
+    for name in args.variants:
+        residual = dataclasses.replace(
+            preset.residual,
+            frames=args.frames,
+            eval_every=args.eval_every,
+            eval_at_start=False,  # the BC evaluation is the reference
+            eval_workers=args.eval_workers,
+            seed=args.seed,
+        )
+        dmpo = dataclasses.replace(preset.dmpo, **VARIANTS[name])
+        run_dir = args.out / name
+        train_residual(args.bc, run_dir, residual, dmpo, progress=False)
+        history = json.loads((run_dir / EVAL_HISTORY_FILE).read_text())["evaluations"]
+        for record in history:
+            episodes = run_dir / "eval" / f"residual_{record['frames']:09d}.csv"
+            paired = paired_sign_test(base, _per_seed(episodes))
+            row = {"variant": name, "frames": record["frames"], "success_rate": record["success_rate"]}
+            print(json.dumps({**row, "ci95": record["ci95"], **paired.as_dict()}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
