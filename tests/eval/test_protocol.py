@@ -44,9 +44,11 @@ def test_eval_config_rejects_bad_values():
 
 def test_eval_command_on_expert(tmp_path, capsys):
     code = main(["eval", "--policy", "expert", "--task", "push", "--episodes", "2", "--workers", "1",
-                 "--out", str(tmp_path)])  # fmt: skip
+                 "--out", str(tmp_path), "--no-progress"])  # fmt: skip
     assert code == 0
-    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    captured = capsys.readouterr()
+    assert "eval push" not in captured.err  # --no-progress: no bar, as in the other commands
+    line = json.loads(captured.out.strip().splitlines()[-1])
     assert line["episodes"] == 2 and set(line) >= {"success_rate", "ci95", "mean_success_length"}
     assert (tmp_path / "episodes.csv").is_file() and json.loads((tmp_path / "summary.json").read_text())
 

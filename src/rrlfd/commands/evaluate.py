@@ -32,6 +32,8 @@ class Args:
     """How many episodes to film when `--video` is given."""
     out: Path | None = None
     """Where to write `episodes.csv` and `summary.json` (default: RUN/eval/seed{seed}_n{episodes})."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -55,7 +57,9 @@ def run(args: Args) -> dict[str, Any]:
     out = args.out
     if out is None and args.policy != "expert":
         out = default_eval_dir(Path(args.policy), args.seed, args.episodes)
-    with tqdm(total=args.episodes, desc=f"eval {task}", unit="ep", leave=False) as bar:
+    with tqdm(
+        total=args.episodes, desc=f"eval {task}", unit="ep", leave=False, disable=not args.progress
+    ) as bar:
 
         def progress(result: Any) -> None:
             bar.update(1)
