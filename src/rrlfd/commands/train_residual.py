@@ -75,22 +75,18 @@ class Args:
     def configs(self) -> tuple[ResidualConfig, DMPOConfig]:
         """The preset's configs with this command's overrides."""
         preset = RESIDUAL_PRESETS[self.preset]
-        dmpo = preset.dmpo
+        overrides: dict[str, Any] = {}
         if self.mpo_constants is not None:
             constants = DMPO_PRESETS[self.mpo_constants]
-            dmpo = dataclasses.replace(
-                dmpo,
-                epsilon_mean=constants.epsilon_mean,
-                init_log_temperature=constants.init_log_temperature,
-                init_log_alpha_mean=constants.init_log_alpha_mean,
-                init_log_alpha_std=constants.init_log_alpha_std,
-            )
-        if self.epsilon_mean is not None:
-            dmpo = dataclasses.replace(dmpo, epsilon_mean=self.epsilon_mean)
-        if self.init_log_temperature is not None:
-            dmpo = dataclasses.replace(dmpo, init_log_temperature=self.init_log_temperature)
+            for name in ("epsilon_mean", "init_log_temperature", "init_log_alpha_mean", "init_log_alpha_std"):
+                overrides[name] = getattr(constants, name)
+        # Explicit bounds win over the named constants.
+        for name in ("epsilon_mean", "init_log_temperature"):
+            if getattr(self, name) is not None:
+                overrides[name] = getattr(self, name)
         dmpo = dataclasses.replace(
-            dmpo,
+            preset.dmpo,
+            **overrides,
             policy_init_std=self.init_std,
             policy_lr=self.lr,
             critic_lr=self.lr,
