@@ -14,12 +14,16 @@ name says. Run two side by side with `OMP_NUM_THREADS=1` on a 2-core machine.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 from pathlib import Path
 
-from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED, default_eval_dir
+from rrlfd.eval.protocol import (
+    DEFAULT_EVAL_EPISODES,
+    DEFAULT_EVAL_SEED,
+    default_eval_dir,
+    read_per_seed_success,
+)
 from rrlfd.eval.stats import paired_sign_test
 from rrlfd.rl.residual.config import RESIDUAL_PRESETS
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, train_residual
@@ -32,11 +36,6 @@ VARIANTS: dict[str, dict] = {
     "fast": dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo),
 }
 """DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames)."""
-
-
-def _per_seed(path: Path) -> dict[int, bool]:
-    with path.open(newline="") as f:
-        return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}
 
 
 def main() -> None:
@@ -53,7 +52,7 @@ def main() -> None:
     base_csv = default_eval_dir(args.bc, DEFAULT_EVAL_SEED, DEFAULT_EVAL_EPISODES) / "episodes.csv"
     if not base_csv.is_file():
         raise SystemExit(f"error: {base_csv} is missing; run `rrlfd eval --policy {args.bc} ...` first.")
-    base = _per_seed(base_csv)
+    base = read_per_seed_success(base_csv)
     preset = RESIDUAL_PRESETS["cpu"]
     for name in args.variants:
         residual = dataclasses.replace(
@@ -70,7 +69,7 @@ def main() -> None:
         history = json.loads((run_dir / EVAL_HISTORY_FILE).read_text())["evaluations"]
         for record in history:
             episodes = run_dir / "eval" / f"residual_{record['frames']:09d}.csv"
-            paired = paired_sign_test(base, _per_seed(episodes))
+            paired = paired_sign_test(base, read_per_seed_success(episodes))
             row = {"variant": name, "frames": record["frames"], "success_rate": record["success_rate"]}
             print(json.dumps({**row, "ci95": record["ci95"], **paired.as_dict()}), flush=True)
 

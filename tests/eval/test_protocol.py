@@ -5,7 +5,7 @@ import json
 import pytest
 
 from rrlfd.cli import main
-from rrlfd.eval.protocol import EvalConfig, evaluate
+from rrlfd.eval.protocol import EvalConfig, evaluate, read_per_seed_success
 from rrlfd.experts import make_expert
 
 STATE_ONLY = {"image_size": None}  # no camera: the protocol, not rendering, is under test
@@ -33,6 +33,9 @@ def test_summary_and_csv(tmp_path):
     assert summary["mean_success_length"] == pytest.approx(sum(e.length for e in result.episodes) / 3)
     rows = list(csv.DictReader(result.write_csv(tmp_path / "e.csv").open()))
     assert [int(r["seed"]) for r in rows] == [5000, 5001, 5002] and all(r["success"] == "1" for r in rows)
+    # The reader the paired comparisons use gives back what was written; a missing file reads as no seeds.
+    assert read_per_seed_success(tmp_path / "e.csv") == {5000: True, 5001: True, 5002: True}
+    assert read_per_seed_success(tmp_path / "missing.csv") == {}
 
 
 def test_eval_config_rejects_bad_values():

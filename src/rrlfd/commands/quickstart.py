@@ -128,7 +128,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.envs import get_task
     from rrlfd.errors import ConfigError
     from rrlfd.eval.policies import read_run_info
-    from rrlfd.eval.protocol import EvalConfig, default_eval_dir, evaluate
+    from rrlfd.eval.protocol import EvalConfig, default_eval_dir, evaluate, read_per_seed_success
     from rrlfd.eval.report import VIDEO_FILE, film_comparison, write_report
     from rrlfd.eval.stats import paired_sign_test
     from rrlfd.rl.residual.checkpoint import load_residual_policy
@@ -238,7 +238,7 @@ def run(args: Args) -> dict[str, Any]:
     evaluations = runs.read_json(res_dir / "evaluations.json")["evaluations"]
     final = evaluations[-1]
     final_csv = res_dir / "eval" / f"residual_{final['frames']:09d}.csv"
-    residual_success = _per_seed_success(final_csv)
+    residual_success = read_per_seed_success(final_csv)
     base_success = {int(k): v for k, v in bc_eval.get("per_seed_success", {}).items()}
     paired = paired_sign_test(base_success, residual_success) if base_success and residual_success else None
     env_kwargs = dict(read_run_info(bc_dir).get("env", {}))
@@ -310,12 +310,3 @@ def run(args: Args) -> dict[str, Any]:
     }
     print_json_line(summary, out / "summary.json")
     return summary
-
-
-def _per_seed_success(csv_path: Path) -> dict[int, bool]:
-    import csv
-
-    if not csv_path.is_file():
-        return {}
-    with csv_path.open(newline="") as f:
-        return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}

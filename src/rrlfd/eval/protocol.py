@@ -55,6 +55,15 @@ class EvalConfig:
             raise ValueError(f"`num_videos` must be >= 0; got {self.num_videos}.")
 
 
+def read_per_seed_success(csv_path: Path) -> dict[int, bool]:
+    """Seed -> success from an evaluation's per-episode CSV (``EvalResult.write_csv``); {} if it is absent."""
+    path = Path(csv_path)
+    if not path.is_file():
+        return {}
+    with path.open(newline="") as f:
+        return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}
+
+
 def default_eval_dir(run_dir: Path, seed: int, episodes: int) -> Path:
     """Where a run's evaluation on seeds ``seed ... seed + episodes - 1`` is written by default."""
     return Path(run_dir) / "eval" / f"seed{seed}_n{episodes}"
