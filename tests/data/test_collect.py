@@ -89,16 +89,19 @@ def test_collect_keeps_successes_records_views_and_is_reproducible(tmp_path: Pat
 
 def test_append_continues_the_seeds_and_checks_the_dataset(tmp_path: Path) -> None:
     out = tmp_path / "pick.h5"
-    first = replace(PICK, out=out, episodes=1, viewpoints=1)
+    first = replace(PICK, out=out, episodes=1, viewpoints=1, camera="workspace")
     collect_demos(first, progress=False)
     with pytest.raises(DataError, match="already exists; pass `--append`"):
         collect_demos(first, progress=False)
     _, before = read_all(out)
 
-    summary = collect_demos(replace(first, append=True, image_size=None, viewpoints=None), progress=False)
+    # Without size, views or camera, appending takes the dataset's.
+    more = replace(first, append=True, image_size=None, viewpoints=None, camera=None)
+    summary = collect_demos(more, progress=False)
     assert (summary.first_seed, summary.skipped, summary.last_seed, summary.total_episodes) == (1, 1, 2, 2)
     info, after = read_all(out)
     assert [e.seed for e in after] == [0, 2] and info.num_views == 1 and info.image_size == S
+    assert info.env_config == {"image_size": S, "camera": "workspace"}
     np.testing.assert_array_equal(after[0].obs[K.DEPTH], before[0].obs[K.DEPTH])  # untouched
 
     with pytest.raises(ConfigError, match="already holds seeds up to 2"):
@@ -107,6 +110,8 @@ def test_append_continues_the_seeds_and_checks_the_dataset(tmp_path: Path) -> No
         collect_demos(replace(first, append=True, image_size=S + 8), progress=False)
     with pytest.raises(DataError, match="cannot append"):
         collect_demos(replace(first, append=True, viewpoints=2), progress=False)
+    with pytest.raises(DataError, match="match its image size and camera"):
+        collect_demos(replace(first, append=True, camera="mime"), progress=False)
     assert read_all(out)[1][1].seed == 2 and len(read_all(out)[1]) == 2
 
 

@@ -42,7 +42,8 @@ class Args:
     max_episode_steps: int | None = None
     """Override the task's horizon while recording (default: the registry's)."""
     camera: str | None = None
-    """Camera: UR5 `mime` (the paper's) or `workspace` (closer, for low resolutions); Adroit a camera name."""
+    """Camera: UR5 `mime` (the paper's) or `workspace` (closer, for low resolutions); Adroit a camera name
+    (default: the task's, or the dataset's with `--append`)."""
     progress: bool = True
     """Show a progress bar on stderr."""
 

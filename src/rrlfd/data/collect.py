@@ -89,7 +89,7 @@ class CollectConfig:
         max_attempts: give up after this many attempts; ``None``: ``10 * episodes + 10``.
         max_episode_steps: override the task's horizon while recording (``None``: the registry's).
         camera: the env's camera (UR5: ``mime`` or ``workspace``; Adroit: a camera name of the model);
-            ``None``: the task's default.
+            ``None``: the task's default, or the dataset's when appending.
 
     Raises:
         ConfigError: an option is invalid or does not fit the task.
@@ -507,12 +507,13 @@ def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSum
     image_size = config.image_size if config.image_size is not None else old_size
     num_views = config.viewpoints or old_views or (DEFAULT_UR5_VIEWS if spec.suite == "ur5" else 1)
     first_seed = config.seed if config.seed is not None else (next_seed or 0)
+    camera = config.camera if config.camera is not None else (old_env_config or {}).get("camera")
     recorder_kwargs: dict[str, Any] = {
         "image_size": image_size,
         "num_views": num_views,
         "expert": config.expert,
         "max_episode_steps": config.max_episode_steps,
-        "camera": config.camera,
+        "camera": camera,
     }
     # The main process builds a recorder either way: it records when there is one worker, and it checks the
     # expert and resolves the env's defaults (image size, camera) for the file's attributes.
