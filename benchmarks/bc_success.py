@@ -9,7 +9,11 @@ we measured are in `bc_success.md`.
     python benchmarks/bc_success.py --tasks pick --demos 30 --epochs 12   # fewer epochs for a quick look
 
 Each run trains with one torch thread per process when `--threads 1` (to run two benchmarks side by side on
-a 2-core machine).
+a 2-core machine). The effect of bf16 on success: the same runs with `--bf16` and without, on hardware that
+computes bf16 natively (a GPU with `--device cuda`, or a CPU with AMX / AVX512-BF16):
+
+    python benchmarks/bc_success.py --tasks push --demos 100 --image-size 84 --camera workspace --epochs 12 \
+        --device cuda --bf16 --no-bf16
 """
 
 from __future__ import annotations
@@ -40,13 +44,16 @@ def demos_file(cache: Path, task: str, size: int, camera: str, episodes: int) ->
     return path
 
 
-def run_one(data: Path, out: Path, task: str, demos: int, epochs: int | None, eval_cfg: EvalConfig) -> dict:
+def run_one(
+    data: Path, out: Path, task: str, demos: int, epochs: int | None, bf16: bool, device: str,
+    eval_cfg: EvalConfig,
+) -> dict:  # fmt: skip
     cpu = BC_PRESETS["cpu"]
     cfg = dataclasses.replace(
-        cpu, data=dataclasses.replace(cpu.data, max_episodes=demos), epochs=epochs or cpu.epochs
+        cpu, data=dataclasses.replace(cpu.data, max_episodes=demos), epochs=epochs or cpu.epochs, bf16=bf16
     )
     started = time.perf_counter()
-    summary = train_bc(cfg, data, out, task=task, preset="cpu", progress=False)
+    summary = train_bc(cfg, data, out, task=task, preset="cpu", device=device, progress=False)
     train_s = time.perf_counter() - started
     env_kwargs = dict(read_run_info(out).get("env", {}))
     started = time.perf_counter()
@@ -56,6 +63,7 @@ def run_one(data: Path, out: Path, task: str, demos: int, epochs: int | None, ev
         "task": task,
         "demos": demos,
         "epochs": cfg.epochs,
+        "bf16": cfg.bf16,
         "train_s": round(train_s, 1),
         "best_epoch": summary.get("best_epoch"),
         "best_val_loss": summary.get("best_val_loss"),
@@ -76,24 +84,36 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--eval-workers", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes per run")
+    parser.add_argument("--device", default="cpu", help="where BC trains (acting stays on the CPU)")
+    parser.add_argument(
+        "--bf16", dest="precisions", action="append_const", const=True, help="train under bf16 autocast"
+    )
+    parser.add_argument(
+        "--no-bf16", dest="precisions", action="append_const", const=False, help="train in fp32 (also)"
+    )
     parser.add_argument("--cache", type=Path, default=Path("runs/bench_bc_success"))
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     args.cache.mkdir(parents=True, exist_ok=True)
+    # Neither flag: the cpu preset's choice for this CPU (bf16 only where it is native).
+    precisions = args.precisions or [BC_PRESETS["cpu"].bf16]
     rows = []
     for task in args.tasks:
         data = demos_file(args.cache, task, args.image_size, args.camera, max(args.demos))
         for n in args.demos:
-            out = args.cache / f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
-            eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
-            rows.append(run_one(data, out, task, n, args.epochs, eval_cfg))
-    print("\n| task | demos | epochs | train time | success (95 % CI) | mean success length |")
-    print("|---|---|---|---|---|---|")
+            for bf16 in precisions:
+                name = f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
+                out = args.cache / (name + ("_bf16" if bf16 else ""))
+                eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
+                rows.append(run_one(data, out, task, n, args.epochs, bf16, args.device, eval_cfg))
+    print("\n| task | demos | epochs | bf16 | train time | success (95 % CI) | mean success length |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         lo, hi = r["ci95"]
         print(
-            f"| {r['task']} | {r['demos']} | {r['epochs']} | {r['train_s'] / 60:.1f} min | "
+            f"| {r['task']} | {r['demos']} | {r['epochs']} | {'yes' if r['bf16'] else 'no'} | "
+            f"{r['train_s'] / 60:.1f} min | "
             f"{100 * r['success_rate']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f} %) | "
             f"{r['mean_success_length']} |"
         )

@@ -39,7 +39,8 @@ class Args:
     max_demos: int | None = _DEFAULT.data.max_episodes
     """Use only the first this many episodes of the dataset (None: all)."""
     bf16: bool = _DEFAULT.bf16
-    """Train under bf16 autocast (faster on this CPU; the loss stays fp32)."""
+    """Train under bf16 autocast, the loss in fp32 (faster on GPUs and CPUs with AMX or AVX512-BF16;
+    emulated and several times slower on AVX2-only CPUs; the `cpu` preset's default follows this CPU)."""
     seed: int = _DEFAULT.seed
     """Seed of the initialization, sample order and augmentations."""
     workers: int = 0
