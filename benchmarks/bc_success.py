@@ -89,7 +89,11 @@ def main() -> None:
         "--bf16", dest="precisions", action="append_const", const=True, help="train under bf16 autocast"
     )
     parser.add_argument(
-        "--no-bf16", dest="precisions", action="append_const", const=False, help="train in fp32 (also)"
+        "--no-bf16",
+        dest="precisions",
+        action="append_const",
+        const=False,
+        help="train in fp32 (with --bf16: one run of each)",
     )
     parser.add_argument("--cache", type=Path, default=Path("runs/bench_bc_success"))
     args = parser.parse_args()
@@ -98,14 +102,14 @@ def main() -> None:
     args.cache.mkdir(parents=True, exist_ok=True)
     # Neither flag: the cpu preset's choice for this CPU (bf16 only where it is native).
     precisions = args.precisions or [BC_PRESETS["cpu"].bf16]
+    eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
     rows = []
     for task in args.tasks:
         data = demos_file(args.cache, task, args.image_size, args.camera, max(args.demos))
         for n in args.demos:
+            name = f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
             for bf16 in precisions:
-                name = f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
                 out = args.cache / (name + ("_bf16" if bf16 else ""))
-                eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
                 rows.append(run_one(data, out, task, n, args.epochs, bf16, args.device, eval_cfg))
     print("\n| task | demos | epochs | bf16 | train time | success (95 % CI) | mean success length |")
     print("|---|---|---|---|---|---|---|")
