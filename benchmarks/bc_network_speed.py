@@ -4,8 +4,9 @@ Usage: python benchmarks/bc_network_speed.py [--steps 5] [--warmup 2] [--budget 
 
 Prints two markdown tables (the numbers in bc_network_speed.md come from this script):
 1. training samples/s at batch 64 for the ResNet (3 = depth x 3 frames, 9 = RGB x 3 frames) at the crops
-   60 / 78 / 224 (from 64 / 84 / 240 px images), in fp32 NCHW, fp32 channels_last and bf16 autocast +
-   channels_last, plus the HandVil net at 128 px;
+   60 / 78 / 224 (from 64 / 84 / 240 px images), in fp32 NCHW, fp32 channels_last, bf16 autocast +
+   channels_last and bf16's roundings simulated on fp32 kernels + channels_last (`bf16sim_cl`,
+   rrlfd.bc.bf16_simulation), plus the HandVil net at 128 px;
 2. batch-1 inference latency (eval mode, inference_mode) in fp32 channels_last.
 Each cell gives the best and the median of the timed repetitions: on a shared machine the best is the better
 estimate of what the hardware does, the median of what a run sees.
@@ -21,6 +22,7 @@ from contextlib import nullcontext
 
 import torch
 
+from rrlfd.bc.bf16_simulation import SimulatedBf16
 from rrlfd.bc.loss import bc_loss
 from rrlfd.bc.network import BCNetwork
 
@@ -32,7 +34,7 @@ ADROIT_ACTION_DIM = 28
 LEARNING_RATE = 1e-3
 ADAM_EPS = 1e-7  # Keras default
 MIN_TIMED_STEPS = 2
-MODES = ("fp32", "fp32_cl", "bf16_cl")
+MODES = ("fp32", "fp32_cl", "bf16_cl", "bf16sim_cl")
 # (encoder, in_channels, crop, image size it is cropped from)
 CASES = [
     ("resnet18_narrow", 3, 60, 64),
@@ -75,7 +77,12 @@ def train_samples_per_s(
         net = net.to(memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(net.parameters(), lr=LEARNING_RATE, eps=ADAM_EPS)
     batch = make_batch(net, BATCH_SIZE, size, channels_last)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if mode.startswith("bf16") else nullcontext()
+    if mode.startswith("bf16sim"):
+        autocast = SimulatedBf16()
+    elif mode.startswith("bf16"):
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16)
+    else:
+        autocast = nullcontext()
     times: list[float] = []
     step = 0
     # Stop early once a cell has used its time budget (bf16 at 224 px takes tens of seconds per step on CPUs

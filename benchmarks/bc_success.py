@@ -14,6 +14,12 @@ computes bf16 natively (a GPU with `--device cuda`, or a CPU with AMX / AVX512-B
 
     python benchmarks/bc_success.py --tasks push --demos 100 --image-size 84 --camera workspace --epochs 12 \
         --device cuda --bf16 --no-bf16
+
+or, on any CPU at about fp32 speed, with bf16's roundings simulated on fp32 kernels (`--bf16-simulated`,
+`rrlfd.bc.bf16_simulation`):
+
+    python benchmarks/bc_success.py --tasks pick --demos 100 --image-size 64 --camera workspace --epochs 12 \
+        --bf16-simulated --no-bf16
 """
 
 from __future__ import annotations
@@ -45,12 +51,16 @@ def demos_file(cache: Path, task: str, size: int, camera: str, episodes: int) ->
 
 
 def run_one(
-    data: Path, out: Path, task: str, demos: int, epochs: int | None, bf16: bool, device: str,
+    data: Path, out: Path, task: str, demos: int, epochs: int | None, precision: str, device: str,
     eval_cfg: EvalConfig,
 ) -> dict:  # fmt: skip
     cpu = BC_PRESETS["cpu"]
     cfg = dataclasses.replace(
-        cpu, data=dataclasses.replace(cpu.data, max_episodes=demos), epochs=epochs or cpu.epochs, bf16=bf16
+        cpu,
+        data=dataclasses.replace(cpu.data, max_episodes=demos),
+        epochs=epochs or cpu.epochs,
+        bf16=precision == "bf16",
+        bf16_simulated=precision == "bf16_simulated",
     )
     started = time.perf_counter()
     summary = train_bc(cfg, data, out, task=task, preset="cpu", device=device, progress=False)
@@ -63,7 +73,7 @@ def run_one(
         "task": task,
         "demos": demos,
         "epochs": cfg.epochs,
-        "bf16": cfg.bf16,
+        "precision": precision,
         "train_s": round(train_s, 1),
         "best_epoch": summary.get("best_epoch"),
         "best_val_loss": summary.get("best_val_loss"),
@@ -86,14 +96,21 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=100, help="held-out episodes per run")
     parser.add_argument("--device", default="cpu", help="where BC trains (acting stays on the CPU)")
     parser.add_argument(
-        "--bf16", dest="precisions", action="append_const", const=True, help="train under bf16 autocast"
+        "--bf16", dest="precisions", action="append_const", const="bf16", help="train under bf16 autocast"
+    )
+    parser.add_argument(
+        "--bf16-simulated",
+        dest="precisions",
+        action="append_const",
+        const="bf16_simulated",
+        help="train with bf16's roundings on fp32 kernels (rrlfd.bc.bf16_simulation)",
     )
     parser.add_argument(
         "--no-bf16",
         dest="precisions",
         action="append_const",
-        const=False,
-        help="train in fp32 (with --bf16: one run of each)",
+        const="fp32",
+        help="train in fp32 (with --bf16 or --bf16-simulated: one run of each)",
     )
     parser.add_argument("--cache", type=Path, default=Path("runs/bench_bc_success"))
     args = parser.parse_args()
@@ -101,22 +118,22 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     args.cache.mkdir(parents=True, exist_ok=True)
     # Neither flag: the cpu preset's choice for this CPU (bf16 only where it is native).
-    precisions = args.precisions or [BC_PRESETS["cpu"].bf16]
+    precisions = args.precisions or ["bf16" if BC_PRESETS["cpu"].bf16 else "fp32"]
     eval_cfg = EvalConfig(episodes=args.eval_episodes, workers=args.eval_workers)
     rows = []
     for task in args.tasks:
         data = demos_file(args.cache, task, args.image_size, args.camera, max(args.demos))
         for n in args.demos:
             name = f"{task}_{args.camera}_{args.image_size}px_n{n}_e{args.epochs or 'cpu'}"
-            for bf16 in precisions:
-                out = args.cache / (name + ("_bf16" if bf16 else ""))
-                rows.append(run_one(data, out, task, n, args.epochs, bf16, args.device, eval_cfg))
-    print("\n| task | demos | epochs | bf16 | train time | success (95 % CI) | mean success length |")
+            for precision in precisions:
+                out = args.cache / (name + ("" if precision == "fp32" else f"_{precision}"))
+                rows.append(run_one(data, out, task, n, args.epochs, precision, args.device, eval_cfg))
+    print("\n| task | demos | epochs | precision | train time | success (95 % CI) | mean success length |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         lo, hi = r["ci95"]
         print(
-            f"| {r['task']} | {r['demos']} | {r['epochs']} | {'yes' if r['bf16'] else 'no'} | "
+            f"| {r['task']} | {r['demos']} | {r['epochs']} | {r['precision']} | "
             f"{r['train_s'] / 60:.1f} min | "
             f"{100 * r['success_rate']:.0f} % ({100 * lo:.0f}–{100 * hi:.0f} %) | "
             f"{r['mean_success_length']} |"

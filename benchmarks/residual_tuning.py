@@ -34,8 +34,11 @@ VARIANTS: dict[str, dict] = {
     "eps_mean_1e-2_cold": {"epsilon_mean": 1e-2, "init_log_temperature": -3.0},
     "critic_256": {"critic_hidden_sizes": (256, 256, 256)},
     "fast": dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo),
+    "fast_step_per_2": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "samples_per_insert": 128.0},
+    "fast_init_std_0.05": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "policy_init_std": 0.05},
 }
-"""DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames)."""
+"""DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames; the
+`fast_*` variants change one thing of `fast`: a learner step per 2 frames, or half the initial policy std)."""
 
 
 def main() -> None:

@@ -190,7 +190,10 @@ def check_same_run(run: RunDir, identity: Mapping[str, Any]) -> bool:
     stored_identity = {key: stored.get(key) for key in current}
     # Round-trip through YAML so that tuples, floats and paths compare as they are stored.
     current = yaml.safe_load(yaml.safe_dump(current, sort_keys=False))
-    diffs = describe_differences(stored_identity, current)
+    old, new = _flatten(to_jsonable(stored_identity)), _flatten(current)
+    # A switch added to the config after the run was written, and off now, is what that older run did.
+    new = {key: value for key, value in new.items() if key in old or value is not False}
+    diffs = describe_differences(old, new)
     if diffs:
         shown = "; ".join(diffs[:_MAX_DIFFS_SHOWN]) + ("; ..." if len(diffs) > _MAX_DIFFS_SHOWN else "")
         raise ConfigError(

@@ -30,7 +30,7 @@ from rrlfd.checkpoint import load_state
 from rrlfd.data import BCDataset, DatasetWriter, DemoArrays, compute_norm_stats, open_dataset
 from rrlfd.envs import get_task, make_env
 from rrlfd.errors import DataError, MissingFileError
-from tests.bc.test_trainer import IMAGE_SIZE, collect_pick, episode_obs, pick_data, tiny  # noqa: F401
+from tests.bc.test_trainer import IMAGE_SIZE, episode_obs, tiny
 from tests.data.synthetic import make_episode
 
 ARTIFACT = Path(__file__).resolve().parents[1] / "testdata" / "bc_checkpoint"
@@ -38,7 +38,7 @@ ARTIFACT_SIZE = 48
 
 
 @pytest.fixture(scope="module")
-def bc_run(pick_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:  # noqa: F811
+def bc_run(pick_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp_path_factory.mktemp("bc") / "run"
     train_bc(tiny(), pick_data, run, progress=False)
     return run

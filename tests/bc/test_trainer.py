@@ -39,11 +39,6 @@ def tiny(**overrides: object) -> BCConfig:
     return dataclasses.replace(base, data=dataclasses.replace(data_cfg, **data), **rest)  # type: ignore[arg-type]
 
 
-@pytest.fixture(scope="module")
-def pick_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return collect_pick(tmp_path_factory.mktemp("pick") / "pick32.h5")
-
-
 def read_metrics(run: Path) -> list[dict[str, str]]:
     with (run / "metrics.csv").open(newline="") as f:
         return list(csv.DictReader(f))

@@ -100,6 +100,9 @@ class BCConfig:
     # Precision.
     bf16: bool = False
     """Train and validate under bf16 autocast (the loss is computed in fp32)."""
+    bf16_simulated: bool = False
+    """Train and validate with bf16 autocast's roundings on fp32 kernels (``rrlfd.bc.bf16_simulation``): what
+    bf16 does to the result, measured at fp32 speed on a CPU where real bf16 is emulated and slow."""
     channels_last: bool = False
     """Keep the network and its images in channels_last memory format (faster convolutions on CPU)."""
 
@@ -126,6 +129,10 @@ class BCConfig:
         if self.learning_rate <= 0 or self.adam_eps <= 0:
             raise ConfigError(
                 f"`learning_rate` and `adam_eps` must be positive; got {self.learning_rate}, {self.adam_eps}."
+            )
+        if self.bf16 and self.bf16_simulated:
+            raise ConfigError(
+                "`bf16` and `bf16_simulated` exclude each other; pass `--no-bf16` with `--bf16-simulated`."
             )
         if self.max_batches_per_epoch is not None and self.max_batches_per_epoch < 1:
             raise ConfigError(

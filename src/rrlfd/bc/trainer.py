@@ -27,6 +27,7 @@ import shutil
 import time
 import warnings
 from collections.abc import Iterator
+from contextlib import AbstractContextManager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,7 @@ from torch.utils.data import DataLoader
 
 from rrlfd import __version__
 from rrlfd import keys as K
+from rrlfd.bc.bf16_simulation import SimulatedBf16
 from rrlfd.bc.config import BCConfig, cpu_has_native_bf16
 from rrlfd.bc.loss import bc_loss
 from rrlfd.bc.network import BCNetwork
@@ -122,7 +124,10 @@ class BCTrainer:
                 stacklevel=3,
             )
 
-    def _autocast(self) -> torch.autocast:
+    def _precision(self) -> AbstractContextManager:
+        """Where the network's forward runs: bf16 autocast, its emulation, or plain fp32."""
+        if self.cfg.bf16_simulated:
+            return SimulatedBf16()
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
 
     def _step_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
@@ -133,7 +138,7 @@ class BCTrainer:
         target = batch[K.BATCH_ACTION].to(self.device)  # [B, K, Dc]
         label = batch.get(K.BATCH_GRIP_LABEL)  # [B, K] or None
         label = None if label is None else label.to(self.device)
-        with self._autocast():
+        with self._precision():
             output = self.network(image, proprio)
         loss, stats = bc_loss(output, target, label, self.cfg.l2_weight)  # fp32 even under autocast
         terms = {"loss": loss.detach(), "l2": stats.l2}
@@ -301,6 +306,7 @@ def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished
         "samples_per_s": round(trainer.samples / trainer.elapsed_s, 1) if trainer.elapsed_s > 0 else None,
         "image_size": cfg.image_size,
         "bf16": cfg.bf16,
+        "bf16_simulated": cfg.bf16_simulated,
         "checkpoint": str(run.checkpoint(BEST).with_suffix(".safetensors")),
     }
 

@@ -41,6 +41,9 @@ class Args:
     bf16: bool = _DEFAULT.bf16
     """Train under bf16 autocast, the loss in fp32 (faster on GPUs and CPUs with AMX or AVX512-BF16;
     emulated and several times slower on AVX2-only CPUs; the `cpu` preset's default follows this CPU)."""
+    bf16_simulated: bool = False
+    """Train with bf16 autocast's roundings on fp32 kernels (not with `--bf16`): what bf16 does to the
+    result, at about fp32 speed on a CPU where real bf16 is slow."""
     seed: int = _DEFAULT.seed
     """Seed of the initialization, sample order and augmentations."""
     workers: int = 0
@@ -61,6 +64,7 @@ class Args:
             image_size=self.image_size,
             epochs=self.epochs,
             bf16=self.bf16,
+            bf16_simulated=self.bf16_simulated,
             seed=self.seed,
         )
 
