@@ -36,9 +36,11 @@ VARIANTS: dict[str, dict] = {
     "fast": dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo),
     "fast_step_per_2": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "samples_per_insert": 128.0},
     "fast_init_std_0.05": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "policy_init_std": 0.05},
+    "fast_critic_warmup": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "critic_warmup_steps": 1500},
 }
 """DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames; the
-`fast_*` variants change one thing of `fast`: a learner step per 2 frames, or half the initial policy std)."""
+`fast_*` variants change one thing of `fast`: a learner step per 2 frames, half the initial policy std, or
+1500 learner steps (7k frames) that fit only the critic before the policy moves)."""
 
 
 def main() -> None:

@@ -1,3 +1,4 @@
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -27,3 +28,9 @@ def test_mpo_constants_then_explicit_bounds_override_the_preset():
     _, dmpo = _args(mpo_constants="acme", epsilon_mean=0.02, init_log_temperature=-2.0).configs()
     assert (dmpo.epsilon_mean, dmpo.init_log_temperature) == (0.02, -2.0)
     assert dmpo.init_log_alpha_std == acme.init_log_alpha_std
+
+
+def test_critic_warmup_flag_reaches_the_learner_config():
+    assert _args("fast").configs()[1].critic_warmup_steps == 0  # off unless asked for
+    _, dmpo = _args("fast", critic_warmup_steps=1500).configs()
+    assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, critic_warmup_steps=1500)

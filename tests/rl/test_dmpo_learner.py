@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from rrlfd.errors import DataError
+from rrlfd.errors import ConfigError, DataError
 from rrlfd.rl.dmpo import DMPO_PRESETS, DMPOLearner, make_dmpo_networks
 from rrlfd.rl.loop import DMPOActor
 from rrlfd.rl.replay import Transition
@@ -121,6 +121,22 @@ def test_targets_are_hard_copies_every_period_starting_at_step_zero():
     for k, target in enumerate(target_history):
         torch.testing.assert_close(target, online_history[3 * (k // 3)], rtol=0, atol=0)
     assert all(not p.requires_grad for p in learner.target_critic.parameters())
+
+
+def test_critic_warmup_holds_the_policy_and_duals_then_lets_them_learn():
+    learner = make_learner(dataclasses.replace(CFG, critic_warmup_steps=2))
+    policy, duals = flat_params(learner.policy), flat_params(learner.duals)
+    for i in range(2):
+        critic = flat_params(learner.critic)
+        metrics = learner.update(make_batch(i))
+        assert not torch.equal(flat_params(learner.critic), critic)  # the critic fits from the first step
+        assert "opt/grad_norm_policy" not in metrics and "loss/policy" in metrics  # the loss is still logged
+    assert torch.equal(flat_params(learner.policy), policy) and torch.equal(flat_params(learner.duals), duals)
+    learner.update(make_batch(2))
+    assert not torch.equal(flat_params(learner.policy), policy)
+    assert not torch.equal(flat_params(learner.duals), duals)
+    with pytest.raises(ConfigError, match="`critic_warmup_steps` must be >= 0, got -1"):
+        dataclasses.replace(CFG, critic_warmup_steps=-1)
 
 
 def test_gradient_clipping_bounds_policy_and_critic_but_not_the_duals():

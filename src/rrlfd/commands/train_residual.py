@@ -57,6 +57,8 @@ class Args:
     """KL bound on the policy mean's change per target period, per dimension (default: the preset's)."""
     init_log_temperature: float | None = None
     """Initial E-step temperature before softplus (default: the preset's)."""
+    critic_warmup_steps: int = _DEFAULT.dmpo.critic_warmup_steps
+    """Learner steps that fit only the critic before the policy moves (0: off, as in the paper)."""
     eval_every: int = _DEFAULT.residual.eval_every
     """Evaluate every this many frames (and at frame 0 and at the end)."""
     eval_episodes: int = _DEFAULT.residual.eval_episodes
@@ -93,6 +95,7 @@ class Args:
             batch_size=self.batch_size,
             samples_per_insert=self.samples_per_insert,
             num_samples=self.num_samples,
+            critic_warmup_steps=self.critic_warmup_steps,
         )
         residual = dataclasses.replace(
             preset.residual,
@@ -122,6 +125,7 @@ def _preset_args(name: PresetName) -> Args:
         batch_size=d.batch_size,
         samples_per_insert=d.samples_per_insert,
         num_samples=d.num_samples,
+        critic_warmup_steps=d.critic_warmup_steps,
         eval_every=r.eval_every,
         eval_episodes=r.eval_episodes,
         checkpoint_every=r.checkpoint_every,

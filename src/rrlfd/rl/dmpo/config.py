@@ -75,6 +75,9 @@ class DMPOConfig:
     """Clip the policy and the critic gradients (separately, not the duals) to this global norm; None: off."""
     target_update_period: int = 100
     """Copy the online policy and critic into their targets every this many learner steps (from step 0)."""
+    critic_warmup_steps: int = 0
+    """Learner steps that fit only the critic, the policy and the duals held (the burn-in of Silver et al.
+    2018's residual policy learning); 0: off, as in Acme and RRLfD."""
     use_bf16: bool = False
     """Run the network passes of an update under bfloat16 autocast (losses and duals stay float32)."""
 
@@ -122,6 +125,10 @@ class DMPOConfig:
             f"`target_update_period` must be at least 1, got {self.target_update_period}.",
         )
         _require(0 < self.discount <= 1, f"`discount` must be in (0, 1], got {self.discount}.")
+        _require(
+            self.critic_warmup_steps >= 0,
+            f"`critic_warmup_steps` must be >= 0, got {self.critic_warmup_steps}.",
+        )
         _require(self.n_step >= 1, f"`n_step` must be at least 1, got {self.n_step}.")
         _require(self.batch_size >= 1, f"`batch_size` must be at least 1, got {self.batch_size}.")
         _require(

@@ -122,13 +122,15 @@ class DMPOLearner:
         policy_loss, policy_stats = mpo_policy_loss(
             online_mean, online_std, target_mean, target_std, sampled_actions, q_values, duals, cfg
         )
-        self.policy_optimizer.zero_grad(set_to_none=True)
-        self.dual_optimizer.zero_grad(set_to_none=True)
-        policy_loss.backward()
-        grad_norm_policy = self._clip_gradients(self.policy.parameters())
-        self.policy_optimizer.step()
-        self.dual_optimizer.step()
-        self.duals.clamp_()
+        grad_norm_policy = None
+        if self.num_steps >= cfg.critic_warmup_steps:  # a burn-in holds the policy until the critic fits
+            self.policy_optimizer.zero_grad(set_to_none=True)
+            self.dual_optimizer.zero_grad(set_to_none=True)
+            policy_loss.backward()
+            grad_norm_policy = self._clip_gradients(self.policy.parameters())
+            self.policy_optimizer.step()
+            self.dual_optimizer.step()
+            self.duals.clamp_()
 
         # 5. Target sync (the copy made at construction served steps 0 ... period - 1).
         self.num_steps += 1
