@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,13 +163,19 @@ def describe_differences(stored: Mapping[str, Any], current: Mapping[str, Any]) 
     ]
 
 
-def check_same_run(run: RunDir, identity: Mapping[str, Any]) -> bool:
+_OFF = (False, 0, None)
+"""Values that mean "this option is off" (a count of 0 included), for options older runs did not store."""
+
+
+def check_same_run(run: RunDir, identity: Mapping[str, Any], ignore: Collection[str] = ()) -> bool:
     """Check whether ``run`` is new or already holds the run described by ``identity``.
 
     Args:
         run: the run directory (``--out``).
         identity: what makes a run itself (kind, task, data, resolved config), as written to ``config.yaml``;
             other keys of the stored file are not compared.
+        ignore: dotted keys (``"residual.eval_workers"``) that may differ: settings of how a run goes, not of
+            what it computes.
 
     Returns:
         ``False`` if the directory is new (absent or empty), ``True`` if it holds this run.
@@ -191,8 +197,11 @@ def check_same_run(run: RunDir, identity: Mapping[str, Any]) -> bool:
     # Round-trip through YAML so that tuples, floats and paths compare as they are stored.
     current = yaml.safe_load(yaml.safe_dump(current, sort_keys=False))
     old, new = _flatten(to_jsonable(stored_identity)), _flatten(current)
-    # A switch added to the config after the run was written, and off now, is what that older run did.
-    new = {key: value for key, value in new.items() if key in old or value is not False}
+    # An option added to the config after the run was written, and off now (False, 0 or None), is what that
+    # older run did.
+    new = {key: value for key, value in new.items() if key in old or value not in _OFF}
+    old = {key: value for key, value in old.items() if key not in ignore}
+    new = {key: value for key, value in new.items() if key not in ignore}
     diffs = describe_differences(old, new)
     if diffs:
         shown = "; ".join(diffs[:_MAX_DIFFS_SHOWN]) + ("; ..." if len(diffs) > _MAX_DIFFS_SHOWN else "")

@@ -112,8 +112,8 @@ def test_config_validation():
 
 def _trainer(run_dir, frames, **overrides):
     preset = RESIDUAL_PRESETS["tiny"]
-    cfg = replace(preset.residual, frames=frames, eval_every=120, eval_episodes=1, eval_workers=1,
-                  checkpoint_every=60, log_every=40, **overrides)  # fmt: skip
+    settings = dict(eval_every=120, eval_episodes=1, eval_workers=1, checkpoint_every=60, log_every=40)
+    cfg = replace(preset.residual, frames=frames, **{**settings, **overrides})
     factory = functools.partial(ScriptedBase, "pick")
     return ResidualTrainer(
         run_dir, factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
@@ -163,7 +163,7 @@ def test_resume_continues_to_the_same_weights(tmp_path):
     interrupted.actor.step = failing_step
     with pytest.raises(KeyboardInterrupt):
         interrupted.train(progress=False)
-    resumed = _trainer(tmp_path / "b", 480)
+    resumed = _trainer(tmp_path / "b", 480, eval_workers=2)  # evaluating in more processes is the same run
     assert resumed.resuming and resumed.frames == 400
     resumed.train(progress=False)
     for key, value in straight.learner.policy.state_dict().items():

@@ -125,7 +125,7 @@ class BCTrainer:
             )
 
     def _precision(self) -> AbstractContextManager:
-        """Where the network's forward runs: bf16 autocast, its emulation, or plain fp32."""
+        """Where the network's forward runs: bf16 autocast, its simulation, or plain fp32."""
         if self.cfg.bf16_simulated:
             return SimulatedBf16()
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)

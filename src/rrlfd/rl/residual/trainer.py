@@ -93,7 +93,9 @@ class ResidualTrainer:
             "residual": asdict(cfg),
             "dmpo": asdict(dmpo),
         }
-        self.resuming = runs.check_same_run(self.run, identity) and self.run.train_state.is_file()
+        # How many processes evaluate changes the wall time, not the results: resuming may change it.
+        same_run = runs.check_same_run(self.run, identity, ignore=("residual.eval_workers",))
+        self.resuming = same_run and self.run.train_state.is_file()
         runs.write_yaml(self.run.config, identity)
         runs.write_run_info(self.run, RESIDUAL_KIND, self.task, self.env_kwargs)
 
