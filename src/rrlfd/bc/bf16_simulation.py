@@ -26,7 +26,6 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 from torch.overrides import TorchFunctionMode
-from torch.utils._pytree import tree_map
 
 # The ops autocast runs in bf16 that a BC network uses (torch's CPU autocast "lower precision" list).
 _BF16_OPERAND_OPS = frozenset(
@@ -57,6 +56,20 @@ def round_to_bf16(value: Any) -> Any:
     return value
 
 
+def _round_all(value: Any) -> Any:
+    """``round_to_bf16`` on every tensor in nested tuples (named ones too), lists and dicts."""
+    if isinstance(value, torch.Tensor):
+        return round_to_bf16(value)
+    if isinstance(value, tuple):
+        items = [_round_all(item) for item in value]
+        return type(value)._make(items) if hasattr(value, "_fields") else tuple(items)
+    if isinstance(value, list):
+        return [_round_all(item) for item in value]
+    if isinstance(value, dict):
+        return {key: _round_all(item) for key, item in value.items()}
+    return value
+
+
 class SimulatedBf16(TorchFunctionMode):
     """Round what bf16 autocast would compute in bf16, computing in fp32 (see the module docstring)."""
 
@@ -67,5 +80,5 @@ class SimulatedBf16(TorchFunctionMode):
         if name == "__get__" or name == "__set__" or name.endswith("_"):
             return func(*args, **kwargs)
         if func in _BF16_OPERAND_OPS:
-            args, kwargs = tree_map(round_to_bf16, args), tree_map(round_to_bf16, kwargs)
-        return tree_map(round_to_bf16, func(*args, **kwargs))
+            args, kwargs = _round_all(args), _round_all(kwargs)
+        return _round_all(func(*args, **kwargs))
