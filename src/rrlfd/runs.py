@@ -199,9 +199,10 @@ def check_same_run(run: RunDir, identity: Mapping[str, Any], ignore: Collection[
     old, new = _flatten(to_jsonable(stored_identity)), _flatten(current)
     # An option added to the config after the run was written, and off now (False, 0 or None), is what that
     # older run did.
-    new = {key: value for key, value in new.items() if key in old or value not in _OFF}
     old = {key: value for key, value in old.items() if key not in ignore}
-    new = {key: value for key, value in new.items() if key not in ignore}
+    new = {
+        key: value for key, value in new.items() if key not in ignore and (key in old or value not in _OFF)
+    }
     diffs = describe_differences(old, new)
     if diffs:
         shown = "; ".join(diffs[:_MAX_DIFFS_SHOWN]) + ("; ..." if len(diffs) > _MAX_DIFFS_SHOWN else "")

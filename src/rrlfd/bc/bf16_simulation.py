@@ -32,10 +32,7 @@ _BF16_OPERAND_OPS = frozenset(
     {
         torch.conv1d,
         torch.conv2d,
-        torch.conv3d,
-        F.conv1d,
-        F.conv2d,
-        F.conv3d,
+        torch.conv3d,  # F.conv1d/2d/3d are these same builtins
         F.linear,
         torch.matmul,
         torch.mm,
