@@ -28,19 +28,28 @@ from rrlfd.eval.stats import paired_sign_test
 from rrlfd.rl.residual.config import RESIDUAL_PRESETS
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, train_residual
 
+# `fast` as these rows measured it (until 2026-12-16): a 3x256 critic, a learner step per 4 frames, γ = 0.99.
+# The `fast` preset now also has γ = 0.999: the `fast_discount_0.999` row.
+_FAST = {"critic_hidden_sizes": (256, 256, 256), "samples_per_insert": 64.0}
+
 VARIANTS: dict[str, dict] = {
     "paper": {},
     "eps_mean_1e-2": {"epsilon_mean": 1e-2},
     "eps_mean_1e-2_cold": {"epsilon_mean": 1e-2, "init_log_temperature": -3.0},
     "critic_256": {"critic_hidden_sizes": (256, 256, 256)},
-    "fast": dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo),
-    "fast_step_per_2": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "samples_per_insert": 128.0},
-    "fast_init_std_0.05": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "policy_init_std": 0.05},
-    "fast_critic_warmup": {**dataclasses.asdict(RESIDUAL_PRESETS["fast"].dmpo), "critic_warmup_steps": 1500},
+    "fast": _FAST,
+    "fast_step_per_2": {**_FAST, "samples_per_insert": 128.0},
+    "fast_init_std_0.05": {**_FAST, "policy_init_std": 0.05},
+    "fast_critic_warmup": {**_FAST, "critic_warmup_steps": 1500},
+    "fast_n_step_20": {**_FAST, "n_step": 20},
+    "fast_discount_0.999": {**_FAST, "discount": 0.999},
+    "fast_discount_0.999_n_step_20": {**_FAST, "discount": 0.999, "n_step": 20},
 }
-"""DMPO overrides of each variant (`fast`: that preset: a 3x256 critic, a learner step per 4 frames; the
-`fast_*` variants change one thing of `fast`: a learner step per 2 frames, half the initial policy std, or
-1500 learner steps (7k frames) that fit only the critic before the policy moves)."""
+"""DMPO overrides of each variant on the `cpu` preset (the paper's learner). `fast`: a 3x256 critic
+and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_*` variants change one
+thing of it: a learner step per 2 frames, half the initial policy std, 1500 learner steps (7k frames)
+that fit only the critic before the policy moves, 20-step returns instead of 5, or γ = 0.999 instead of
+0.99 (the `fast` preset since 2026-12-17), or both of the last two."""
 
 
 def main() -> None:

@@ -34,3 +34,10 @@ def test_critic_warmup_flag_reaches_the_learner_config():
     assert _args("fast").configs()[1].critic_warmup_steps == 0  # off unless asked for
     _, dmpo = _args("fast", critic_warmup_steps=1500).configs()
     assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, critic_warmup_steps=1500)
+
+
+@pytest.mark.parametrize(("flag", "value"), [("n_step", 20), ("discount", 0.995)])
+def test_return_flags_reach_the_learner_config(flag, value):
+    assert getattr(_args("cpu").configs()[1], flag) == {"n_step": 5, "discount": 0.99}[flag]  # the paper's
+    _, dmpo = _args("fast", **{flag: value}).configs()
+    assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, **{flag: value})

@@ -59,6 +59,10 @@ class Args:
     """Initial E-step temperature before softplus (default: the preset's)."""
     critic_warmup_steps: int = _DEFAULT.dmpo.critic_warmup_steps
     """Learner steps that fit only the critic before the policy moves (0: off, as in the paper)."""
+    n_step: int = _DEFAULT.dmpo.n_step
+    """Length of the n-step returns in replay (Acme and the paper: 5)."""
+    discount: float = _DEFAULT.dmpo.discount
+    """γ, the per-step discount (the paper: 0.99)."""
     eval_every: int = _DEFAULT.residual.eval_every
     """Evaluate every this many frames (and at frame 0 and at the end)."""
     eval_episodes: int = _DEFAULT.residual.eval_episodes
@@ -96,6 +100,8 @@ class Args:
             samples_per_insert=self.samples_per_insert,
             num_samples=self.num_samples,
             critic_warmup_steps=self.critic_warmup_steps,
+            n_step=self.n_step,
+            discount=self.discount,
         )
         residual = dataclasses.replace(
             preset.residual,
@@ -126,6 +132,8 @@ def _preset_args(name: PresetName) -> Args:
         samples_per_insert=d.samples_per_insert,
         num_samples=d.num_samples,
         critic_warmup_steps=d.critic_warmup_steps,
+        n_step=d.n_step,
+        discount=d.discount,
         eval_every=r.eval_every,
         eval_episodes=r.eval_episodes,
         checkpoint_every=r.checkpoint_every,

@@ -3,7 +3,8 @@
 ``paper`` is the original's run.sh (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on 100
 held-out states); ``cpu`` is the same learner on what this project's 2-core machine runs in about an hour;
 ``fast`` trades the paper's critic width for twice the learner steps per env step, which learns about twice as
-fast per frame at the same cost per frame on a CPU (benchmarks/residual_tuning.md); ``tiny`` is for tests.
+fast per frame at the same cost per frame on a CPU, and discounts less (γ = 0.999), so that its critic values
+success more than speed (benchmarks/residual_tuning.md); ``tiny`` is for tests.
 """
 
 from __future__ import annotations
@@ -87,10 +88,13 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     ),
     # Short budgets on a CPU (the quickstart): a 3x256 critic (about 3x cheaper than 3x512, and measured to
     # learn as fast per frame) and one learner step per 4 env steps instead of 8, so the critic, which is what
-    # holds the residual back early on, fits the sparse returns in half the frames.
+    # holds the residual back early on, fits the sparse returns in half the frames. And γ = 0.999 instead of
+    # 0.99, so that the critic's values are close to success probabilities: at 0.99 a success 15 steps sooner
+    # is worth 14 % more, as much as a seventh more successes; at 0.999, 1.5 %. Measured better than 0.99 on
+    # three 50 % Pick bases (benchmarks/residual_tuning.md).
     "fast": ResidualPreset(
         ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
-        replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0),
+        replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0, discount=0.999),
     ),
     # Tests: a few hundred frames, small networks, 2-episode evaluations.
     "tiny": ResidualPreset(
