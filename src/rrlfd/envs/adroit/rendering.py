@@ -129,6 +129,35 @@ def _import_mujoco() -> None:
         raise RenderBackendError(backend_error_message(GL_BACKEND, _describe(err))) from err
     except (AttributeError, ImportError, OSError, RuntimeError) as err:
         raise RenderBackendError(backend_error_message(GL_BACKEND, _describe(err))) from err
+    missing = _missing_backend_entry_point(GL_BACKEND)
+    if missing is not None:
+        raise RenderBackendError(backend_error_message(GL_BACKEND, missing))
+
+
+# The first function each headless backend's context needs, by MUJOCO_GL value: (PyOpenGL module, name).
+_BACKEND_ENTRY_POINTS = {
+    "egl": ("OpenGL.EGL", "eglGetDisplay"),
+    "osmesa": ("OpenGL.osmesa", "OSMesaCreateContextExt"),
+}
+
+
+def _missing_backend_entry_point(backend: str | None) -> str | None:
+    """Why ``backend`` cannot create a context, or ``None`` if its library is there.
+
+    PyOpenGL 4 imports fine without the backend's library and binds its functions to null pointers
+    (PyOpenGL 3 raised at ``import mujoco``), so ask for the first function a context needs, before a
+    renderer fails on it.
+    """
+    if backend not in _BACKEND_ENTRY_POINTS:
+        return None
+    import importlib
+
+    module_name, function = _BACKEND_ENTRY_POINTS[backend]
+    try:
+        available = bool(getattr(importlib.import_module(module_name), function))
+    except (AttributeError, ImportError, OSError, RuntimeError) as err:
+        return _describe(err)
+    return None if available else f"PyOpenGL finds no library that provides {function}"
 
 
 def _describe(err: BaseException) -> str:
