@@ -81,10 +81,10 @@ class QuickstartPreset:
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 25-55 % on Pick
     # (30 demos give 1 %); 12 epochs over them take 9.4 min on 2 cores. The `fast` residual learner beat a
-    # 25 % base by 13 points within 20k frames (benchmarks/residual_tuning.md); the paper's needed 45k. With
-    # γ = 0.99 it gave +11, +9 and -6 points on the three quickstart seeds, and more frames (40k) or a weaker
-    # base (8 BC epochs, 35k frames) did not do better; γ = 0.999 (the `fast` preset since 2026-12-17) did
-    # better on three 50 % bases within the same 25k frames (residual_tuning.md).
+    # 25 % base by 13 points within 20k frames (benchmarks/residual_tuning.md); the paper's needed 45k. On
+    # the three quickstart seeds it gave +11, +9 and -6 points on one machine and -2, -21, -16 on another;
+    # with γ = 0.999 (the `fast` preset since 2026-12-17) -5, -2, -3 there. More frames (40k) or a weaker
+    # base (8 BC epochs, 35k frames) did not do better (residual_tuning.md).
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,

@@ -90,8 +90,9 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     # learn as fast per frame) and one learner step per 4 env steps instead of 8, so the critic, which is what
     # holds the residual back early on, fits the sparse returns in half the frames. And γ = 0.999 instead of
     # 0.99, so that the critic's values are close to success probabilities: at 0.99 a success 15 steps sooner
-    # is worth 14 % more, as much as a seventh more successes; at 0.999, 1.5 %. Measured better than 0.99 on
-    # three 50 % Pick bases (benchmarks/residual_tuning.md).
+    # is worth 14 % more, as much as a seventh more successes; at 0.999, 1.5 %. On six Pick bases 0.999 did
+    # 8 points better on average and never fell clearly below the base; 0.99 did so on three of them
+    # (benchmarks/residual_tuning.md).
     "fast": ResidualPreset(
         ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
         replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0, discount=0.999),
