@@ -29,9 +29,9 @@ STAGES_FILE = "stages.json"
 class Args:
     """Run the whole pipeline (demos, BC, BC eval, residual RL, residual eval, report) at small scale.
 
-    The `cpu` preset is sized for a 2-core laptop-class CPU (27 minutes measured); `tiny` checks the plumbing
-    in a minute or two. Running it again in the same `--out` reuses the finished stages and resumes an
-    interrupted one.
+    The `cpu` preset is sized for a 2-core laptop-class CPU (27 minutes measured on an AMD EPYC, 13 on a
+    Xeon); `tiny` checks the plumbing in a minute or two. Running it again in the same `--out` reuses the
+    finished stages and resumes an interrupted one.
     """
 
     task: str = "pick"

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import atexit
 import ctypes.util
+import importlib
 import os
 import sys
 import threading
@@ -150,8 +151,6 @@ def _missing_backend_entry_point(backend: str | None) -> str | None:
     """
     if backend not in _BACKEND_ENTRY_POINTS:
         return None
-    import importlib
-
     module_name, function = _BACKEND_ENTRY_POINTS[backend]
     try:
         available = bool(getattr(importlib.import_module(module_name), function))
