@@ -44,12 +44,18 @@ VARIANTS: dict[str, dict] = {
     "fast_n_step_20": {**_FAST, "n_step": 20},
     "fast_discount_0.999": {**_FAST, "discount": 0.999},
     "fast_discount_0.999_n_step_20": {**_FAST, "discount": 0.999, "n_step": 20},
+    "fast_discount_0.999_time_limit_ends": {**_FAST, "discount": 0.999},
 }
 """DMPO overrides of each variant on the `cpu` preset (the paper's learner). `fast`: a 3x256 critic
 and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_*` variants change one
 thing of it: a learner step per 2 frames, half the initial policy std, 1500 learner steps (7k frames)
 that fit only the critic before the policy moves, 20-step returns instead of 5, or γ = 0.999 instead of
-0.99 (the `fast` preset since 2026-12-17), or both of the last two."""
+0.99 (the `fast` preset since 2026-12-17), or both of the last two; `fast_discount_0.999_time_limit_ends`
+also ends the task at the time limit instead of bootstrapping there (the `fast` preset since 2026-12-17,
+second session: RESIDUAL_OVERRIDES)."""
+
+RESIDUAL_OVERRIDES: dict[str, dict] = {"fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False}}
+"""ResidualConfig overrides of the variants that change more than the learner."""
 
 
 def main() -> None:
@@ -58,14 +64,18 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--frames", type=int, default=40_000)
     parser.add_argument("--eval-every", type=int, default=20_000)
+    parser.add_argument("--eval-episodes", type=int, default=DEFAULT_EVAL_EPISODES)
     parser.add_argument("--eval-workers", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/bench_residual_tuning"))
     args = parser.parse_args()
 
-    base_csv = default_eval_dir(args.bc, DEFAULT_EVAL_SEED, DEFAULT_EVAL_EPISODES) / "episodes.csv"
+    base_csv = default_eval_dir(args.bc, DEFAULT_EVAL_SEED, args.eval_episodes) / "episodes.csv"
     if not base_csv.is_file():
-        raise SystemExit(f"error: {base_csv} is missing; run `rrlfd eval --policy {args.bc} ...` first.")
+        raise SystemExit(
+            f"error: {base_csv} is missing; run `rrlfd eval --policy {args.bc} --episodes "
+            f"{args.eval_episodes}` first."
+        )
     base = read_per_seed_success(base_csv)
     preset = RESIDUAL_PRESETS["cpu"]
     for name in args.variants:
@@ -74,8 +84,10 @@ def main() -> None:
             frames=args.frames,
             eval_every=args.eval_every,
             eval_at_start=False,  # the BC evaluation is the reference
+            eval_episodes=args.eval_episodes,
             eval_workers=args.eval_workers,
             seed=args.seed,
+            **RESIDUAL_OVERRIDES.get(name, {}),
         )
         dmpo = dataclasses.replace(preset.dmpo, **VARIANTS[name])
         run_dir = args.out / name

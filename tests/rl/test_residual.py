@@ -103,6 +103,29 @@ def test_actor_stores_the_raw_residual_not_the_env_action():
     env.close()
 
 
+@pytest.mark.parametrize("bootstrap", [True, False])
+def test_time_limit_is_a_truncation_or_the_end_of_the_task(bootstrap):
+    env = make_env("pick", image_size=None, max_episode_steps=6)
+    discounts = []
+
+    class Sink:
+        def add(self, o_tm1, a_tm1, r_t, discount_t, o_t):
+            discounts.append(discount_t)
+
+    from rrlfd.rl.replay import NStepTransitionAdder
+
+    policy = GaussianPolicy(12, 4, (32,), init_std=0.1, min_std=1e-10)
+    adder = NStepTransitionAdder(Sink(), 1, 0.9)
+    actor = ResidualActor(
+        env, ScriptedBase("pick"), policy, _map(), adder, 0, 7, bootstrap_time_limit=bootstrap
+    )
+    steps = [actor.step() for _ in range(6)]
+    assert steps[-1].truncated and not any(s.terminated for s in steps)  # no success within 6 steps
+    # 1-step transitions: γ on every step; the last one bootstraps (γ) or ends the task (0).
+    np.testing.assert_allclose(discounts, [0.9] * 5 + [0.9 if bootstrap else 0.0], rtol=1e-6)
+    env.close()
+
+
 def test_config_validation():
     with pytest.raises(ConfigError, match="residual_scale"):
         ResidualConfig(residual_scale=0.0)

@@ -113,11 +113,11 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
 
 
 def _stage(stages: dict[str, Any], name: str, started: float, reused: bool) -> None:
-    """Record a stage's time (a reused stage keeps the time it took when it ran)."""
-    if not (reused and name in stages):
-        stages[name] = {"seconds": round(time.perf_counter() - started, 1), "reused": False}
-    else:
+    """Record a stage's time (a reused stage keeps the time it took when it ran, if this run did it)."""
+    if reused and name in stages:
         stages[name] = {**stages[name], "reused": True}
+    else:
+        stages[name] = {"seconds": round(time.perf_counter() - started, 1), "reused": reused}
 
 
 def run(args: Args) -> dict[str, Any]:

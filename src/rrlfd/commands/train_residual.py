@@ -63,6 +63,8 @@ class Args:
     """Length of the n-step returns in replay (Acme and the paper: 5)."""
     discount: float = _DEFAULT.dmpo.discount
     """γ, the per-step discount (the paper: 0.99)."""
+    bootstrap_time_limit: bool = _DEFAULT.residual.bootstrap_time_limit
+    """Bootstrap at the time limit of a training episode (the paper); off: the time limit ends the task."""
     eval_every: int = _DEFAULT.residual.eval_every
     """Evaluate every this many frames (and at frame 0 and at the end)."""
     eval_episodes: int = _DEFAULT.residual.eval_episodes
@@ -107,6 +109,7 @@ class Args:
             preset.residual,
             frames=self.frames,
             residual_scale=self.c,
+            bootstrap_time_limit=self.bootstrap_time_limit,
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
             eval_workers=self.eval_workers,
@@ -134,6 +137,7 @@ def _preset_args(name: PresetName) -> Args:
         critic_warmup_steps=d.critic_warmup_steps,
         n_step=d.n_step,
         discount=d.discount,
+        bootstrap_time_limit=r.bootstrap_time_limit,
         eval_every=r.eval_every,
         eval_episodes=r.eval_episodes,
         checkpoint_every=r.checkpoint_every,

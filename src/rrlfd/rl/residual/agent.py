@@ -132,6 +132,8 @@ class ResidualActor:
         adder: receives the transitions (``None``: act without recording).
         seed: seed of the residual sampling generator.
         episode_seed: seed of the first training episode; episode i uses ``episode_seed + i``.
+        bootstrap_time_limit: record a time-limit end as a truncation (bootstrap from the last observation);
+            False: as a termination (value 0 after it).
     """
 
     def __init__(
@@ -143,10 +145,12 @@ class ResidualActor:
         adder: NStepTransitionAdder | None,
         seed: int,
         episode_seed: int,
+        bootstrap_time_limit: bool = True,
     ) -> None:
         import copy
 
         self.env, self.base, self.action_map, self.adder = env, base, action_map, adder
+        self.bootstrap_time_limit = bootstrap_time_limit
         self.policy = copy.deepcopy(policy).cpu().requires_grad_(False).eval()
         self.generator = torch.Generator().manual_seed(seed)
         self.next_episode_seed = episode_seed
@@ -193,7 +197,8 @@ class ResidualActor:
         obs, reward, terminated, truncated, info = self.env.step(action)
         next_residual_obs = self._observe(obs)
         if self.adder is not None:
-            self.adder.add(residual, float(reward), next_residual_obs, terminated, truncated)
+            ends_task = terminated or (truncated and not self.bootstrap_time_limit)
+            self.adder.add(residual, float(reward), next_residual_obs, ends_task, truncated and not ends_task)
         ep = self.episode
         ep.length += 1
         ep.total_reward += float(reward)

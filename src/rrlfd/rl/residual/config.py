@@ -34,6 +34,11 @@ class ResidualConfig:
     """Seed of the first training episode (episode i uses train_seed + i; far from the 5000+ test seeds)."""
     end_on_success: bool = True
     """Adroit: end training episodes at the first DAPG success, so returns stay in the critic's [0, 1]."""
+    bootstrap_time_limit: bool = True
+    """Bootstrap from the last observation when a training episode hits the time limit, as the original
+    (dm_env's truncation, discount 1). False: the time limit ends the task, so a failed episode's last
+    transitions have value 0 and the critic estimates the chance of success within the horizon, which is
+    what the evaluation counts."""
 
     # Evaluation (the shared protocol: fixed held-out seeds, deterministic policy).
     eval_every: int = 100_000

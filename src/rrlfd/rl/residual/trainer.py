@@ -122,7 +122,14 @@ class ResidualTrainer:
         )
         adder = NStepTransitionAdder(self.replay, dmpo.n_step, dmpo.discount)
         self.actor = ResidualActor(
-            self.env, base, self.learner.policy, self.action_map, adder, cfg.seed + 1, cfg.train_seed
+            self.env,
+            base,
+            self.learner.policy,
+            self.action_map,
+            adder,
+            cfg.seed + 1,
+            cfg.train_seed,
+            bootstrap_time_limit=cfg.bootstrap_time_limit,
         )
         self.schedule = UpdateSchedule.from_rates(
             dmpo.batch_size, dmpo.min_replay_size, dmpo.samples_per_insert
