@@ -43,8 +43,8 @@ def test_return_flags_reach_the_learner_config(flag, value):
     assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, **{flag: value})
 
 
-def test_time_limit_flag_reaches_the_residual_config():
-    assert _args("cpu").configs()[0].bootstrap_time_limit  # the paper bootstraps at the time limit
-    assert not _args("fast").configs()[0].bootstrap_time_limit
-    residual, _ = _args("cpu", bootstrap_time_limit=False).configs()
-    assert residual == dataclasses.replace(RESIDUAL_PRESETS["cpu"].residual, bootstrap_time_limit=False)
+@pytest.mark.parametrize("preset", ["cpu", "fast"])
+def test_time_limit_flag_reaches_the_residual_config(preset):
+    assert _args(preset).configs()[0].bootstrap_time_limit  # the paper bootstraps at the time limit
+    residual, _ = _args(preset, bootstrap_time_limit=False).configs()
+    assert residual == dataclasses.replace(RESIDUAL_PRESETS[preset].residual, bootstrap_time_limit=False)
