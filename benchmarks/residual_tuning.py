@@ -51,8 +51,8 @@ and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_
 thing of it: a learner step per 2 frames, half the initial policy std, 1500 learner steps (7k frames)
 that fit only the critic before the policy moves, 20-step returns instead of 5, or γ = 0.999 instead of
 0.99 (the `fast` preset since 2026-12-17), or both of the last two; `fast_discount_0.999_time_limit_ends`
-also ends the task at the time limit instead of bootstrapping there (the `fast` preset since 2026-12-17,
-second session: RESIDUAL_OVERRIDES)."""
+is γ = 0.999 and also ends the task at the time limit instead of bootstrapping there (its
+RESIDUAL_OVERRIDES entry)."""
 
 RESIDUAL_OVERRIDES: dict[str, dict] = {"fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False}}
 """ResidualConfig overrides of the variants that change more than the learner."""

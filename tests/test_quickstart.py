@@ -66,3 +66,9 @@ def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys)
 def test_adroit_quickstart_needs_an_expert(tmp_path):
     with pytest.raises(ConfigError, match="--expert"):
         run(Args(task="door", out=tmp_path / "qs", preset="tiny", progress=False))
+
+
+def test_eval_every_sets_the_residual_evaluations(tmp_path):
+    run(Args(task="pick", out=tmp_path / "qs", preset="tiny", eval_every=200, workers=1, progress=False))
+    evaluations = json.loads((tmp_path / "qs" / "residual" / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in evaluations] == [200]  # the tiny preset alone evaluates at 100 and 200

@@ -52,6 +52,8 @@ class Args:
     """BC epochs (default: the preset's)."""
     frames: int | None = None
     """Residual training frames (default: the preset's)."""
+    eval_every: int | None = None
+    """Evaluate the residual every this many frames, and at the end (default: the preset's)."""
     eval_episodes: int | None = None
     """Held-out episodes per evaluation (default: the preset's)."""
     seed: int = 0
@@ -224,7 +226,7 @@ def run(args: Args) -> dict[str, Any]:
     res_cfg = dataclasses.replace(
         res_preset.residual,
         frames=frames,
-        eval_every=preset.eval_every,
+        eval_every=args.eval_every or preset.eval_every,
         eval_episodes=eval_episodes,
         eval_workers=args.workers,
         eval_at_start=False,
