@@ -86,8 +86,8 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # 25 % base by 13 points within 20k frames (benchmarks/residual_tuning.md); the paper's needed 45k. On
     # the three quickstart seeds it gave +11, +9 and -6 points on one machine and -2, -21, -16 on another;
     # with γ = 0.999 (the `fast` preset since 2026-12-17) -5, -2, -3 there. More frames (40k; 50k on the
-    # faster machine) or a weaker base (8 BC epochs, 35k frames) did not do better: BC's failures are
-    # mostly misplacing the cube by several cm, which the residual, on the same features, cannot see
+    # faster machine), a weaker base (8 BC epochs, 35k frames) or a stronger one (200 demos: BC 68-84 %)
+    # did not do better; the residual's learned correction flips many states both ways at these budgets
     # (residual_tuning.md).
     "cpu": QuickstartPreset(
         demos=100,

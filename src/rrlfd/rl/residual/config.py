@@ -98,8 +98,8 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     # is worth 14 % more, as much as a seventh more successes; at 0.999, 1.5 %. On six Pick bases 0.999 did
     # 8 points better on average and never fell clearly below the base; 0.99 did so on three of them
     # (benchmarks/residual_tuning.md). It bootstraps at the time limit as the paper does: ending the task
-    # there instead (bootstrap_time_limit=False) makes the critic's values match the success rate (0.76
-    # against 36 % otherwise, at γ = 0.999) but did not make the residual better.
+    # there instead (bootstrap_time_limit=False) brings the critic's values to the success rate (with
+    # bootstrapping they averaged 0.76 against 36 % success on one base) but did not make the residual better.
     "fast": ResidualPreset(
         ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
         replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0, discount=0.999),
