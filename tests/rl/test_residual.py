@@ -9,6 +9,7 @@ from rrlfd.base_policy import BaseOutput
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.rl.residual import (
     RESIDUAL_PRESETS,
     ResidualActionMap,
@@ -82,21 +83,25 @@ def test_initial_residual_is_near_zero_so_the_agent_starts_as_its_base():
     env.close()
 
 
+class _RecordingSink:
+    """A replay stand-in that keeps every transition the adder emits."""
+
+    def __init__(self):
+        self.transitions = []
+
+    def add(self, o_tm1, a_tm1, r_t, discount_t, o_t):
+        self.transitions.append((o_tm1, a_tm1, r_t, discount_t, o_t))
+
+
 def test_actor_stores_the_raw_residual_not_the_env_action():
     env = make_env("pick", image_size=None)
-    stored = []
-
-    class Sink:
-        def add(self, o_tm1, a_tm1, r_t, discount_t, o_t):
-            stored.append(a_tm1)
-
-    from rrlfd.rl.replay import NStepTransitionAdder
-
+    sink = _RecordingSink()
     policy = GaussianPolicy(12, 4, (32,), init_std=3.0, min_std=1e-10)  # wide: residuals beyond the bounds
     actor = ResidualActor(
-        env, ScriptedBase("pick"), policy, _map(), NStepTransitionAdder(Sink(), 1, 0.99), 0, 7
+        env, ScriptedBase("pick"), policy, _map(), NStepTransitionAdder(sink, 1, 0.99), 0, 7
     )
     steps = [actor.step() for _ in range(20)]
+    stored = [a_tm1 for _, a_tm1, _, _, _ in sink.transitions]
     assert actor.episode.seed == 7 and len(stored) == 20
     np.testing.assert_array_equal(np.stack(stored), np.stack([s.residual for s in steps]))
     assert np.abs(np.stack(stored)).max() > 2.0  # unclipped
@@ -106,20 +111,14 @@ def test_actor_stores_the_raw_residual_not_the_env_action():
 @pytest.mark.parametrize("bootstrap", [True, False])
 def test_time_limit_is_a_truncation_or_the_end_of_the_task(bootstrap):
     env = make_env("pick", image_size=None, max_episode_steps=6)
-    discounts = []
-
-    class Sink:
-        def add(self, o_tm1, a_tm1, r_t, discount_t, o_t):
-            discounts.append(discount_t)
-
-    from rrlfd.rl.replay import NStepTransitionAdder
-
+    sink = _RecordingSink()
     policy = GaussianPolicy(12, 4, (32,), init_std=0.1, min_std=1e-10)
-    adder = NStepTransitionAdder(Sink(), 1, 0.9)
+    adder = NStepTransitionAdder(sink, 1, 0.9)
     actor = ResidualActor(
         env, ScriptedBase("pick"), policy, _map(), adder, 0, 7, bootstrap_time_limit=bootstrap
     )
     steps = [actor.step() for _ in range(6)]
+    discounts = [discount_t for _, _, _, discount_t, _ in sink.transitions]
     assert steps[-1].truncated and not any(s.terminated for s in steps)  # no success within 6 steps
     # 1-step transitions: γ on every step; the last one bootstraps (γ) or ends the task (0).
     np.testing.assert_allclose(discounts, [0.9] * 5 + [0.9 if bootstrap else 0.0], rtol=1e-6)
