@@ -46,6 +46,7 @@ VARIANTS: dict[str, dict] = {
     "fast_discount_0.999_n_step_20": {**_FAST, "discount": 0.999, "n_step": 20},
     "fast_discount_0.999_time_limit_ends": {**_FAST, "discount": 0.999},
     "fast_discount_0.999_critic_warmup": {**_FAST, "discount": 0.999, "critic_warmup_steps": 1500},
+    "fast_discount_0.999_object_positions": {**_FAST, "discount": 0.999},
 }
 """DMPO overrides of each variant on the `cpu` preset (the paper's learner). `fast`: a 3x256 critic
 and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_*` variants change one
@@ -54,9 +55,13 @@ that fit only the critic before the policy moves, 20-step returns instead of 5, 
 0.99 (the `fast` preset since 2026-12-17), or both of the last two; `fast_discount_0.999_time_limit_ends`
 is γ = 0.999 and also ends the task at the time limit instead of bootstrapping there (its
 RESIDUAL_OVERRIDES entry); `fast_discount_0.999_critic_warmup` is γ = 0.999 with the 1500-step critic
-burn-in."""
+burn-in; `fast_discount_0.999_object_positions` is γ = 0.999 with the object positions among the
+residual's inputs (`visible_state="full"`)."""
 
-RESIDUAL_OVERRIDES: dict[str, dict] = {"fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False}}
+RESIDUAL_OVERRIDES: dict[str, dict] = {
+    "fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False},
+    "fast_discount_0.999_object_positions": {"visible_state": "full"},
+}
 """ResidualConfig overrides of the variants that change more than the learner."""
 
 

@@ -44,7 +44,10 @@ def test_return_flags_reach_the_learner_config(flag, value):
 
 
 @pytest.mark.parametrize("preset", ["cpu", "fast"])
-def test_time_limit_flag_reaches_the_residual_config(preset):
-    assert _args(preset).configs()[0].bootstrap_time_limit  # the paper bootstraps at the time limit
-    residual, _ = _args(preset, bootstrap_time_limit=False).configs()
-    assert residual == dataclasses.replace(RESIDUAL_PRESETS[preset].residual, bootstrap_time_limit=False)
+@pytest.mark.parametrize(
+    ("flag", "paper", "other"), [("bootstrap_time_limit", True, False), ("visible_state", "robot", "full")]
+)
+def test_residual_flags_reach_the_residual_config(preset, flag, paper, other):
+    assert getattr(_args(preset).configs()[0], flag) == paper
+    residual, _ = _args(preset, **{flag: other}).configs()
+    assert residual == dataclasses.replace(RESIDUAL_PRESETS[preset].residual, **{flag: other})

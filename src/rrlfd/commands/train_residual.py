@@ -63,6 +63,9 @@ class Args:
     """Length of the n-step returns in replay (Acme and the paper: 5)."""
     discount: float = _DEFAULT.dmpo.discount
     """γ, the per-step discount (the paper: 0.99)."""
+    visible_state: Literal["robot", "full"] = "robot"
+    """What the residual sees beside the BC features and base action: `robot` (the paper) or `full` (also the
+    object positions, UR5 only; privileged, the original's `residual_visible_state`)."""
     bootstrap_time_limit: bool = _DEFAULT.residual.bootstrap_time_limit
     """Bootstrap at the time limit of a training episode (the paper); off: the time limit ends the task."""
     eval_every: int = _DEFAULT.residual.eval_every
@@ -109,6 +112,7 @@ class Args:
             preset.residual,
             frames=self.frames,
             residual_scale=self.c,
+            visible_state=self.visible_state,
             bootstrap_time_limit=self.bootstrap_time_limit,
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
@@ -137,6 +141,7 @@ def _preset_args(name: PresetName) -> Args:
         critic_warmup_steps=d.critic_warmup_steps,
         n_step=d.n_step,
         discount=d.discount,
+        visible_state=r.visible_state,  # type: ignore[arg-type]  # checked by ResidualConfig
         bootstrap_time_limit=r.bootstrap_time_limit,
         eval_every=r.eval_every,
         eval_episodes=r.eval_episodes,

@@ -21,6 +21,7 @@ from rrlfd.errors import DataError, MissingFileError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy
+from rrlfd.rl.residual.visible_state import with_visible_state
 
 RESIDUAL_KIND = "residual"
 RESIDUAL_FORMAT_VERSION = 1
@@ -36,6 +37,7 @@ def save_residual_checkpoint(
     task: str,
     base_run: Path | None,
     frames: int,
+    visible_state: str = "robot",
 ) -> Path:
     """Write the residual policy's weights and what is needed to rebuild the agent around them."""
     metadata = {
@@ -44,6 +46,7 @@ def save_residual_checkpoint(
         "task": task,
         "base_run": None if base_run is None else str(base_run),
         "frames": frames,
+        "visible_state": visible_state,
         "policy": {
             "obs_dim": policy.obs_dim,
             "action_dim": policy.action_dim,
@@ -111,6 +114,8 @@ def load_residual_policy(
                 f"the base run {base_run} of {run_dir} does not exist any more; the residual needs its base."
             )
         base = load_bc_policy(base_run, device=device)
+    # Checkpoints written before the option existed saw the robot only.
+    base = with_visible_state(base, meta["task"], meta.get("visible_state", "robot"))
     p = meta["policy"]
     policy = GaussianPolicy(p["obs_dim"], p["action_dim"], p["hidden_sizes"], p["init_std"], p["min_std"])
     try:

@@ -34,6 +34,7 @@ from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualActor, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
 from rrlfd.rl.residual.config import ResidualConfig
+from rrlfd.rl.residual.visible_state import with_visible_state
 from rrlfd.rl.schedule import UpdateSchedule
 from rrlfd.utils import seed_everything
 
@@ -81,7 +82,9 @@ class ResidualTrainer:
         base_factory: Any = None,
     ) -> None:
         self.run = runs.RunDir(Path(run_dir))
-        self.base, self.task, self.cfg, self.dmpo = base, get_task(task).name, cfg, dmpo
+        self.task, self.cfg, self.dmpo = get_task(task).name, cfg, dmpo
+        self.base = with_visible_state(base, self.task, cfg.visible_state)
+        base = self.base
         self.env_kwargs = dict(env_kwargs)
         self.base_run = None if base_run is None else Path(base_run).resolve()
         self.base_factory = base_factory
@@ -199,6 +202,7 @@ class ResidualTrainer:
             task=self.task,
             base_run=self.base_run,
             frames=self.frames,
+            visible_state=self.cfg.visible_state,
         )
 
     # ------------------------------------------------------------------------------------ evaluation

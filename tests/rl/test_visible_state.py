@@ -1,0 +1,95 @@
+import functools
+import json
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from rrlfd import keys as K
+from rrlfd.data.stats import ArrayStats
+from rrlfd.envs import make_env
+from rrlfd.errors import ConfigError, DataError
+from rrlfd.rl.residual import (
+    RESIDUAL_PRESETS,
+    ResidualConfig,
+    ResidualTrainer,
+    ScriptedBase,
+    load_residual_policy,
+    residual_observation,
+)
+from rrlfd.rl.residual.visible_state import ObjectStateBase, with_visible_state
+
+
+def _batch(obs):
+    return {k: np.asarray(v)[None] for k, v in obs.items()}
+
+
+def test_robot_leaves_the_base_as_it_is():
+    base = ScriptedBase("pick")
+    assert with_visible_state(base, "pick", "robot") is base
+
+
+@pytest.mark.parametrize(
+    ("task", "keys"), [("pick", (K.CUBE_POSITION,)), ("push", (K.CUBE_POSITION, K.GOAL_POSITION))]
+)
+def test_full_appends_the_object_positions_after_the_proprioception(task, keys):
+    env = make_env(task, image_size=None)
+    obs, _ = env.reset(seed=3)
+    plain, full = ScriptedBase(task), with_visible_state(ScriptedBase(task), task, "full")
+    plain.reset(env)
+    full.reset(env)
+    a, b = plain.base_outputs(_batch(obs)), full.base_outputs(_batch(obs))
+    torch.testing.assert_close(b.base_action, a.base_action)
+    torch.testing.assert_close(b.env_action, a.env_action)
+    # A scripted base's proprioception is raw, so the positions stay raw too.
+    expected = np.concatenate([np.asarray(obs[k], np.float32) for k in keys])
+    np.testing.assert_allclose(b.proprio[0, a.proprio.shape[1] :].numpy(), expected)
+    assert residual_observation(b).shape[-1] == residual_observation(a).shape[-1] + 3 * len(keys)
+    env.close()
+
+
+def test_positions_use_the_tool_position_statistics_of_a_bc_base():
+    tool = ArrayStats((0.5, 0.0, 0.1), (0.1, 0.2, 0.05), (True, True, True))
+    inner = ScriptedBase("pick")
+    inner.stats = SimpleNamespace(proprio={K.TOOL_POSITION: tool})  # what a BCPolicy carries
+    base = with_visible_state(inner, "pick", "full")
+    assert isinstance(base, ObjectStateBase)
+    env = make_env("pick", image_size=None)
+    obs, _ = env.reset(seed=4)
+    base.reset(env)
+    out = base.base_outputs(_batch(obs))
+    cube = np.asarray(obs[K.CUBE_POSITION], np.float32)
+    np.testing.assert_allclose(out.proprio[0, -3:].numpy(), (cube - tool.mean) / tool.std, rtol=1e-5)
+    with pytest.raises(DataError, match="cube_position"):
+        base.base_outputs({k: v for k, v in _batch(obs).items() if k != K.CUBE_POSITION})
+    env.close()
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ConfigError, match="visible_state"):
+        ResidualConfig(visible_state="objects")
+    with pytest.raises(ConfigError, match="UR5 tasks only"):
+        with_visible_state(ScriptedBase("pick"), "door", "full")
+
+
+def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path):
+    preset = RESIDUAL_PRESETS["tiny"]
+    cfg = replace(
+        preset.residual, frames=60, eval_every=60, eval_at_start=False, eval_episodes=1, eval_workers=1,
+        checkpoint_every=60, log_every=30, visible_state="full",
+    )  # fmt: skip
+    factory = functools.partial(ScriptedBase, "pick")
+    trainer = ResidualTrainer(
+        tmp_path / "run", factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
+    )
+    trainer.train(progress=False)
+    meta = json.loads((tmp_path / "run" / "checkpoints" / "final.json").read_text())
+    assert meta["visible_state"] == "full" and meta["policy"]["obs_dim"] == 4 + 8 + 3
+    policy = load_residual_policy(tmp_path / "run", base_factory=factory)
+    env = make_env("pick", image_size=None)
+    obs, _ = env.reset(seed=0)
+    policy.reset(env)
+    assert policy.act(obs).shape == (4,)
+    env.close()
