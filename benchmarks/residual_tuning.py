@@ -47,6 +47,7 @@ VARIANTS: dict[str, dict] = {
     "fast_discount_0.999_time_limit_ends": {**_FAST, "discount": 0.999},
     "fast_discount_0.999_critic_warmup": {**_FAST, "discount": 0.999, "critic_warmup_steps": 1500},
     "fast_discount_0.999_object_positions": {**_FAST, "discount": 0.999},
+    "fast_discount_0.999_object_positions_eps_mean_1e-2": {**_FAST, "discount": 0.999, "epsilon_mean": 1e-2},
 }
 """DMPO overrides of each variant on the `cpu` preset (the paper's learner). `fast`: a 3x256 critic
 and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_*` variants change one
@@ -61,6 +62,7 @@ residual's inputs (`visible_state="full"`)."""
 RESIDUAL_OVERRIDES: dict[str, dict] = {
     "fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False},
     "fast_discount_0.999_object_positions": {"visible_state": "full"},
+    "fast_discount_0.999_object_positions_eps_mean_1e-2": {"visible_state": "full"},
 }
 """ResidualConfig overrides of the variants that change more than the learner."""
 

@@ -5,7 +5,8 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 1. collect scripted-expert demos with viewpoint randomization (``OUT/demos.h5``);
 2. train the BC base policy (``OUT/bc``);
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
-4. train the residual policy with DMPO on the frozen BC features for a fixed frame budget (``OUT/residual``);
+4. train the residual policy with DMPO on the frozen BC features for a fixed frame budget (``OUT/residual``;
+   the ``cpu`` preset also shows it the objects' positions on the UR5 tasks, ``--visible-state``);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """
@@ -56,6 +57,9 @@ class Args:
     """Evaluate the residual every this many frames, and at the end (default: the preset's)."""
     eval_episodes: int | None = None
     """Held-out episodes per evaluation (default: the preset's)."""
+    visible_state: Literal["robot", "full"] | None = None
+    """What the residual sees beside the BC features and base action: `robot` (the paper's RRLfD) or `full`
+    (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
     seed: int = 0
     """Seed of the demo seeds, BC and the residual (a different seed is a different experiment)."""
     workers: int = 0
@@ -75,6 +79,7 @@ class QuickstartPreset:
     bc_preset: str
     epochs: int
     residual_preset: str
+    visible_state: str
     frames: int
     eval_every: int
     eval_episodes: int
@@ -88,7 +93,9 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # with γ = 0.999 (the `fast` preset since 2026-12-17) -5, -2, -3 there. More frames (40k; 50k on the
     # faster machine), a weaker base (8 BC epochs, 35k frames) or a stronger one (200 demos: BC 68-84 %)
     # did not do better; the residual's learned correction flips many states both ways at these budgets
-    # (residual_tuning.md).
+    # (residual_tuning.md). The bases fail mostly by misplacing the cube, which the residual cannot see in
+    # the same features: with the cube's position as an input (visible_state "full") it gained on all six
+    # bases measured, +8.9 points on average (+8, +3, +16 on the three quickstart seeds).
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,
@@ -97,6 +104,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         bc_preset="cpu",
         epochs=12,
         residual_preset="fast",
+        visible_state="full",
         frames=25_000,
         eval_every=12_500,
         eval_episodes=100,
@@ -109,11 +117,19 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         bc_preset="tiny",
         epochs=1,
         residual_preset="tiny",
+        visible_state="robot",
         frames=200,
         eval_every=100,
         eval_episodes=2,
     ),
 }
+
+
+def residual_visible_state(args: Args, preset: QuickstartPreset, suite: str) -> str:
+    """``--visible-state``, else the preset's on UR5, and ``robot`` on Adroit (no object positions there)."""
+    if args.visible_state is not None:
+        return args.visible_state
+    return preset.visible_state if suite == "ur5" else "robot"
 
 
 def _stage(stages: dict[str, Any], name: str, started: float, reused: bool) -> None:
@@ -231,6 +247,7 @@ def run(args: Args) -> dict[str, Any]:
         eval_workers=args.workers,
         eval_at_start=False,
         seed=args.seed,
+        visible_state=residual_visible_state(args, preset, spec.suite),
     )
     done_before = (res_dir / "summary.json").is_file()
     res_summary = train_residual(
