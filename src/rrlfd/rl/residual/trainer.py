@@ -60,7 +60,7 @@ class ResidualTrainer:
 
     Args:
         run_dir: the run directory (created, or resumed if it holds the same run).
-        base: the frozen base policy.
+        base: the frozen base policy (as it is: the trainer adds what ``cfg.visible_state`` asks for).
         task: the task name.
         env_kwargs: ``make_env`` keyword arguments the base needs (written to ``run.json``).
         cfg: residual settings.
@@ -83,8 +83,8 @@ class ResidualTrainer:
     ) -> None:
         self.run = runs.RunDir(Path(run_dir))
         self.task, self.cfg, self.dmpo = get_task(task).name, cfg, dmpo
+        # The base as the residual sees it (with the object positions under visible_state "full").
         self.base = with_visible_state(base, self.task, cfg.visible_state)
-        base = self.base
         self.env_kwargs = dict(env_kwargs)
         self.base_run = None if base_run is None else Path(base_run).resolve()
         self.base_factory = base_factory
@@ -109,7 +109,7 @@ class ResidualTrainer:
         self.env = make_env(self.task, **train_kwargs)
         space = self.env.action_space
         self.action_map = ResidualActionMap(
-            action_std=np.asarray(torch.as_tensor(base.action_std).cpu(), np.float32),
+            action_std=np.asarray(torch.as_tensor(self.base.action_std).cpu(), np.float32),
             gripper_index=get_task(self.task).gripper_index,
             residual_scale=cfg.residual_scale,
             low=np.asarray(space.low, np.float32),
@@ -126,7 +126,7 @@ class ResidualTrainer:
         adder = NStepTransitionAdder(self.replay, dmpo.n_step, dmpo.discount)
         self.actor = ResidualActor(
             self.env,
-            base,
+            self.base,
             self.learner.policy,
             self.action_map,
             adder,
