@@ -94,8 +94,9 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # faster machine), a weaker base (8 BC epochs, 35k frames) or a stronger one (200 demos: BC 68-84 %)
     # did not do better; the residual's learned correction flips many states both ways at these budgets
     # (residual_tuning.md). The bases fail mostly by misplacing the cube, which the residual cannot see in
-    # the same features: with the cube's position as an input (visible_state "full") it gained on all six
-    # bases measured, +8.9 points on average (+8, +3, +16 on the three quickstart seeds).
+    # the same features: with the cube's position as an input (visible_state "full") it gained 5.7 points
+    # on average over nine runs (+8, +3, +16 on the three quickstart seeds with one thread; -7 for seed 0
+    # alone with two): better than with the robot state only, and still noisy from run to run.
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,
