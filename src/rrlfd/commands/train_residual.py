@@ -63,7 +63,7 @@ class Args:
     """Length of the n-step returns in replay (Acme and the paper: 5)."""
     discount: float = _DEFAULT.dmpo.discount
     """γ, the per-step discount (the paper: 0.99)."""
-    visible_state: Literal["robot", "full"] = "robot"
+    visible_state: Literal["robot", "full"] = _DEFAULT.residual.visible_state  # type: ignore[assignment]
     """What the residual sees beside the BC features and base action: `robot` (the paper) or `full` (also the
     object positions, UR5 only; privileged, the original's `residual_visible_state`)."""
     bootstrap_time_limit: bool = _DEFAULT.residual.bootstrap_time_limit

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED
 from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
-from rrlfd.rl.residual.visible_state import VISIBLE_STATES
+from rrlfd.rl.residual.visible_state import check_visible_state
 
 RRLFD_LEARNING_RATE = 3.3e-4
 """Policy and critic learning rate of the original's run.sh."""
@@ -75,10 +75,7 @@ class ResidualConfig:
         for name in ("frames", "eval_every", "eval_episodes", "checkpoint_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"`{name}` must be at least 1; got {getattr(self, name)}.")
-        if self.visible_state not in VISIBLE_STATES:
-            raise ConfigError(
-                f"`visible_state` must be one of {', '.join(VISIBLE_STATES)}; got {self.visible_state!r}."
-            )
+        check_visible_state(self.visible_state)
         if self.eval_workers < 0:
             raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
 

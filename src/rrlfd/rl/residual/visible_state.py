@@ -31,6 +31,14 @@ VISIBLE_STATES = ("robot", "full")
 """The values of ``ResidualConfig.visible_state``."""
 
 
+def check_visible_state(visible_state: str) -> None:
+    """Raise ``ConfigError`` unless ``visible_state`` is one of ``VISIBLE_STATES``."""
+    if visible_state not in VISIBLE_STATES:
+        raise ConfigError(
+            f"`visible_state` must be one of {', '.join(VISIBLE_STATES)}; got {visible_state!r}."
+        )
+
+
 class ObjectStateBase:
     """A base whose ``proprio`` output is followed by the normalized object positions.
 
@@ -89,12 +97,9 @@ def with_visible_state(base: BasePolicy, task: str, visible_state: str) -> BaseP
     """The base as the residual sees it: unchanged for ``robot``, with the object positions for ``full``.
 
     Raises:
-        ConfigError: an unknown ``visible_state``, or ``full`` on a task without object positions of 3.
+        ConfigError: an unknown ``visible_state``, or ``full`` on a task that is not a UR5 one.
     """
-    if visible_state not in VISIBLE_STATES:
-        raise ConfigError(
-            f"`visible_state` must be one of {', '.join(VISIBLE_STATES)}; got {visible_state!r}."
-        )
+    check_visible_state(visible_state)
     if visible_state == "robot":
         return base
     spec = get_task(task)
