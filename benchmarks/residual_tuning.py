@@ -49,6 +49,7 @@ VARIANTS: dict[str, dict] = {
     "fast_discount_0.999_object_positions": {**_FAST, "discount": 0.999},
     "fast_discount_0.999_object_positions_eps_mean_1e-2": {**_FAST, "discount": 0.999, "epsilon_mean": 1e-2},
     "fast_discount_0.999_object_positions_eps_mean_3e-3": {**_FAST, "discount": 0.999, "epsilon_mean": 3e-3},
+    "fast_discount_0.999_full_state_residual": {**_FAST, "discount": 0.999},
 }
 """DMPO overrides of each variant on the `cpu` preset (the paper's learner). `fast`: a 3x256 critic
 and a learner step per 4 frames (the `fast` preset until 2026-12-16); the `fast_*` variants change one
@@ -58,13 +59,16 @@ that fit only the critic before the policy moves, 20-step returns instead of 5, 
 is γ = 0.999 and also ends the task at the time limit instead of bootstrapping there (its
 RESIDUAL_OVERRIDES entry); `fast_discount_0.999_critic_warmup` is γ = 0.999 with the 1500-step critic
 burn-in; `fast_discount_0.999_object_positions` is γ = 0.999 with the object positions among the
-residual's inputs (`visible_state="full"`), and with ε_mean 1e-2 or 3e-3 besides."""
+residual's inputs (`visible_state="full"`), and with ε_mean 1e-2 or 3e-3 besides;
+`fast_discount_0.999_full_state_residual` also drops the BC features (`base_features=False`: the
+original's full-state residual, on the base action, the robot state and the object positions)."""
 
 RESIDUAL_OVERRIDES: dict[str, dict] = {
     "fast_discount_0.999_time_limit_ends": {"bootstrap_time_limit": False},
     "fast_discount_0.999_object_positions": {"visible_state": "full"},
     "fast_discount_0.999_object_positions_eps_mean_1e-2": {"visible_state": "full"},
     "fast_discount_0.999_object_positions_eps_mean_3e-3": {"visible_state": "full"},
+    "fast_discount_0.999_full_state_residual": {"visible_state": "full", "base_features": False},
 }
 """ResidualConfig overrides of the variants that change more than the learner."""
 

@@ -45,7 +45,12 @@ def test_return_flags_reach_the_learner_config(flag, value):
 
 @pytest.mark.parametrize("preset", ["cpu", "fast"])
 @pytest.mark.parametrize(
-    ("flag", "paper", "other"), [("bootstrap_time_limit", True, False), ("visible_state", "robot", "full")]
+    ("flag", "paper", "other"),
+    [
+        ("bootstrap_time_limit", True, False),
+        ("visible_state", "robot", "full"),
+        ("base_features", True, False),
+    ],
 )
 def test_residual_flags_reach_the_residual_config(preset, flag, paper, other):
     assert getattr(_args(preset).configs()[0], flag) == paper

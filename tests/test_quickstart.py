@@ -8,7 +8,7 @@ import json
 import imageio.v3 as iio
 import pytest
 
-from rrlfd.commands.quickstart import QUICKSTART_PRESETS, Args, residual_visible_state, run
+from rrlfd.commands.quickstart import QUICKSTART_PRESETS, Args, residual_inputs, run
 from rrlfd.data import open_dataset
 from rrlfd.errors import ConfigError
 from rrlfd.eval.report import CURVE_FILE, VIDEO_FILE
@@ -68,22 +68,31 @@ def test_adroit_quickstart_needs_an_expert(tmp_path):
         run(Args(task="door", out=tmp_path / "qs", preset="tiny", progress=False))
 
 
-def test_eval_every_and_visible_state_reach_the_residual_run(tmp_path):
+def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
     args = Args(
-        task="pick", out=tmp_path / "qs", preset="tiny", eval_every=200, visible_state="full", workers=1,
-        progress=False,
+        task="pick", out=tmp_path / "qs", preset="tiny", eval_every=200, visible_state="full",
+        base_features=False, workers=1, progress=False,
     )  # fmt: skip
     run(args)
     evaluations = json.loads((tmp_path / "qs" / "residual" / "evaluations.json").read_text())["evaluations"]
     assert [e["frames"] for e in evaluations] == [200]  # the tiny preset alone evaluates at 100 and 200
     meta = json.loads((tmp_path / "qs" / "residual" / "checkpoints" / "final.json").read_text())
     assert meta["visible_state"] == "full"  # the tiny preset alone sees the robot only
+    assert meta["base_features"] is False  # and the features
 
 
 @pytest.mark.parametrize(
-    ("flag", "suite", "expected"),
-    [(None, "ur5", "full"), (None, "adroit", "robot"), ("robot", "ur5", "robot"), ("full", "ur5", "full")],
+    ("visible_state", "base_features", "suite", "expected"),
+    [
+        (None, None, "ur5", ("full", False)),  # the original's full-state residual
+        (None, None, "adroit", ("robot", True)),  # the paper's inputs: Adroit has no object positions
+        ("robot", None, "ur5", ("robot", False)),
+        ("full", True, "ur5", ("full", True)),
+        (None, False, "adroit", ("robot", False)),
+    ],
 )
-def test_the_cpu_preset_shows_the_residual_the_objects_where_the_task_has_them(flag, suite, expected):
-    args = Args(visible_state=flag)
-    assert residual_visible_state(args, QUICKSTART_PRESETS["cpu"], suite) == expected
+def test_the_cpu_preset_shows_the_residual_the_objects_where_the_task_has_them(
+    visible_state, base_features, suite, expected
+):
+    args = Args(visible_state=visible_state, base_features=base_features)
+    assert residual_inputs(args, QUICKSTART_PRESETS["cpu"], suite) == expected

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from rrlfd import keys as K
+from rrlfd.bc import load_bc_checkpoint
 from rrlfd.data.stats import ArrayStats
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError, DataError
@@ -19,7 +20,8 @@ from rrlfd.rl.residual import (
     load_residual_policy,
     residual_observation,
 )
-from rrlfd.rl.residual.visible_state import ObjectStateBase, with_visible_state
+from rrlfd.rl.residual.visible_state import ResidualInputsBase, with_visible_state
+from tests.bc.test_policy import ARTIFACT, ARTIFACT_SIZE
 
 
 def _batch(obs):
@@ -55,7 +57,7 @@ def test_positions_use_the_tool_position_statistics_of_a_bc_base():
     inner = ScriptedBase("pick")
     inner.stats = SimpleNamespace(proprio={K.TOOL_POSITION: tool})  # what a BCPolicy carries
     base = with_visible_state(inner, "pick", "full")
-    assert isinstance(base, ObjectStateBase)
+    assert isinstance(base, ResidualInputsBase)
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=4)
     base.reset(env)
@@ -67,6 +69,23 @@ def test_positions_use_the_tool_position_statistics_of_a_bc_base():
     env.close()
 
 
+@pytest.mark.parametrize("visible_state", ["robot", "full"])
+def test_without_base_features_the_residual_sees_the_base_action_and_the_state_only(visible_state):
+    bc = load_bc_checkpoint(ARTIFACT / "policy", task="pick", image_size=ARTIFACT_SIZE)
+    inputs = dict(np.load(ARTIFACT / "inputs.npz"))
+    batch = len(inputs[K.TOOL_POSITION])
+    inputs[K.CUBE_POSITION] = np.random.default_rng(0).normal(size=(batch, 3)).astype(np.float32)
+    with_features = with_visible_state(bc, "pick", visible_state).base_outputs(inputs)
+    base = with_visible_state(bc, "pick", visible_state, base_features=False)
+    out = base.base_outputs(inputs)
+    assert base.feature_dim == 0 and bc.feature_dim > 0
+    assert out.features.shape == (batch, 0) and with_features.features.shape == (batch, bc.feature_dim)
+    for name in ("base_action", "env_action", "proprio"):
+        torch.testing.assert_close(getattr(out, name), getattr(with_features, name))
+    obs_dim = residual_observation(out).shape[-1]
+    assert obs_dim == 4 + 8 + (3 if visible_state == "full" else 0)
+
+
 def test_bad_settings_are_refused():
     with pytest.raises(ConfigError, match="visible_state"):
         ResidualConfig(visible_state="objects")
@@ -74,11 +93,12 @@ def test_bad_settings_are_refused():
         with_visible_state(ScriptedBase("pick"), "door", "full")
 
 
-def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path):
+@pytest.mark.parametrize("base_features", [True, False])
+def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path, base_features):
     preset = RESIDUAL_PRESETS["tiny"]
     cfg = replace(
         preset.residual, frames=60, eval_every=60, eval_at_start=False, eval_episodes=1, eval_workers=1,
-        checkpoint_every=60, log_every=30, visible_state="full",
+        checkpoint_every=60, log_every=30, visible_state="full", base_features=base_features,
     )  # fmt: skip
     factory = functools.partial(ScriptedBase, "pick")
     trainer = ResidualTrainer(
@@ -87,7 +107,9 @@ def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path):
     trainer.train(progress=False)
     meta = json.loads((tmp_path / "run" / "checkpoints" / "final.json").read_text())
     assert meta["visible_state"] == "full" and meta["policy"]["obs_dim"] == 4 + 8 + 3
+    assert meta["base_features"] is base_features
     policy = load_residual_policy(tmp_path / "run", base_factory=factory)
+    assert isinstance(policy.base, ResidualInputsBase) and policy.base.base_features is base_features
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=0)
     policy.reset(env)

@@ -60,6 +60,9 @@ class Args:
     visible_state: Literal["robot", "full"] | None = None
     """What the residual sees beside the BC features and base action: `robot` (the paper's RRLfD) or `full`
     (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
+    base_features: bool | None = None
+    """Whether the residual sees the BC features (the paper: True). Default: the preset's on UR5 (`cpu`:
+    False, the original's full-state residual), True on Adroit."""
     seed: int = 0
     """Seed of the demo seeds, BC and the residual (a different seed is a different experiment)."""
     workers: int = 0
@@ -80,6 +83,7 @@ class QuickstartPreset:
     epochs: int
     residual_preset: str
     visible_state: str
+    base_features: bool
     frames: int
     eval_every: int
     eval_episodes: int
@@ -106,6 +110,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         epochs=12,
         residual_preset="fast",
         visible_state="full",
+        base_features=False,
         frames=25_000,
         eval_every=12_500,
         eval_episodes=100,
@@ -119,6 +124,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         epochs=1,
         residual_preset="tiny",
         visible_state="robot",
+        base_features=True,
         frames=200,
         eval_every=100,
         eval_episodes=2,
@@ -126,11 +132,17 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
 }
 
 
-def residual_visible_state(args: Args, preset: QuickstartPreset, suite: str) -> str:
-    """``--visible-state``, else the preset's on UR5, and ``robot`` on Adroit (no object positions there)."""
-    if args.visible_state is not None:
-        return args.visible_state
-    return preset.visible_state if suite == "ur5" else "robot"
+def residual_inputs(args: Args, preset: QuickstartPreset, suite: str) -> tuple[str, bool]:
+    """(visible_state, base_features): the flags, else the preset's on UR5; on Adroit, the paper's.
+
+    Adroit has no object positions, so its residual sees the robot state and the BC features.
+    """
+    ur5 = suite == "ur5"
+    visible_state = args.visible_state or (preset.visible_state if ur5 else "robot")
+    base_features = args.base_features
+    if base_features is None:
+        base_features = preset.base_features if ur5 else True
+    return visible_state, base_features
 
 
 def _stage(stages: dict[str, Any], name: str, started: float, reused: bool) -> None:
@@ -240,6 +252,7 @@ def run(args: Args) -> dict[str, Any]:
     res_dir = out / "residual"
     started = time.perf_counter()
     res_preset = RESIDUAL_PRESETS[preset.residual_preset]
+    visible_state, base_features = residual_inputs(args, preset, spec.suite)
     res_cfg = dataclasses.replace(
         res_preset.residual,
         frames=frames,
@@ -248,7 +261,8 @@ def run(args: Args) -> dict[str, Any]:
         eval_workers=args.workers,
         eval_at_start=False,
         seed=args.seed,
-        visible_state=residual_visible_state(args, preset, spec.suite),
+        visible_state=visible_state,
+        base_features=base_features,
     )
     done_before = (res_dir / "summary.json").is_file()
     res_summary = train_residual(

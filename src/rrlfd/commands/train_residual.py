@@ -66,6 +66,9 @@ class Args:
     visible_state: Literal["robot", "full"] = _DEFAULT.residual.visible_state  # type: ignore[assignment]
     """What the residual sees beside the BC features and base action: `robot` (the paper) or `full` (also the
     object positions, UR5 only; privileged, the original's `residual_visible_state`)."""
+    base_features: bool = _DEFAULT.residual.base_features
+    """The residual sees the BC features (the paper); `--no-base-features`: the base action and the visible
+    state only (with `--visible-state full`, the original's full-state residual)."""
     bootstrap_time_limit: bool = _DEFAULT.residual.bootstrap_time_limit
     """Bootstrap at the time limit of a training episode (the paper); off: the time limit ends the task."""
     eval_every: int = _DEFAULT.residual.eval_every
@@ -113,6 +116,7 @@ class Args:
             frames=self.frames,
             residual_scale=self.c,
             visible_state=self.visible_state,
+            base_features=self.base_features,
             bootstrap_time_limit=self.bootstrap_time_limit,
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
@@ -142,6 +146,7 @@ def _preset_args(name: PresetName) -> Args:
         n_step=d.n_step,
         discount=d.discount,
         visible_state=r.visible_state,  # type: ignore[arg-type]  # checked by ResidualConfig
+        base_features=r.base_features,
         bootstrap_time_limit=r.bootstrap_time_limit,
         eval_every=r.eval_every,
         eval_episodes=r.eval_episodes,

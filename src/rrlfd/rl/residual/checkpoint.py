@@ -38,6 +38,7 @@ def save_residual_checkpoint(
     base_run: Path | None,
     frames: int,
     visible_state: str = "robot",
+    base_features: bool = True,
 ) -> Path:
     """Write the residual policy's weights and what is needed to rebuild the agent around them."""
     metadata = {
@@ -47,6 +48,7 @@ def save_residual_checkpoint(
         "base_run": None if base_run is None else str(base_run),
         "frames": frames,
         "visible_state": visible_state,
+        "base_features": base_features,
         "policy": {
             "obs_dim": policy.obs_dim,
             "action_dim": policy.action_dim,
@@ -114,8 +116,10 @@ def load_residual_policy(
                 f"the base run {base_run} of {run_dir} does not exist any more; the residual needs its base."
             )
         base = load_bc_policy(base_run, device=device)
-    # Checkpoints written before the option existed saw the robot only.
-    base = with_visible_state(base, meta["task"], meta.get("visible_state", "robot"))
+    # Checkpoints written before the options existed saw the robot only, and the features.
+    base = with_visible_state(
+        base, meta["task"], meta.get("visible_state", "robot"), bool(meta.get("base_features", True))
+    )
     p = meta["policy"]
     policy = GaussianPolicy(p["obs_dim"], p["action_dim"], p["hidden_sizes"], p["init_std"], p["min_std"])
     try:

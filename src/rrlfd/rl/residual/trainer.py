@@ -60,7 +60,8 @@ class ResidualTrainer:
 
     Args:
         run_dir: the run directory (created, or resumed if it holds the same run).
-        base: the frozen base policy (as it is: the trainer adds what ``cfg.visible_state`` asks for).
+        base: the frozen base policy (as it is: the trainer adds or drops what ``cfg.visible_state``
+            and ``cfg.base_features`` say).
         task: the task name.
         env_kwargs: ``make_env`` keyword arguments the base needs (written to ``run.json``).
         cfg: residual settings.
@@ -83,8 +84,9 @@ class ResidualTrainer:
     ) -> None:
         self.run = runs.RunDir(Path(run_dir))
         self.task, self.cfg, self.dmpo = get_task(task).name, cfg, dmpo
-        # The base as the residual sees it (with the object positions under visible_state "full").
-        self.base = with_visible_state(base, self.task, cfg.visible_state)
+        # The base as the residual sees it (with the object positions under visible_state "full", without
+        # the features under base_features=False).
+        self.base = with_visible_state(base, self.task, cfg.visible_state, cfg.base_features)
         self.env_kwargs = dict(env_kwargs)
         self.base_run = None if base_run is None else Path(base_run).resolve()
         self.base_factory = base_factory
@@ -203,6 +205,7 @@ class ResidualTrainer:
             base_run=self.base_run,
             frames=self.frames,
             visible_state=self.cfg.visible_state,
+            base_features=self.cfg.base_features,
         )
 
     # ------------------------------------------------------------------------------------ evaluation

@@ -1,16 +1,16 @@
-"""What the residual sees besides the base's features and action: the robot alone, or the objects too.
+"""What the residual sees beside the base action: the BC features or not, the robot alone or the objects too.
 
 The original's ``residual_visible_state`` (spec 1.5, 7): ``robot`` (the default, the paper's RRLfD) gives the
 residual the base's normalized proprioception; ``full`` adds the task's object positions (Pick: the cube;
-Bowl: the bowl and the cube; Push: the cube and the goal). The original's full-state residual also drops
-the base features; ours keeps them, so the residual still works on the frozen BC network and the object
-positions are an extra input (privileged: the policy then needs them at test time too).
+Bowl: the bowl and the cube; Push: the cube and the goal), which are privileged: the policy then needs them at
+test time too. The original's ``include_base_feats`` (our ``base_features``) says whether the residual also
+sees the frozen BC features (the paper: yes); its full-state residual (spec 8) is ``full`` without them.
 
 Object positions are normalized with the base's statistics of the tool position (the same frame and units),
 so that ``object − tool`` in the residual's inputs is a distance in the same σ units for every object; a
 base without statistics (a scripted controller, whose proprioception is raw) leaves them raw.
 
-Shapes: B batch, P proprioception dims, Q = 3 · objects.
+Shapes: B batch, F features (0 without them), P proprioception dims, Q = 3 · objects.
 """
 
 from __future__ import annotations
@@ -39,19 +39,31 @@ def check_visible_state(visible_state: str) -> None:
         )
 
 
-class ObjectStateBase:
-    """A base whose ``proprio`` output is followed by the normalized object positions.
+class ResidualInputsBase:
+    """A base whose outputs are what the residual sees: object positions added, features dropped.
+
+    Its ``proprio`` is the base's followed by the normalized object positions; its ``features`` are the
+    base's, or none ([B, 0]).
 
     Args:
         base: the frozen base.
-        keys: the object-position observation keys, in order.
+        keys: the object-position observation keys, in order (none: the robot state only).
         mean: [3] subtracted from each position.
         std: [3] each position is divided by it.
+        base_features: pass the base's features on (False: the residual sees none).
     """
 
-    def __init__(self, base: BasePolicy, keys: tuple[str, ...], mean: np.ndarray, std: np.ndarray) -> None:
+    def __init__(
+        self,
+        base: BasePolicy,
+        keys: tuple[str, ...],
+        mean: np.ndarray,
+        std: np.ndarray,
+        base_features: bool = True,
+    ) -> None:
         self.base = base
         self.keys = keys
+        self.base_features = base_features
         self._mean = torch.as_tensor(np.asarray(mean, np.float32))  # [3]
         self._std = torch.as_tensor(np.asarray(std, np.float32))  # [3]
 
@@ -62,15 +74,15 @@ class ObjectStateBase:
 
     @property
     def feature_dim(self) -> int:
-        """F, the base's feature size."""
-        return self.base.feature_dim
+        """F, the base's feature size, or 0 when the residual does not see them."""
+        return self.base.feature_dim if self.base_features else 0
 
     def reset(self, env: gym.Env) -> None:
         """Start an episode (the base's checks)."""
         self.base.reset(env)
 
     def base_outputs(self, obs: Mapping[str, Any]) -> BaseOutput:
-        """The base's outputs with [B, P + Q] proprioception."""
+        """The base's outputs with [B, P + Q] proprioception and [B, F] features."""
         out = self.base.base_outputs(obs)
         positions = []
         for key in self.keys:
@@ -80,7 +92,8 @@ class ObjectStateBase:
             if values.ndim != 2 or values.shape[-1] != 3:
                 raise DataError(f"observation `{key}` has shape {list(values.shape)}; expected [B, 3].")
             positions.append((values - self._mean) / self._std)
-        return out._replace(proprio=torch.cat([out.proprio.float(), *positions], dim=-1))
+        features = out.features if self.base_features else out.features[:, :0]
+        return out._replace(proprio=torch.cat([out.proprio.float(), *positions], dim=-1), features=features)
 
 
 def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
@@ -93,15 +106,21 @@ def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tool.mean, np.float32), np.where(std > 1e-6, std, 1.0).astype(np.float32)
 
 
-def with_visible_state(base: BasePolicy, task: str, visible_state: str) -> BasePolicy:
-    """The base as the residual sees it: unchanged for ``robot``, with the object positions for ``full``.
+def with_visible_state(
+    base: BasePolicy, task: str, visible_state: str, base_features: bool = True
+) -> BasePolicy:
+    """The base as the residual sees it: as it is for ``robot`` with the features, else wrapped.
+
+    The ``ResidualInputsBase`` wrapper adds the object positions (``full``) or drops the features.
 
     Raises:
         ConfigError: an unknown ``visible_state``, or ``full`` on a task that is not a UR5 one.
     """
     check_visible_state(visible_state)
     if visible_state == "robot":
-        return base
+        if base_features:
+            return base
+        return ResidualInputsBase(base, (), np.zeros(3, np.float32), np.ones(3, np.float32), base_features)
     spec = get_task(task)
     if spec.suite != "ur5":
         raise ConfigError(
@@ -109,4 +128,4 @@ def with_visible_state(base: BasePolicy, task: str, visible_state: str) -> BaseP
             f"{spec.suite}. Use 'robot'."
         )
     mean, std = _tool_position_stats(base)
-    return ObjectStateBase(base, tuple(spec.full_state_keys), mean, std)
+    return ResidualInputsBase(base, tuple(spec.full_state_keys), mean, std, base_features)
