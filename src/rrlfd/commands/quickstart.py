@@ -90,17 +90,15 @@ class QuickstartPreset:
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
-    # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 25-55 % on Pick
-    # (30 demos give 1 %); 12 epochs over them take 9.4 min on 2 cores. The `fast` residual learner beat a
-    # 25 % base by 13 points within 20k frames (benchmarks/residual_tuning.md); the paper's needed 45k. On
-    # the three quickstart seeds it gave +11, +9 and -6 points on one machine and -2, -21, -16 on another;
-    # with γ = 0.999 (the `fast` preset since 2026-12-17) -5, -2, -3 there. More frames (40k; 50k on the
-    # faster machine), a weaker base (8 BC epochs, 35k frames) or a stronger one (200 demos: BC 68-84 %)
-    # did not do better; the residual's learned correction flips many states both ways at these budgets
-    # (residual_tuning.md). The bases fail mostly by misplacing the cube, which the residual cannot see in
-    # the same features: with the cube's position as an input (visible_state "full") it gained 5.7 points
-    # on average over nine runs (+8, +3, +16 on the three quickstart seeds with one thread; -7 for seed 0
-    # alone with two): better than with the robot state only, and still noisy from run to run.
+    # Sized from benchmarks/bc_success.md: at 64 px BC needs about 100 demos to reach 25-66 % on Pick
+    # (30 demos give 1 %); 12 epochs take 3.5-9.5 min on 2 cores. The residual is the `fast` learner (a 3x256
+    # critic stepped once per 4 env steps, γ = 0.999) for 25k frames. With the paper's inputs (the BC
+    # features and the robot state) it did not beat these bases reliably (-21 ... +17 points over many
+    # runs; more frames, other bases, other learner settings did not change that), and the bases fail
+    # mostly by misplacing the cube. So on UR5 the residual sees the base action, the robot state and the
+    # cube's position, and not the BC features: the original's full-state residual. On the three seeds it
+    # gained +13, +7, +15 points alone with two threads and +15, +8, +22 with one; with the features kept
+    # as well it had gained 5.7 on average over nine runs, losing in two (benchmarks/residual_tuning.md).
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,

@@ -4,7 +4,7 @@ The original's ``residual_visible_state`` (spec 1.5, 7): ``robot`` (the default,
 residual the base's normalized proprioception; ``full`` adds the task's object positions (Pick: the cube;
 Bowl: the bowl and the cube; Push: the cube and the goal), which are privileged: the policy then needs them at
 test time too. The original's ``include_base_feats`` (our ``base_features``) says whether the residual also
-sees the frozen BC features (the paper: yes); its full-state residual (spec 8) is ``full`` without them.
+sees the frozen BC features (the paper: yes); its full-state residual (spec 7) is ``full`` without them.
 
 Object positions are normalized with the base's statistics of the tool position (the same frame and units),
 so that ``object − tool`` in the residual's inputs is a distance in the same σ units for every object; a
