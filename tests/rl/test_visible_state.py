@@ -20,7 +20,7 @@ from rrlfd.rl.residual import (
     load_residual_policy,
     residual_observation,
 )
-from rrlfd.rl.residual.visible_state import ResidualInputsBase, with_visible_state
+from rrlfd.rl.residual.visible_state import ResidualInputsBase, with_residual_inputs
 from tests.bc.test_policy import ARTIFACT, ARTIFACT_SIZE
 
 
@@ -30,7 +30,7 @@ def _batch(obs):
 
 def test_robot_leaves_the_base_as_it_is():
     base = ScriptedBase("pick")
-    assert with_visible_state(base, "pick", "robot") is base
+    assert with_residual_inputs(base, "pick", "robot") is base
 
 
 @pytest.mark.parametrize(
@@ -39,7 +39,7 @@ def test_robot_leaves_the_base_as_it_is():
 def test_full_appends_the_object_positions_after_the_proprioception(task, keys):
     env = make_env(task, image_size=None)
     obs, _ = env.reset(seed=3)
-    plain, full = ScriptedBase(task), with_visible_state(ScriptedBase(task), task, "full")
+    plain, full = ScriptedBase(task), with_residual_inputs(ScriptedBase(task), task, "full")
     plain.reset(env)
     full.reset(env)
     a, b = plain.base_outputs(_batch(obs)), full.base_outputs(_batch(obs))
@@ -56,7 +56,7 @@ def test_positions_use_the_tool_position_statistics_of_a_bc_base():
     tool = ArrayStats((0.5, 0.0, 0.1), (0.1, 0.2, 0.05), (True, True, True))
     inner = ScriptedBase("pick")
     inner.stats = SimpleNamespace(proprio={K.TOOL_POSITION: tool})  # what a BCPolicy carries
-    base = with_visible_state(inner, "pick", "full")
+    base = with_residual_inputs(inner, "pick", "full")
     assert isinstance(base, ResidualInputsBase)
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=4)
@@ -75,8 +75,8 @@ def test_without_base_features_the_residual_sees_the_base_action_and_the_state_o
     inputs = dict(np.load(ARTIFACT / "inputs.npz"))
     batch = len(inputs[K.TOOL_POSITION])
     inputs[K.CUBE_POSITION] = np.random.default_rng(0).normal(size=(batch, 3)).astype(np.float32)
-    with_features = with_visible_state(bc, "pick", visible_state).base_outputs(inputs)
-    base = with_visible_state(bc, "pick", visible_state, base_features=False)
+    with_features = with_residual_inputs(bc, "pick", visible_state).base_outputs(inputs)
+    base = with_residual_inputs(bc, "pick", visible_state, base_features=False)
     out = base.base_outputs(inputs)
     assert base.feature_dim == 0 and bc.feature_dim > 0
     assert out.features.shape == (batch, 0) and with_features.features.shape == (batch, bc.feature_dim)
@@ -90,7 +90,7 @@ def test_bad_settings_are_refused():
     with pytest.raises(ConfigError, match="visible_state"):
         ResidualConfig(visible_state="objects")
     with pytest.raises(ConfigError, match="UR5 tasks only"):
-        with_visible_state(ScriptedBase("pick"), "door", "full")
+        with_residual_inputs(ScriptedBase("pick"), "door", "full")
 
 
 @pytest.mark.parametrize("base_features", [True, False])

@@ -58,8 +58,8 @@ class Args:
     eval_episodes: int | None = None
     """Held-out episodes per evaluation (default: the preset's)."""
     visible_state: Literal["robot", "full"] | None = None
-    """What the residual sees beside the BC features and base action: `robot` (the paper's RRLfD) or `full`
-    (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
+    """What state the residual sees beside the base action (and BC features): `robot` (the paper's RRLfD) or
+    `full` (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
     base_features: bool | None = None
     """Whether the residual sees the BC features (the paper: True). Default: the preset's on UR5 (`cpu`:
     False, the original's full-state residual), True on Adroit."""

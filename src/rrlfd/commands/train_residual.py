@@ -64,8 +64,8 @@ class Args:
     discount: float = _DEFAULT.dmpo.discount
     """γ, the per-step discount (the paper: 0.99)."""
     visible_state: Literal["robot", "full"] = _DEFAULT.residual.visible_state  # type: ignore[assignment]
-    """What the residual sees beside the BC features and base action: `robot` (the paper) or `full` (also the
-    object positions, UR5 only; privileged, the original's `residual_visible_state`)."""
+    """What state the residual sees beside the base action (and BC features): `robot` (the paper) or `full`
+    (also the object positions, UR5 only; privileged, the original's `residual_visible_state`)."""
     base_features: bool = _DEFAULT.residual.base_features
     """The residual sees the BC features (the paper); `--no-base-features`: the base action and the visible
     state only (with `--visible-state full`, the original's full-state residual)."""

@@ -21,7 +21,7 @@ from rrlfd.errors import DataError, MissingFileError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy
-from rrlfd.rl.residual.visible_state import with_visible_state
+from rrlfd.rl.residual.visible_state import with_residual_inputs
 
 RESIDUAL_KIND = "residual"
 RESIDUAL_FORMAT_VERSION = 1
@@ -117,7 +117,7 @@ def load_residual_policy(
             )
         base = load_bc_policy(base_run, device=device)
     # Checkpoints written before the options existed saw the robot only, and the features.
-    base = with_visible_state(
+    base = with_residual_inputs(
         base, meta["task"], meta.get("visible_state", "robot"), bool(meta.get("base_features", True))
     )
     p = meta["policy"]

@@ -30,8 +30,8 @@ class ResidualConfig:
 
     # Observation.
     visible_state: str = "robot"
-    """What the residual sees beside the base's features and action: ``robot`` (proprioception, the paper)
-    or ``full`` (also the object positions; UR5 only; the original's `residual_visible_state`)."""
+    """What state the residual sees beside the base action (and features): ``robot`` (proprioception, the
+    paper) or ``full`` (also the object positions; UR5 only; the original's `residual_visible_state`)."""
     base_features: bool = True
     """The residual sees the frozen BC features (the paper). False: the base action and ``visible_state``
     only; with ``full``, the original's full-state residual (`include_base_feats=False`)."""

@@ -34,7 +34,7 @@ from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualActor, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
 from rrlfd.rl.residual.config import ResidualConfig
-from rrlfd.rl.residual.visible_state import with_visible_state
+from rrlfd.rl.residual.visible_state import with_residual_inputs
 from rrlfd.rl.schedule import UpdateSchedule
 from rrlfd.utils import seed_everything
 
@@ -86,7 +86,7 @@ class ResidualTrainer:
         self.task, self.cfg, self.dmpo = get_task(task).name, cfg, dmpo
         # The base as the residual sees it (with the object positions under visible_state "full", without
         # the features under base_features=False).
-        self.base = with_visible_state(base, self.task, cfg.visible_state, cfg.base_features)
+        self.base = with_residual_inputs(base, self.task, cfg.visible_state, cfg.base_features)
         self.env_kwargs = dict(env_kwargs)
         self.base_run = None if base_run is None else Path(base_run).resolve()
         self.base_factory = base_factory

@@ -106,7 +106,7 @@ def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tool.mean, np.float32), np.where(std > 1e-6, std, 1.0).astype(np.float32)
 
 
-def with_visible_state(
+def with_residual_inputs(
     base: BasePolicy, task: str, visible_state: str, base_features: bool = True
 ) -> BasePolicy:
     """The base as the residual sees it: as it is for ``robot`` with the features, else wrapped.
@@ -117,15 +117,17 @@ def with_visible_state(
         ConfigError: an unknown ``visible_state``, or ``full`` on a task that is not a UR5 one.
     """
     check_visible_state(visible_state)
-    if visible_state == "robot":
-        if base_features:
-            return base
-        return ResidualInputsBase(base, (), np.zeros(3, np.float32), np.ones(3, np.float32), base_features)
-    spec = get_task(task)
-    if spec.suite != "ur5":
-        raise ConfigError(
-            f"visible_state 'full' (object positions) exists for the UR5 tasks only; {task!r} is "
-            f"{spec.suite}. Use 'robot'."
-        )
-    mean, std = _tool_position_stats(base)
-    return ResidualInputsBase(base, tuple(spec.full_state_keys), mean, std, base_features)
+    keys: tuple[str, ...] = ()
+    mean, std = np.zeros(3, np.float32), np.ones(3, np.float32)
+    if visible_state == "full":
+        spec = get_task(task)
+        if spec.suite != "ur5":
+            raise ConfigError(
+                f"visible_state 'full' (object positions) exists for the UR5 tasks only; {task!r} is "
+                f"{spec.suite}. Use 'robot'."
+            )
+        keys = tuple(spec.full_state_keys)
+        mean, std = _tool_position_stats(base)
+    if not keys and base_features:
+        return base
+    return ResidualInputsBase(base, keys, mean, std, base_features)
