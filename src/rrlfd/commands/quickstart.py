@@ -97,8 +97,13 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # runs; more frames, other bases, other learner settings did not change that), and the bases fail
     # mostly by misplacing the cube. So on UR5 the residual sees the base action, the robot state and the
     # cube's position, and not the BC features: the original's full-state residual. On the three seeds it
-    # gained +13, +7, +15 points alone with two threads and +15, +8, +22 with one; with the features kept
-    # as well it had gained 5.7 on average over nine runs, losing in two (benchmarks/residual_tuning.md).
+    # gained +16.5, +11.5, +9.5 points on 200 held-out states (p <= 0.025) alone with two threads, and
+    # 28.5-48 points by 50k frames (one thread; about twice the residual stage's time, which would take the
+    # pipeline past 30 minutes on the slower of our machines). With the features kept as well it had gained
+    # 5.7 on average over nine runs, losing in two (benchmarks/residual_tuning.md).
+    # 200 held-out states, not the paper's 100: the residual flips 20-40 % of the states both ways, so a
+    # 100-state comparison cannot tell a 10-point gain from none (p = 0.06 and 0.19 on two of the seeds,
+    # where the same policies on 200 states give p < 0.002). Evaluations do not change the training run.
     "cpu": QuickstartPreset(
         demos=100,
         image_size=64,
@@ -111,7 +116,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
         base_features=False,
         frames=25_000,
         eval_every=12_500,
-        eval_episodes=100,
+        eval_episodes=200,
     ),
     "tiny": QuickstartPreset(
         demos=2,
@@ -324,13 +329,13 @@ def run(args: Args) -> dict[str, Any]:
         tag = " (reused)" if stages[name].get("reused") else ""
         print(f"{name:<28}{seconds:>8.0f} s{tag}")
     print(
-        f"BC success {bc_eval['success_rate']:.2f} -> residual success {final['success_rate']:.2f} "
+        f"BC success {bc_eval['success_rate']:.1%} -> residual success {final['success_rate']:.1%} "
         f"after {final['frames']} frames; report: {index}"
     )
     if paired is not None:
         print(
             f"paired on the same states: {paired.gained} gained, {paired.lost} lost "
-            f"(sign test p = {paired.p_value:.3f})"
+            f"(sign test p = {paired.p_value:.2g})"
         )
     summary = {
         "task": spec.name,
