@@ -5,8 +5,9 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 1. collect scripted-expert demos with viewpoint randomization (``OUT/demos.h5``);
 2. train the BC base policy (``OUT/bc``);
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
-4. train the residual policy with DMPO on the frozen BC features for a fixed frame budget (``OUT/residual``;
-   the ``cpu`` preset also shows it the objects' positions on the UR5 tasks, ``--visible-state``);
+4. train the residual policy with DMPO on the frozen BC policy for a fixed frame budget (``OUT/residual``;
+   on the UR5 tasks the ``cpu`` preset shows it the base action, the robot state and the objects' positions
+   instead of the BC features, ``--visible-state`` and ``--base-features``);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """

@@ -6,7 +6,8 @@ Spec 5.2–5.3 and pitfalls 16–18, 23:
 
 - The residual observation is [base_action (normalized), features, proprioception (normalized)]: the
   original's dm-tree sorted-key concatenation of ``{base_action, feats, visible_state}``. With
-  ``visible_state="full"`` the base's ``proprio`` also holds the object positions (``visible_state.py``).
+  ``visible_state="full"`` the base's ``proprio`` also holds the object positions, and with
+  ``base_features=False`` its features are empty (F = 0; ``visible_state.py``).
 - The residual lives in "centered" units: its continuous components are multiplied by the demos' action σ (no
   mean shift), its gripper component is raw and continuous, added to the base's ±2 command. The env action is
   ``a = b_env + [r_grip, c·σ·r_cont]`` (c = ``residual_scale``, 1 in the paper), clipped by the env.
