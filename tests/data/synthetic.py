@@ -6,30 +6,30 @@ from pathlib import Path
 
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import DatasetWriter, EpisodeData
 from rrlfd.envs import TaskSpec, get_task
 
 # Sizes of one step of each key (UR5 as in keys.py; Adroit door as in the hand_vil boundaries).
 KEY_DIMS = {
-    K.GRIP_STATE: 1,
-    K.GRIP_VELOCITY: 1,
-    K.LINEAR_VELOCITY: 3,
-    K.TOOL_POSITION: 3,
-    K.CUBE_POSITION: 3,
-    K.BOWL_POSITION: 3,
-    K.GOAL_POSITION: 3,
-    K.QPOS: 28,
-    K.QVEL: 28,
-    K.PALM_POS: 3,
-    K.TACTILE: 41,
-    K.FULL_STATE: 39,
+    rk.GRIP_STATE: 1,
+    rk.GRIP_VELOCITY: 1,
+    rk.LINEAR_VELOCITY: 3,
+    rk.TOOL_POSITION: 3,
+    rk.CUBE_POSITION: 3,
+    rk.BOWL_POSITION: 3,
+    rk.GOAL_POSITION: 3,
+    rk.QPOS: 28,
+    rk.QVEL: 28,
+    rk.PALM_POS: 3,
+    rk.TACTILE: 41,
+    rk.FULL_STATE: 39,
 }
 SIM_STATE_DIM = 13
 
 
 def frame_shape(spec: TaskSpec, image_size: int, num_views: int) -> tuple[int, ...]:
-    rgb = (3,) if spec.image_key == K.RGB else ()
+    rgb = (3,) if spec.image_key == rk.RGB else ()
     return (num_views, image_size, image_size, *rgb)
 
 
@@ -49,7 +49,7 @@ def make_episode(
         command = np.where(np.arange(length) < close_at, 2.0, -2.0).astype(np.float32)
         actions[:, spec.gripper_index] = command
         observed = np.concatenate([[2.0], command[:-1]]).astype(np.float32)  # lags the command by one step
-        obs[K.GRIP_VELOCITY] = observed[:, None]
+        obs[rk.GRIP_VELOCITY] = observed[:, None]
     return EpisodeData(
         obs=obs,
         actions=actions,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import (
     AugmentParams,
     augment_frames,
@@ -40,11 +40,11 @@ def test_stack_indices_repeat_the_first_frame_of_each_episode() -> None:
 
 def test_fuse_frames_puts_frame_major_channels() -> None:
     frames = torch.arange(2 * 3 * 4 * 4 * 3).reshape(2, 3, 4, 4, 3)  # [B, T, S, S, 3]
-    fused = fuse_frames(frames, K.RGB)
+    fused = fuse_frames(frames, rk.RGB)
     assert fused.shape == (2, 9, 4, 4)
     assert torch.equal(fused[1, 3 * 2 + 1], frames[1, 2, :, :, 1])  # frame 2, green
     with pytest.raises(ValueError, match=r"depth frames: expected \[B, T, S, S\]"):
-        fuse_frames(frames, K.DEPTH)
+        fuse_frames(frames, rk.DEPTH)
 
 
 def test_translation_moves_the_content_right_and_down_and_fills_255() -> None:
@@ -89,9 +89,9 @@ def test_augmentation_is_deterministic_under_a_seed() -> None:
     assert many.crop_offset.min() == 0 and many.crop_offset.max() == 15
 
 
-@pytest.mark.parametrize(("image_key", "channels"), [(K.DEPTH, 1), (K.RGB, 3)])
+@pytest.mark.parametrize(("image_key", "channels"), [(rk.DEPTH, 1), (rk.RGB, 3)])
 def test_preprocess_frames_accepts_single_stacks_and_batches(image_key: str, channels: int) -> None:
-    rgb = (3,) if image_key == K.RGB else ()
+    rgb = (3,) if image_key == rk.RGB else ()
     frames = np.random.default_rng(0).integers(0, 256, (3, 20, 20, *rgb)).astype(np.uint8)
     single = preprocess_frames(frames, image_key, margin=4)
     batch = preprocess_frames(np.stack([frames, frames]), image_key, margin=4)

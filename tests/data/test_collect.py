@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import open_dataset
 from rrlfd.data.collect import (
     SCRIPTED_EXPERT,
@@ -46,7 +46,7 @@ def test_collect_keeps_successes_records_views_and_is_reproducible(tmp_path: Pat
     json.dumps(line)
 
     info, episodes = read_all(out)
-    assert (info.task, info.image_key, info.num_views, info.image_size) == ("pick", K.DEPTH, 3, S)
+    assert (info.task, info.image_key, info.num_views, info.image_size) == ("pick", rk.DEPTH, 3, S)
     assert info.expert == SCRIPTED_EXPERT
     # no recording-only settings such as end_on_success
     assert info.env_config == {"image_size": S, "camera": "mime"}
@@ -58,19 +58,19 @@ def test_collect_keeps_successes_records_views_and_is_reproducible(tmp_path: Pat
     raw = env.unwrapped
     for episode in episodes:
         assert episode.success and episode.attrs["success_any"] and episode.attrs["horizon"] == HORIZON
-        assert episode.obs[K.DEPTH].shape == (episode.length, 3, S, S)
+        assert episode.obs[rk.DEPTH].shape == (episode.length, 3, S, S)
         views = viewpoints_from_attr(episode.attrs["viewpoints"])
         assert views[0] == raw.default_viewpoint and len(set(views)) == 3
         # View 0 is the observation's frame; the other views are rendered from their own cameras.
         obs, _ = env.reset(seed=episode.seed)
-        np.testing.assert_array_equal(episode.obs[K.DEPTH][0, 0], obs[K.DEPTH])
-        np.testing.assert_array_equal(episode.obs[K.DEPTH][0, 1:], raw.render_views(views[1:]))
-        assert not np.array_equal(episode.obs[K.DEPTH][0, 1], episode.obs[K.DEPTH][0, 0])
+        np.testing.assert_array_equal(episode.obs[rk.DEPTH][0, 0], obs[rk.DEPTH])
+        np.testing.assert_array_equal(episode.obs[rk.DEPTH][0, 1:], raw.render_views(views[1:]))
+        assert not np.array_equal(episode.obs[rk.DEPTH][0, 1], episode.obs[rk.DEPTH][0, 0])
         # Each step's sim state is the state of its observation (before its action).
         t = episode.length // 2
         raw.set_sim_state(episode.sim_states[t])
-        np.testing.assert_array_equal(raw.get_obs()[K.TOOL_POSITION], episode.obs[K.TOOL_POSITION][t])
-        np.testing.assert_array_equal(raw.render_views(views)[2], episode.obs[K.DEPTH][t, 2])
+        np.testing.assert_array_equal(raw.get_obs()[rk.TOOL_POSITION], episode.obs[rk.TOOL_POSITION][t])
+        np.testing.assert_array_equal(raw.render_views(views)[2], episode.obs[rk.DEPTH][t, 2])
         assert episode.rewards[-1] == 1.0  # sparse reward: solved at the last step
     env.close()
 
@@ -102,7 +102,7 @@ def test_append_continues_the_seeds_and_checks_the_dataset(tmp_path: Path) -> No
     info, after = read_all(out)
     assert [e.seed for e in after] == [0, 2] and info.num_views == 1 and info.image_size == S
     assert info.env_config == {"image_size": S, "camera": "workspace"}
-    np.testing.assert_array_equal(after[0].obs[K.DEPTH], before[0].obs[K.DEPTH])  # untouched
+    np.testing.assert_array_equal(after[0].obs[rk.DEPTH], before[0].obs[rk.DEPTH])  # untouched
 
     with pytest.raises(ConfigError, match="already holds seeds up to 2"):
         collect_demos(replace(first, append=True, seed=1), progress=False)
@@ -137,7 +137,7 @@ def test_adroit_collection_with_a_dapg_expert(tmp_path: Path, shared_adroit: Pat
     assert info.expert == str(expert.resolve()) and info.env_config == {"image_size": S, "camera": "fixed"}
     assert [e.seed for e in episodes] == [0, 2]
     for episode in episodes:
-        assert episode.obs[K.RGB].shape == (100, 1, S, S, 3) and episode.success
+        assert episode.obs[rk.RGB].shape == (100, 1, S, S, 3) and episode.success
         assert episode.attrs["viewpoints"] == [{"camera": "fixed"}]
         assert episode.rewards[-1] == 1.0  # the sparse reward pays while DAPG success holds
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import open_dataset
 from rrlfd.data.collect import CollectConfig, collect_demos
 from rrlfd.data.export import MinariExportConfig, export_minari
@@ -66,11 +66,11 @@ def test_export_ur5_multiview_round_trip(tmp_path: Path) -> None:
             assert len(exported) == length
             np.testing.assert_array_equal(exported.actions, stored.actions)
             np.testing.assert_array_equal(exported.rewards, stored.rewards)
-            frames = exported.observations[K.DEPTH]
+            frames = exported.observations[rk.DEPTH]
             assert frames.shape == (length + 1, 2, S, S) and frames.dtype == np.uint8
-            np.testing.assert_array_equal(frames[:-1], stored.obs[K.DEPTH])  # lossless
+            np.testing.assert_array_equal(frames[:-1], stored.obs[rk.DEPTH])  # lossless
             np.testing.assert_array_equal(
-                exported.observations[K.TOOL_POSITION][:-1], stored.obs[K.TOOL_POSITION]
+                exported.observations[rk.TOOL_POSITION][:-1], stored.obs[rk.TOOL_POSITION]
             )
             np.testing.assert_array_equal(exported.infos["sim_state"][:-1], stored.sim_states)
             # UR5's sparse reward is 1 exactly on success steps, so the recomputed flags must agree with it.
@@ -110,14 +110,14 @@ def test_export_adroit_round_trip(tmp_path: Path) -> None:
     (exported,) = list(dataset.iterate_episodes())
     with open_dataset(source) as reader:
         stored = reader.episode(0)
-    frames = exported.observations[K.RGB]
+    frames = exported.observations[rk.RGB]
     assert frames.shape == (26, S, S, 3)  # one view: the env's own frame layout
-    np.testing.assert_array_equal(frames[:-1], stored.obs[K.RGB][:, 0])
-    np.testing.assert_array_equal(exported.observations[K.FULL_STATE][:-1], stored.obs[K.FULL_STATE])
+    np.testing.assert_array_equal(frames[:-1], stored.obs[rk.RGB][:, 0])
+    np.testing.assert_array_equal(exported.observations[rk.FULL_STATE][:-1], stored.obs[rk.FULL_STATE])
     np.testing.assert_array_equal(exported.actions, stored.actions)
     # The final observation is the state after the last action: the hinge moved on from the last stored one.
-    assert exported.observations[K.QPOS].shape == (26, 28)
-    assert not np.array_equal(exported.observations[K.QPOS][-1], stored.obs[K.QPOS][-1])
+    assert exported.observations[rk.QPOS].shape == (26, 28)
+    assert not np.array_equal(exported.observations[rk.QPOS][-1], stored.obs[rk.QPOS][-1])
     assert exported.infos["success"].dtype == bool and not exported.infos["success"].any()
 
     back = tmp_path / "back.h5"

@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import FORMAT_VERSION, DatasetWriter, EpisodeData, open_dataset
 from rrlfd.errors import DataError, MissingFileError
 from tests.data.synthetic import make_episode, write_dataset
@@ -26,13 +26,13 @@ S = 16  # image size: small, the format does not care
 def assert_episodes_equal(read: EpisodeData, written: EpisodeData, num_views: int) -> None:
     assert set(read.obs) == set(written.obs)
     for key, values in written.obs.items():
-        expected = values.reshape(read.obs[key].shape) if key in K.IMAGE_KEYS else values
+        expected = values.reshape(read.obs[key].shape) if key in rk.IMAGE_KEYS else values
         np.testing.assert_array_equal(read.obs[key], expected)
-        assert read.obs[key].dtype == (np.uint8 if key in K.IMAGE_KEYS else np.float32)
-    if K.DEPTH in read.obs:
-        assert read.obs[K.DEPTH].shape[1:] == (num_views, S, S)
-    if K.RGB in read.obs:
-        assert read.obs[K.RGB].shape[1:] == (num_views, S, S, 3)
+        assert read.obs[key].dtype == (np.uint8 if key in rk.IMAGE_KEYS else np.float32)
+    if rk.DEPTH in read.obs:
+        assert read.obs[rk.DEPTH].shape[1:] == (num_views, S, S)
+    if rk.RGB in read.obs:
+        assert read.obs[rk.RGB].shape[1:] == (num_views, S, S, 3)
     np.testing.assert_array_equal(read.actions, written.actions)
     np.testing.assert_array_equal(read.rewards, written.rewards)
     np.testing.assert_array_equal(read.sim_states, written.sim_states)
@@ -86,7 +86,7 @@ def test_round_trip_streaming_and_whole_episodes(tmp_path: Path, task: str, num_
 
 
 def get_image_key(task: str) -> str:
-    return K.DEPTH if task == "pick" else K.RGB
+    return rk.DEPTH if task == "pick" else rk.RGB
 
 
 def test_append_adds_episodes_and_keeps_the_old_ones(tmp_path: Path) -> None:
@@ -111,7 +111,7 @@ def test_append_adds_episodes_and_keeps_the_old_ones(tmp_path: Path) -> None:
         ({"task": "bowl"}, "its task is 'pick', not 'bowl'"),
         ({"image_size": 2 * S}, "its image size is 16, not 32"),
         ({"num_views": 2}, "its number of views is 1, not 2"),
-        ({"obs_keys": (K.DEPTH, K.GRIP_STATE)}, "its list of observation keys is"),
+        ({"obs_keys": (rk.DEPTH, rk.GRIP_STATE)}, "its list of observation keys is"),
     ],
 )
 def test_append_to_a_different_dataset_is_refused(tmp_path: Path, kwargs: dict, match: str) -> None:
@@ -157,22 +157,22 @@ def test_bad_input_raises_before_anything_is_written(tmp_path: Path) -> None:
         writer.add_step(obs, action, reward, state)
         bad_steps = [
             (
-                {**obs, K.DEPTH: np.zeros((S, S + 1), np.uint8)},
+                {**obs, rk.DEPTH: np.zeros((S, S + 1), np.uint8)},
                 action,
                 reward,
                 state,
                 "frames 'depth': expected",
             ),
-            ({**obs, K.DEPTH: obs[K.DEPTH].astype(np.float32)}, action, reward, state, "expected uint8"),
+            ({**obs, rk.DEPTH: obs[rk.DEPTH].astype(np.float32)}, action, reward, state, "expected uint8"),
             (
-                {**obs, K.TOOL_POSITION: np.zeros(4)},
+                {**obs, rk.TOOL_POSITION: np.zeros(4)},
                 action,
                 reward,
                 state,
                 r"tool_position: expected shape \[3\]",
             ),
             (
-                {k: v for k, v in obs.items() if k != K.GRIP_STATE},
+                {k: v for k, v in obs.items() if k != rk.GRIP_STATE},
                 action,
                 reward,
                 state,
@@ -195,7 +195,7 @@ def test_bad_input_raises_before_anything_is_written(tmp_path: Path) -> None:
             )
         with pytest.raises(ValueError, match=r"cube_position: expected shape \[3\]"):
             wrong = make_episode("pick", 5, S, seed=3)
-            writer.add_episode(replace(wrong, obs={**wrong.obs, K.CUBE_POSITION: np.zeros((5, 2))}))
+            writer.add_episode(replace(wrong, obs={**wrong.obs, rk.CUBE_POSITION: np.zeros((5, 2))}))
         assert writer.num_episodes == 2
     with open_dataset(path) as reader:
         assert reader.episode_lengths == (5, 1)
@@ -290,7 +290,7 @@ def test_corrupt_frame_data_names_the_file_and_episode(tmp_path: Path) -> None:
     with DatasetWriter(path, "pick", S) as writer:
         for episode in episodes:  # smooth frames, so that the chunks are compressed (noise is stored raw)
             writer.add_episode(
-                replace(episode, obs={**episode.obs, K.DEPTH: np.zeros((6, 1, S, S), np.uint8)})
+                replace(episode, obs={**episode.obs, rk.DEPTH: np.zeros((6, 1, S, S), np.uint8)})
             )
     with h5py.File(path, "r") as h5:
         chunk = h5["data/demo_1/obs/depth"].id.get_chunk_info(0)
@@ -315,7 +315,7 @@ def test_hdf5_file_that_is_not_a_dataset(tmp_path: Path) -> None:
     ("damage", "match"),
     [
         (
-            lambda h5: h5["data/demo_1/obs"].__delitem__(K.GRIP_STATE),
+            lambda h5: h5["data/demo_1/obs"].__delitem__(rk.GRIP_STATE),
             r"`data/demo_1/obs/grip_state` is missing",
         ),
         (lambda h5: h5["data/demo_0"].__delitem__("actions"), r"`data/demo_0/actions` is missing"),

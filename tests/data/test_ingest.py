@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import open_dataset
 from rrlfd.data.ingest import (
     HandDapgIngestConfig,
@@ -225,9 +225,9 @@ def test_recorded_rules_agree_with_the_env_goal_on_expert_rollouts(task: str, sh
     done = False
     while not done:
         obs, reward, terminated, truncated, info = env.step(expert.act(obs))
-        states.append(obs[K.FULL_STATE])
-        rewards.append(reward - float(info[K.INFO_SUCCESS]))  # drop the sparse term: the v0 shaped reward
-        goals.append(info[K.INFO_GOAL_ACHIEVED])
+        states.append(obs[rk.FULL_STATE])
+        rewards.append(reward - float(info[rk.INFO_SUCCESS]))  # drop the sparse term: the v0 shaped reward
+        goals.append(info[rk.INFO_GOAL_ACHIEVED])
         done = terminated or truncated
     env.close()
     flags = recorded_goal_flags(task, np.asarray(states, dtype=np.float64), np.asarray(rewards))
@@ -267,9 +267,9 @@ def test_ingest_synthetic_hand_dapg_demos(tmp_path: Path, door_rollouts: list[di
             recorded = demo["observations"][:, DOOR_QPOS_COLUMNS]
             if episode is first:
                 np.testing.assert_allclose(
-                    episode.obs[K.FULL_STATE][:, DOOR_QPOS_COLUMNS], recorded, atol=1e-5
+                    episode.obs[rk.FULL_STATE][:, DOOR_QPOS_COLUMNS], recorded, atol=1e-5
                 )
-            assert episode.obs[K.RGB].shape == (30, 1, S, S, 3)
+            assert episode.obs[rk.RGB].shape == (30, 1, S, S, 3)
             assert episode.seed in (0, 1) and not episode.success
         assert first.attrs["recorded_success"] is False and second.attrs["recorded_success"] is True
         assert first.attrs["source"] == "door-v0_demos.pickle#0"
@@ -280,8 +280,8 @@ def test_ingest_synthetic_hand_dapg_demos(tmp_path: Path, door_rollouts: list[di
         for t in (0, 17, 29):
             raw.set_sim_state(first.sim_states[t])
             obs = raw.get_obs()
-            np.testing.assert_array_equal(obs[K.RGB], first.obs[K.RGB][t, 0])
-            np.testing.assert_array_equal(obs[K.QPOS], first.obs[K.QPOS][t])
+            np.testing.assert_array_equal(obs[rk.RGB], first.obs[rk.RGB][t, 0])
+            np.testing.assert_array_equal(obs[rk.QPOS], first.obs[rk.QPOS][t])
     env.close()
 
     only = ingest_hand_dapg(
@@ -319,7 +319,7 @@ def test_ingest_real_door_demos(tmp_path: Path, shared_adroit: Path) -> None:
         assert success == recorded == [True, False]
         episode = reader.episode(0)
         # The door starts as recorded; the sparse reward pays 1 once DAPG success holds.
-        assert episode.obs[K.FULL_STATE][0, 28] == pytest.approx(demos[23].observations[0, 28], abs=1e-6)
+        assert episode.obs[rk.FULL_STATE][0, 28] == pytest.approx(demos[23].observations[0, 28], abs=1e-6)
         assert episode.rewards[-1] == 1.0 and episode.rewards[0] == 0.0
 
 
@@ -345,12 +345,12 @@ def test_ingest_minari_state_and_replay_modes(tmp_path: Path, door_rollouts: lis
             episode = reader.episode(index)
             assert episode.seed == rollout["seed"]
             np.testing.assert_allclose(
-                episode.obs[K.FULL_STATE][:, DOOR_QPOS_COLUMNS],
+                episode.obs[rk.FULL_STATE][:, DOOR_QPOS_COLUMNS],
                 rollout["observations"][:, DOOR_QPOS_COLUMNS],
                 atol=1e-5,
             )
             np.testing.assert_array_equal(
-                episode.obs[K.QPOS], rollout["states"]["qpos"][:-1, :28].astype(np.float32)
+                episode.obs[rk.QPOS], rollout["states"]["qpos"][:-1, :28].astype(np.float32)
             )
 
     # A dataset folder works as well as an id; a missing id and another task's dataset are refused.

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data import (
     ArrayStats,
     DataSplit,
@@ -91,8 +91,8 @@ def test_stats_use_the_training_split_only_and_never_normalize_the_gripper() -> 
     np.testing.assert_allclose(stats.action.std, arrays.actions[rows].astype(np.float64).std(0), rtol=1e-12)
     assert not np.allclose(stats.action.mean, arrays.actions.astype(np.float64).mean(0), rtol=1e-9)
     assert stats.action.normalized == (False, True, True, True)  # gripper_index 0
-    assert stats.proprio[K.GRIP_VELOCITY].normalized == (False,)
-    assert all(all(stats.proprio[k].normalized) for k in spec.proprio_keys if k != K.GRIP_VELOCITY)
+    assert stats.proprio[rk.GRIP_VELOCITY].normalized == (False,)
+    assert all(all(stats.proprio[k].normalized) for k in spec.proprio_keys if k != rk.GRIP_VELOCITY)
     assert stats.proprio_keys == spec.proprio_keys and stats.num_samples == len(rows)
 
     normalizer = Normalizer.from_stats(stats)
@@ -103,8 +103,8 @@ def test_stats_use_the_training_split_only_and_never_normalize_the_gripper() -> 
     torch.testing.assert_close(normalized[:, 1:], (actions[:, 1:] - mean) / (std + 1e-8))
     proprio = normalizer.normalize_proprio({k: torch.from_numpy(v) for k, v in arrays.proprio.items()})
     assert proprio.shape == (200, 8) and normalizer.proprio_dim == 8
-    column = sum(KEY_DIMS[k] for k in spec.proprio_keys[: spec.proprio_keys.index(K.GRIP_VELOCITY)])
-    assert torch.equal(proprio[:, column], torch.from_numpy(arrays.proprio[K.GRIP_VELOCITY][:, 0]))
+    column = sum(KEY_DIMS[k] for k in spec.proprio_keys[: spec.proprio_keys.index(rk.GRIP_VELOCITY)])
+    assert torch.equal(proprio[:, column], torch.from_numpy(arrays.proprio[rk.GRIP_VELOCITY][:, 0]))
 
 
 def test_split_and_stats_are_rebuilt_bit_for_bit_from_their_saved_form() -> None:
@@ -121,7 +121,7 @@ def test_split_and_stats_are_rebuilt_bit_for_bit_from_their_saved_form() -> None
 
 def _small_stats() -> NormStats:
     actions = np.array([[2.0, 0.0, 1.0], [-2.0, 2.0, 3.0], [2.0, 4.0, 5.0]])
-    proprio = {K.TOOL_POSITION: actions[:, 1:] * 3, K.GRIP_VELOCITY: actions[:, :1]}
+    proprio = {rk.TOOL_POSITION: actions[:, 1:] * 3, rk.GRIP_VELOCITY: actions[:, :1]}
     return compute_norm_stats(actions, proprio, gripper_index=0)
 
 
@@ -135,7 +135,7 @@ def test_normalizer_round_trip_and_centered_denormalization() -> None:
     torch.testing.assert_close(
         normalizer.denormalize_action_centered(residual), torch.tensor([[0.5, std[1], -std[2]]])
     )
-    obs = {K.GRIP_VELOCITY: torch.tensor([[2.0]]), K.TOOL_POSITION: torch.tensor([[6.0, 9.0]])}
+    obs = {rk.GRIP_VELOCITY: torch.tensor([[2.0]]), rk.TOOL_POSITION: torch.tensor([[6.0, 9.0]])}
     torch.testing.assert_close(normalizer.normalize_proprio(obs), torch.tensor([[0.0, 0.0, 2.0]]))
 
 
@@ -143,7 +143,7 @@ def test_normalizer_statistics_travel_in_its_state_dict() -> None:
     trained = Normalizer.from_stats(_small_stats())
     state = trained.state_dict()
     assert {"action.mean", "action.std", "action.normalized", "proprio.tool_position.mean"} <= set(state)
-    fresh = Normalizer(3, {K.TOOL_POSITION: 2, K.GRIP_VELOCITY: 1})
+    fresh = Normalizer(3, {rk.TOOL_POSITION: 2, rk.GRIP_VELOCITY: 1})
     with pytest.raises(
         RuntimeError, match=r"Normalizer for `action` has no statistics; build it with `Normalizer"
     ):
@@ -156,9 +156,9 @@ def test_normalizer_statistics_travel_in_its_state_dict() -> None:
 def test_normalizer_refuses_unknown_keys_and_wrong_sizes() -> None:
     normalizer = Normalizer.from_stats(_small_stats())
     with pytest.raises(RuntimeError, match="no statistics for key `qpos`"):
-        normalizer.normalize(K.QPOS, torch.zeros(1, 3))
+        normalizer.normalize(rk.QPOS, torch.zeros(1, 3))
     with pytest.raises(RuntimeError, match="observation has no proprioception key `grip_velocity`"):
-        normalizer.normalize_proprio({K.TOOL_POSITION: torch.zeros(1, 2)})
+        normalizer.normalize_proprio({rk.TOOL_POSITION: torch.zeros(1, 2)})
     with pytest.raises(ValueError, match="expected last dim 3"):
         normalizer.normalize_action(torch.zeros(1, 4))
 

@@ -8,7 +8,7 @@ from typing import Any, Literal
 
 from tyro.conf import Positional
 
-from rrlfd.utils import print_json_line
+from rrlfd.commands._dataset_cli import config_from, run_and_report
 
 
 @dataclass(frozen=True)
@@ -41,14 +41,5 @@ def run(args: Args) -> dict[str, Any]:
     """Export the dataset and print the summary line."""
     from rrlfd.data.export import MinariExportConfig, export_minari
 
-    config = MinariExportConfig(
-        source=args.source,
-        dataset_id=args.out,
-        datasets_path=args.datasets_path,
-        episodes=args.episodes,
-        author=args.author,
-        description=args.description,
-    )
-    summary = export_minari(config, progress=args.progress).to_dict()
-    print_json_line(summary)
-    return summary
+    config = config_from(args, MinariExportConfig, dataset_id=args.out)
+    return run_and_report(export_minari, config, progress=args.progress)

@@ -1,7 +1,7 @@
 """Image preprocessing of the BC pipeline: frame stacking, rotation/translation, crop, scaling to [-1, 1].
 
-As the original (spec 4.1, pitfall 15): the last ``num_frames`` frames are stacked oldest first (the first
-frame of the episode repeated at its start); in training one random rotation (±5°) and one integer
+As the original (docs/original.md §4.1, pitfall 15): the last ``num_frames`` frames are stacked oldest first
+(the first frame of the episode repeated at its start); in training one random rotation (±5°) and one integer
 translation (±4 % of the image size) per sample, shared by its frames, about the image centre, fill 255 (far
 depth), then a random crop; at evaluation and validation a centre crop. The crop margin M is 16 px at 240 px,
 scaled with the image size (``crop_margin``); crop offsets are drawn from 0 ... M − 1 and the centre crop
@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 
 REFERENCE_IMAGE_SIZE = 240
 """The original's image size, at which the crop margin is ``REFERENCE_CROP_MARGIN``."""
@@ -51,9 +51,9 @@ def crop_margin(image_size: int, margin: int | None = None) -> int:
 
 def channels_per_frame(image_key: str) -> int:
     """C: 1 for depth frames, 3 for RGB."""
-    if image_key not in K.IMAGE_KEYS:
-        raise ValueError(f"unknown image key {image_key!r}; expected one of {K.IMAGE_KEYS}.")
-    return RGB_CHANNELS if image_key == K.RGB else 1
+    if image_key not in rk.IMAGE_KEYS:
+        raise ValueError(f"unknown image key {image_key!r}; expected one of {rk.IMAGE_KEYS}.")
+    return RGB_CHANNELS if image_key == rk.RGB else 1
 
 
 def stack_indices(episode_lengths: tuple[int, ...] | list[int], num_frames: int) -> np.ndarray:

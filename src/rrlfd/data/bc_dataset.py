@@ -1,6 +1,6 @@
 """The BC training data: samples of stacked frames, proprioception, action targets and gripper labels.
 
-A sample for step t (spec 4.1–4.2) holds, under the ``rrlfd.keys`` batch keys:
+A sample for step t (docs/original.md §4.1–4.2) holds, under the ``rrlfd.keys`` batch keys:
 
 - ``BATCH_IMAGE`` float32 [T·C, h, w]: frames t − 2, t − 1, t of one viewpoint (a random one per sample in
   training when V > 1, view 0 otherwise), augmented and randomly cropped in training, centre-cropped
@@ -18,7 +18,7 @@ viewpoint and augmentation come from ``default_rng(sample_seed)`` only. So a loa
 seed yields the same batches with 0, 1 or 2 workers, and every epoch draws fresh augmentations.
 
 Validation samples are centre-cropped, not augmented, unless ``augment_val`` (the original augments them too,
-spec pitfall 11, which makes the validation loss noisy).
+docs/original.md, pitfall 11, which makes the validation loss noisy).
 
 Shapes: N timesteps, T stacked frames, C channels per frame, h = w crop size, K target offsets, D action dims
 (Dc without the gripper), P proprioception dims, V viewpoints, S image size.
@@ -37,7 +37,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, Sampler, default_collate
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data.augment import (
     MAX_ROTATION_DEG,
     MAX_TRANSLATION_FRACTION,
@@ -153,7 +153,7 @@ class DemoArrays:
             missing = [key for key in (spec.image_key, *spec.proprio_keys) if key not in episode.obs]
             if missing:
                 raise DataError(f"episode {index} has no observation key `{missing[0]}`.")
-            frame_ndim = 4 if spec.image_key == K.DEPTH else 5
+            frame_ndim = 4 if spec.image_key == rk.DEPTH else 5
             if episode.obs[spec.image_key].ndim != frame_ndim:
                 shape = list(episode.obs[spec.image_key].shape)
                 raise DataError(f"episode {index}: frames must be [T, V, S, S(, 3)]; got shape {shape}.")
@@ -324,9 +324,9 @@ class BCDataset(Dataset[dict[str, Tensor]]):
         self._labels = None
         if spec.gripper_index is not None:
             if cfg.grip_action_from_state:
-                if K.GRIP_VELOCITY not in arrays.proprio:
+                if rk.GRIP_VELOCITY not in arrays.proprio:
                     raise DataError("`grip_action_from_state` needs the `grip_velocity` observation key.")
-                grip = arrays.proprio[K.GRIP_VELOCITY][:, 0]
+                grip = arrays.proprio[rk.GRIP_VELOCITY][:, 0]
             else:
                 grip = arrays.actions[:, spec.gripper_index]
             steps = EARLY_CLOSING_STEPS if cfg.early_closing else None
@@ -371,14 +371,14 @@ class BCDataset(Dataset[dict[str, Tensor]]):
         else:
             images = center_crop(images, self.margin)
         sample = {
-            K.BATCH_IMAGE: scale_to_unit(images[0]),
-            K.BATCH_ACTION: torch.from_numpy(self._targets[step]),
-            K.BATCH_RAW_ACTION: torch.from_numpy(self.arrays.actions[step]),
+            rk.BATCH_IMAGE: scale_to_unit(images[0]),
+            rk.BATCH_ACTION: torch.from_numpy(self._targets[step]),
+            rk.BATCH_RAW_ACTION: torch.from_numpy(self.arrays.actions[step]),
         }
         if self._proprio is not None:
-            sample[K.BATCH_PROPRIO] = torch.from_numpy(self._proprio[step])
+            sample[rk.BATCH_PROPRIO] = torch.from_numpy(self._proprio[step])
         if self._labels is not None:
-            sample[K.BATCH_GRIP_LABEL] = torch.from_numpy(self._labels[step])
+            sample[rk.BATCH_GRIP_LABEL] = torch.from_numpy(self._labels[step])
         return sample
 
 

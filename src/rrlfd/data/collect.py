@@ -1,6 +1,6 @@
 """Record expert demonstrations into an HDF5 dataset (``rrlfd collect``), as the original's ``collect_demos``.
 
-What one attempt records (reference/rrlfd_spec.md §1.2, §1.3 and pitfall 7):
+What one attempt records (docs/original.md §1.2, §1.3 and pitfall 7):
 
 * UR5 (scripted expert): the env is built with ``end_on_success=False`` and the episode goes on after success
   until the script is exhausted (the expert's ``finished``; the step on which it finishes is not recorded, as
@@ -38,12 +38,12 @@ from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import gymnasium as gym
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data.hdf5 import EpisodeData, open_dataset
 from rrlfd.data.hdf5_writer import DatasetWriter
 from rrlfd.envs import TaskSpec, get_task, make_env
@@ -69,30 +69,28 @@ class CollectionError(RrlfdError):
 
 
 @dataclass(frozen=True)
-class CollectConfig:
-    """What ``collect_demos`` records.
+class CollectOptions:
+    """The options of ``collect_demos`` as given, which are the flags of ``rrlfd collect``.
+
+    ``CollectConfig`` checks them; ``None`` takes the default named in each description.
 
     Args:
-        task: task name of the registry (``pick``, ``door``, ...).
-        episodes: N, the number of successful episodes to record.
-        out: the HDF5 dataset to write.
-        image_size: S, the camera resolution; ``None`` takes the env's default (UR5 240, Adroit 128), or the
-            dataset's when appending.
-        viewpoints: V, views per step (UR5 default 5; Adroit only 1); ``None`` takes the default, or the
-            dataset's when appending.
-        seed: K, the first reset seed; ``None`` starts at 0, or after the largest seed of the dataset when
-            appending.
-        workers: worker processes that roll out episodes (1: everything in this process).
-        expert: the expert policy file of an Adroit task (a DAPG pickle or an rrlfd state policy); UR5 tasks
-            use their scripted expert and take none.
-        append: add to an existing dataset (which must match), instead of refusing an existing ``out``.
-        max_attempts: give up after this many attempts; ``None``: ``10 * episodes + 10``.
-        max_episode_steps: override the task's horizon while recording (``None``: the registry's).
-        camera: the env's camera (UR5: ``mime`` or ``workspace``; Adroit: a camera name of the model);
-            ``None``: the task's default, or the dataset's when appending.
-
-    Raises:
-        ConfigError: an option is invalid or does not fit the task.
+        task: Task name (see `rrlfd envs`).
+        episodes: Number of successful episodes to record.
+        out: The HDF5 dataset to write (an existing file needs `--append`).
+        image_size: Camera resolution (default: the env's, UR5 240 and Adroit 128; the dataset's with
+            `--append`).
+        viewpoints: Camera views per step: view 0 is the default camera, the others random per episode
+            (default 5 for UR5; Adroit records 1).
+        seed: First reset seed (default 0, or after the dataset's largest seed with `--append`).
+        workers: Worker processes rolling out episodes (the kept episodes do not depend on it).
+        expert: Expert policy file for Adroit tasks (a DAPG pickle or an rrlfd state policy).
+        append: Add the episodes to an existing dataset of the same task, image size, views, expert and
+            camera.
+        max_attempts: Give up after this many attempts (default: 10 per requested episode, plus 10).
+        max_episode_steps: Override the task's horizon while recording (default: the registry's).
+        camera: Camera: UR5 `mime` (the paper's) or `workspace` (closer, for low resolutions); Adroit a
+            camera name (default: the task's, or the dataset's with `--append`).
     """
 
     task: str
@@ -107,6 +105,15 @@ class CollectConfig:
     max_attempts: int | None = None
     max_episode_steps: int | None = None
     camera: str | None = None
+
+
+@dataclass(frozen=True)
+class CollectConfig(CollectOptions):
+    """What ``collect_demos`` records: the options, checked against each other and the task.
+
+    Raises:
+        ConfigError: an option is invalid or does not fit the task.
+    """
 
     def __post_init__(self) -> None:
         spec = get_task(self.task)
@@ -335,7 +342,8 @@ class EpisodeRecorder:
         self.expert = make_expert(self.spec.name, expert)
         kwargs: dict[str, Any] = {} if image_size is None else {"image_size": image_size}
         if self.spec.suite == "ur5":
-            kwargs["end_on_success"] = False  # pitfall 7: recording goes on until the script ends
+            # Recording goes on until the script ends (docs/original.md, pitfall 7).
+            kwargs["end_on_success"] = False
         if max_episode_steps is not None:
             kwargs["max_episode_steps"] = max_episode_steps
         if camera is not None:
@@ -377,11 +385,11 @@ class EpisodeRecorder:
             actions.append(np.asarray(action, dtype=np.float32))
             obs, reward, terminated, truncated, info = env.step(action)
             rewards.append(float(reward))
-            success_any = success_any or bool(info.get(K.INFO_SUCCESS_ANY, info[K.INFO_SUCCESS]))
+            success_any = success_any or bool(info.get(rk.INFO_SUCCESS_ANY, info[rk.INFO_SUCCESS]))
         length = len(actions)
-        success = length > 0 and bool(info[K.INFO_SUCCESS])
+        success = length > 0 and bool(info[rk.INFO_SUCCESS])
         if not success:
-            failure = str(info.get(K.INFO_FAILURE, "") or "")
+            failure = str(info.get(rk.INFO_FAILURE, "") or "")
             reason = failure or ("no steps" if length == 0 else "not successful at the last step")
             return Attempt(seed=seed, success=False, length=length, episode=None, reason=reason)
         episode = EpisodeData(
@@ -461,10 +469,32 @@ def _attempts_in_order(
         executor.shutdown(wait=True, cancel_futures=True)
 
 
-def _existing(config: CollectConfig) -> tuple[int | None, int | None, int | None, str | None, dict | None]:
-    """(image size, views, next seed, expert, env_config) of the dataset to append to (``None``s if none)."""
+@dataclass(frozen=True)
+class _Existing:
+    """What the dataset to append to fixes (all ``None`` when there is none)."""
+
+    image_size: int | None = None
+    num_views: int | None = None
+    next_seed: int | None = None
+    expert: str | None = None
+    env_config: dict[str, Any] | None = None
+
+
+@dataclass
+class _Tally:
+    """The running counts of a collection."""
+
+    last_seed: int
+    kept: int = 0
+    steps: int = 0
+    attempts: int = 0
+    total: int = 0
+
+
+def _existing(config: CollectConfig) -> _Existing:
+    """What the dataset to append to fixes; the next seed follows its largest one."""
     if not (config.append and Path(config.out).exists()):
-        return None, None, None, None, None
+        return _Existing()
     with open_dataset(config.out, task=config.spec.name) as reader:
         info = reader.info
         seeds = [int(reader.episode_attrs(i)["seed"]) for i in range(len(reader))]
@@ -474,7 +504,97 @@ def _existing(config: CollectConfig) -> tuple[int | None, int | None, int | None
             f"{config.out} already holds seeds up to {max(seeds)}; start after them with "
             f"`--seed {next_seed}` (or leave `--seed` out), so that no demo is recorded twice."
         )
-    return info.image_size, info.num_views, next_seed, info.expert, info.env_config
+    return _Existing(info.image_size, info.num_views, next_seed, info.expert, info.env_config)
+
+
+def _recorder_kwargs(config: CollectConfig, existing: _Existing) -> dict[str, Any]:
+    """The ``EpisodeRecorder`` arguments: the options, else the existing dataset's, else the defaults."""
+    default_views = DEFAULT_UR5_VIEWS if config.spec.suite == "ur5" else 1
+    return {
+        "image_size": config.image_size if config.image_size is not None else existing.image_size,
+        "num_views": config.viewpoints or existing.num_views or default_views,
+        "expert": config.expert,
+        "max_episode_steps": config.max_episode_steps,
+        "camera": config.camera if config.camera is not None else (existing.env_config or {}).get("camera"),
+    }
+
+
+def _check_appendable(config: CollectConfig, existing: _Existing, recorder: EpisodeRecorder) -> None:
+    """Refuse to append to a dataset recorded with another expert or env config.
+
+    Raises:
+        DataError: the dataset's expert or env config differs.
+    """
+    if existing.expert is not None and existing.expert != config.expert_name:
+        problem = (
+            f"it was recorded with expert {existing.expert!r}, not {config.expert_name!r}; write to a new "
+            "file or use the same expert"
+        )
+    elif existing.env_config is not None and existing.env_config != recorder.env_config:
+        problem = (
+            f"its env_config is {existing.env_config}, not {recorder.env_config}; write to a new file or "
+            "match its image size and camera"
+        )
+    else:
+        return
+    raise DataError(f"cannot append to {Path(config.out)}: {problem}.")
+
+
+def _open_writer(config: CollectConfig, recorder: EpisodeRecorder) -> DatasetWriter:
+    """The writer of ``config.out``: a new file, or the existing one with ``append``."""
+    return DatasetWriter(
+        Path(config.out),
+        config.spec.name,
+        recorder.image_size,
+        num_views=recorder.num_views,
+        camera=recorder.camera,
+        expert=config.expert_name,
+        env_config=recorder.env_config,
+        mode="a" if config.append else "x",
+    )
+
+
+def _write_attempts(
+    config: CollectConfig, writer: DatasetWriter, attempts: Iterator[Attempt], first_seed: int, progress: bool
+) -> _Tally:
+    """Write the successful attempts until ``config.episodes`` are kept or the attempts run out."""
+    from tqdm import tqdm
+
+    tally = _Tally(last_seed=first_seed)
+    bar = tqdm(total=config.episodes, desc=f"collect {config.spec.name}", unit="ep", disable=not progress)
+    try:
+        with writer, contextlib.closing(attempts):
+            for attempt in attempts:
+                tally.attempts += 1
+                if attempt.success:
+                    assert attempt.episode is not None
+                    writer.add_episode(attempt.episode)
+                    tally.kept += 1
+                    tally.steps += attempt.length
+                    tally.last_seed = attempt.seed
+                    bar.update(1)
+                bar.set_postfix(skipped=tally.attempts - tally.kept)
+                if tally.kept == config.episodes:
+                    break
+            tally.total = writer.num_episodes
+    finally:
+        bar.close()
+    return tally
+
+
+def _give_up(config: CollectConfig, tally: _Tally, first_seed: int, created_here: bool) -> NoReturn:
+    """Raise the ``CollectionError`` of a collection short of episodes (removing a file it left empty)."""
+    out = Path(config.out)
+    if not created_here or tally.kept:
+        where = f"the {tally.kept} kept are in {out}"
+    else:
+        out.unlink()  # this call created the file and wrote nothing into it
+        where = "nothing was written"
+    raise CollectionError(
+        f"only {tally.kept} of {config.episodes} {config.spec.name} episodes succeeded in {tally.attempts} "
+        f"attempts (seeds {first_seed}-{first_seed + tally.attempts - 1}); {where}; raise `--max-attempts` "
+        "or check the expert."
+    )
 
 
 def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSummary:
@@ -493,102 +613,44 @@ def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSum
         CollectionError: fewer than ``episodes`` successes within the cap of attempts (the episodes kept
             until then are in the file).
     """
-    from tqdm import tqdm
-
     start = time.perf_counter()
-    spec, out = config.spec, Path(config.out)
+    out = Path(config.out)
     if out.exists() and not config.append:
         raise DataError(
             f"{out} already exists; pass `--append` to add episodes to it or choose another `--out` "
             "(existing data is never overwritten)."
         )
     created_here = not out.exists()
-    old_size, old_views, next_seed, old_expert, old_env_config = _existing(config)
-    image_size = config.image_size if config.image_size is not None else old_size
-    num_views = config.viewpoints or old_views or (DEFAULT_UR5_VIEWS if spec.suite == "ur5" else 1)
-    first_seed = config.seed if config.seed is not None else (next_seed or 0)
-    camera = config.camera if config.camera is not None else (old_env_config or {}).get("camera")
-    recorder_kwargs: dict[str, Any] = {
-        "image_size": image_size,
-        "num_views": num_views,
-        "expert": config.expert,
-        "max_episode_steps": config.max_episode_steps,
-        "camera": camera,
-    }
+    existing = _existing(config)
+    recorder_kwargs = _recorder_kwargs(config, existing)
+    first_seed = config.seed if config.seed is not None else (existing.next_seed or 0)
     # The main process builds a recorder either way: it records when there is one worker, and it checks the
     # expert and resolves the env's defaults (image size, camera) for the file's attributes.
-    recorder = EpisodeRecorder(spec.name, **recorder_kwargs)
+    recorder = EpisodeRecorder(config.spec.name, **recorder_kwargs)
     try:
-        if old_expert is not None and old_expert != config.expert_name:
-            raise DataError(
-                f"cannot append to {out}: it was recorded with expert {old_expert!r}, not "
-                f"{config.expert_name!r}; write to a new file or use the same expert."
-            )
-        if old_env_config is not None and old_env_config != recorder.env_config:
-            raise DataError(
-                f"cannot append to {out}: its env_config is {old_env_config}, not {recorder.env_config}; "
-                "write to a new file or match its image size and camera."
-            )
-        writer = DatasetWriter(
-            out,
-            spec.name,
-            recorder.image_size,
-            num_views=num_views,
-            camera=recorder.camera,
-            expert=config.expert_name,
-            env_config=recorder.env_config,
-            mode="a" if config.append else "x",
-        )
+        _check_appendable(config, existing, recorder)
+        writer = _open_writer(config, recorder)
         if config.workers > 1:
             recorder.close()
-            recorder_for_loop = None
-        else:
-            recorder_for_loop = recorder
-        kept = steps = attempts = 0
-        last_seed = first_seed
-        bar = tqdm(total=config.episodes, desc=f"collect {spec.name}", unit="ep", disable=not progress)
-        stream = _attempts_in_order(config, recorder_kwargs, recorder_for_loop, first_seed)
-        try:
-            with writer, contextlib.closing(stream):
-                for attempt in stream:
-                    attempts += 1
-                    if attempt.success:
-                        assert attempt.episode is not None
-                        writer.add_episode(attempt.episode)
-                        kept += 1
-                        steps += attempt.length
-                        last_seed = attempt.seed
-                        bar.update(1)
-                    bar.set_postfix(skipped=attempts - kept)
-                    if kept == config.episodes:
-                        break
-                total = writer.num_episodes
-        finally:
-            bar.close()
+        in_process = None if config.workers > 1 else recorder
+        attempts = _attempts_in_order(config, recorder_kwargs, in_process, first_seed)
+        tally = _write_attempts(config, writer, attempts, first_seed, progress)
     finally:
         recorder.close()
-    if kept < config.episodes:
-        if not created_here or kept:
-            where = f"the {kept} kept are in {out}"
-        else:
-            out.unlink()  # this call created the file and wrote nothing into it
-            where = "nothing was written"
-        raise CollectionError(
-            f"only {kept} of {config.episodes} {spec.name} episodes succeeded in {attempts} attempts (seeds "
-            f"{first_seed}-{first_seed + attempts - 1}); {where}; raise `--max-attempts` or check the expert."
-        )
+    if tally.kept < config.episodes:
+        _give_up(config, tally, first_seed, created_here)
     return CollectSummary(
-        task=spec.name,
+        task=config.spec.name,
         file=str(out),
-        episodes=kept,
-        steps=steps,
-        skipped=attempts - kept,
-        attempts=attempts,
+        episodes=tally.kept,
+        steps=tally.steps,
+        skipped=tally.attempts - tally.kept,
+        attempts=tally.attempts,
         first_seed=first_seed,
-        last_seed=last_seed,
+        last_seed=tally.last_seed,
         image_size=recorder.image_size,
-        num_views=num_views,
-        total_episodes=total,
+        num_views=recorder.num_views,
+        total_episodes=tally.total,
         seconds=round(time.perf_counter() - start, 3),
     )
 
@@ -616,6 +678,7 @@ __all__ = [
     "SCRIPTED_EXPERT",
     "Attempt",
     "CollectConfig",
+    "CollectOptions",
     "CollectSummary",
     "CollectionError",
     "EpisodeRecorder",

@@ -39,7 +39,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
+from rrlfd.data._replay import check_indices
 from rrlfd.data.collect import stack_views, viewpoints_from_attr
 from rrlfd.data.hdf5 import DatasetInfo, EpisodeData, open_dataset
 from rrlfd.data.ingest_minari import SIM_STATE_INFO, SUCCESS_INFO, VIEWPOINTS_METADATA, minari_datasets_path
@@ -85,9 +86,7 @@ class MinariExportConfig:
                 f"{self.dataset_id!r} is not a Minari dataset id; use `(namespace/)name-v(version)`, for "
                 "example `rrlfd/door/human-v0`."
             ) from err
-        bad = [i for i in self.episodes if isinstance(i, bool) or not isinstance(i, int) or i < 0]
-        if bad or len(set(self.episodes)) != len(self.episodes):
-            raise ConfigError(f"`episodes` must be distinct non-negative indices; got {list(self.episodes)}.")
+        check_indices("episodes", self.episodes)
 
 
 @dataclass(frozen=True)
@@ -142,7 +141,7 @@ class _Resimulator:
 
     def finish(self, episode: EpisodeData) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
         """Return (the final observation's stored keys, success flags [T + 1], sim states [T + 1, Z])."""
-        flag_key = K.INFO_GOAL_ACHIEVED if get_task(self.info.task).suite == "adroit" else K.INFO_SUCCESS
+        flag_key = rk.INFO_GOAL_ACHIEVED if get_task(self.info.task).suite == "adroit" else rk.INFO_SUCCESS
         _, reset_info = self.state_env.reset(seed=episode.seed)
         raw = self.state_env.unwrapped
         flags = [bool(reset_info[flag_key])]

@@ -56,11 +56,11 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import h5py
 import numpy as np
@@ -96,6 +96,22 @@ REQUIRED_ROOT_ATTRS = (
 
 _EPISODE_RE = re.compile(rf"^{EPISODE_PREFIX}(\d+)$")
 _JSON_ROOT_ATTRS = ("obs_keys", "env_config", "package_versions")
+_ROOT_ATTR_TYPES: dict[str, Callable[[Any], Any]] = {
+    "format_version": int,
+    "task": str,
+    "suite": str,
+    "image_key": str,
+    "image_size": int,
+    "num_views": int,
+    "camera": str,
+    "expert": str,
+    "obs_keys": tuple,
+    "env_config": dict,
+    "package_versions": dict,
+    "created": str,
+    "rrlfd_version": str,
+}
+"""The Python type of each root attribute in ``DatasetInfo`` (JSON ones after decoding)."""
 
 
 @dataclass(frozen=True)
@@ -191,21 +207,7 @@ def _read_info(h5: h5py.File, path: Path) -> DatasetInfo:
     values = {name: attrs[name] for name in REQUIRED_ROOT_ATTRS}
     for name in _JSON_ROOT_ATTRS:
         values[name] = json.loads(values[name])
-    return DatasetInfo(
-        format_version=version,
-        task=str(values["task"]),
-        suite=str(values["suite"]),
-        image_key=str(values["image_key"]),
-        image_size=int(values["image_size"]),
-        num_views=int(values["num_views"]),
-        camera=str(values["camera"]),
-        expert=str(values["expert"]),
-        obs_keys=tuple(values["obs_keys"]),
-        env_config=dict(values["env_config"]),
-        package_versions=dict(values["package_versions"]),
-        created=str(values["created"]),
-        rrlfd_version=str(values["rrlfd_version"]),
-    )
+    return DatasetInfo(**{name: _ROOT_ATTR_TYPES[name](value) for name, value in values.items()})
 
 
 def _episode_names(h5: h5py.File) -> list[str]:
@@ -242,7 +244,26 @@ def _check_request(info: DatasetInfo, path: Path, task: str | None, image_size: 
         )
 
 
-class DatasetReader:
+_Self = TypeVar("_Self", bound="_ClosesOnExit")
+
+
+class _ClosesOnExit:
+    """A context manager that calls ``close()`` on exit (the base of the dataset reader and writer)."""
+
+    def close(self) -> None:
+        """Release what the object holds."""
+        raise NotImplementedError
+
+    def __enter__(self: _Self) -> _Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+class DatasetReader(_ClosesOnExit):
     """Read a dataset lazily: episodes are loaded from the file only when asked for.
 
     Use ``open_dataset`` to build one. Episode ``i`` of the reader is the i-th committed episode.
@@ -337,14 +358,6 @@ class DatasetReader:
     def close(self) -> None:
         """Close the file."""
         self._h5.close()
-
-    def __enter__(self) -> DatasetReader:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
 
 
 def open_dataset(

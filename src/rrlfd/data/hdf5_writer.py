@@ -14,14 +14,13 @@ from collections.abc import Mapping, Sequence
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from types import TracebackType
 from typing import Any, Literal
 
 import h5py
 import numpy as np
 
 import rrlfd
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.data.hdf5 import (
     _EPISODE_RE,
     ACTIONS,
@@ -34,6 +33,7 @@ from rrlfd.data.hdf5 import (
     SIM_STATES,
     DatasetInfo,
     EpisodeData,
+    _ClosesOnExit,
     _episode_names,
     _open_h5,
     _read_info,
@@ -65,7 +65,7 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-class DatasetWriter:
+class DatasetWriter(_ClosesOnExit):
     """Write a dataset episode by episode; each episode is committed whole or not at all.
 
     Stream steps with ``begin_episode``, ``add_step`` ... and ``end_episode``, or write a whole episode with
@@ -136,7 +136,7 @@ class DatasetWriter:
         if compression == "gzip":
             self._filter["compression_opts"] = GZIP_LEVEL
         self._frames_per_chunk = frames_per_chunk
-        frame = (image_size, image_size) + ((_RGB_CHANNELS,) if self.spec.image_key == K.RGB else ())
+        frame = (image_size, image_size) + ((_RGB_CHANNELS,) if self.spec.image_key == rk.RGB else ())
         self._frame_shape: tuple[int, ...] = (num_views, *frame)
         # Step layout: key -> shape of one step; fixed by the first step or the existing episodes.
         self._layout: dict[str, tuple[int, ...]] | None = None
@@ -417,11 +417,3 @@ class DatasetWriter:
         self._steps = None
         if self._h5.id.valid:
             self._h5.close()
-
-    def __enter__(self) -> DatasetWriter:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()

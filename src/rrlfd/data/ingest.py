@@ -7,7 +7,7 @@ keys, e.g. Door's ``door_body_pos``). The file is read with :class:`HandDapgUnpi
 the globals numpy needs to rebuild arrays; any other global (which could run code) is refused with a
 ``DataError``.
 
-Each demo is replayed as RRLfD's ``render_adroit_demos.py`` did (reference/rrlfd_spec.md §1.3): the env is
+Each demo is replayed as RRLfD's ``render_adroit_demos.py`` did (docs/original.md §1.3): the env is
 reset (seed = the demo's index in the file; the state then comes entirely from ``init_state_dict``), and the
 recorded actions are applied open loop, **all of them**: the demos are 223-300 steps long while the env's
 horizon is 200 (Pen 100), so the replay steps the unwrapped env, past the time limit. Stored per step: the
@@ -48,11 +48,9 @@ Shapes: T steps, O recorded observation size, D action dims, S image size, Z sim
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
-import pickle
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -60,12 +58,22 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rrlfd import keys as K
-from rrlfd.data.collect import describe_camera, eval_env_config, stack_views, task_of
-from rrlfd.data.hdf5 import EpisodeData
-from rrlfd.data.hdf5_writer import DatasetWriter
-from rrlfd.envs import TaskSpec, get_task, make_env
-from rrlfd.errors import ConfigError, DataError, MissingFileError
+from rrlfd.data._replay import (
+    IngestOptions,
+    IngestSummary,
+    Recorded,
+    Replay,
+    StateCorrection,
+    check_image_size,
+    check_indices,
+    check_new_output,
+    note_obs_error,
+    replay_actions,
+    write_replays,
+)
+from rrlfd.envs import TaskSpec, get_task
+from rrlfd.errors import ConfigError, DataError
+from rrlfd.experts.dapg import SafeUnpickler
 
 HUMAN_EXPERT = "human"
 """The ``expert`` root attribute of datasets ingested from the hand_dapg human demos."""
@@ -100,12 +108,12 @@ _ARRAY_GLOBALS: dict[tuple[str, str], tuple[str, str]] = {
 """Globals a pickle of numpy arrays may name (old ``numpy.core`` paths map to ``numpy._core``)."""
 
 
-class HandDapgUnpickler(pickle.Unpickler):
-    """A ``pickle.Unpickler`` that resolves only the globals that rebuild numpy arrays and scalars.
+class HandDapgUnpickler(SafeUnpickler):
+    """A ``SafeUnpickler`` that resolves only the globals that rebuild numpy arrays and scalars."""
 
-    Raises:
-        DataError: from ``load()``, when the pickle names any other global.
-    """
+    kind = "hand_dapg demo"
+    missing = "no hand_dapg demo file at {path}; check the path."
+    read_errors = (IndexError,)
 
     def find_class(self, module: str, name: str) -> Any:
         """Return ``module.name`` if it is a numpy array-reconstruction global, or refuse it."""
@@ -154,17 +162,7 @@ def load_hand_dapg_demos(path: Path | str) -> list[HandDapgDemo]:
         DataError: the file is not such a pickle, names a forbidden global, or a demo is malformed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(f"no hand_dapg demo file at {path}; check the path.")
-    try:
-        with path.open("rb") as file:
-            raw = HandDapgUnpickler(file).load()
-    except DataError as err:
-        raise DataError(f"{path}: {err}") from None
-    except (pickle.UnpicklingError, EOFError, AttributeError, TypeError, ValueError, IndexError) as err:
-        raise DataError(
-            f"{path} is not a readable hand_dapg demo pickle ({type(err).__name__}: {err})."
-        ) from err
+    raw = HandDapgUnpickler.load_file(path)
     if not isinstance(raw, (list, tuple)) or not raw:
         raise DataError(
             f"{path} holds a {type(raw).__name__}, not a non-empty list of demo dicts; is it a hand_dapg "
@@ -251,164 +249,37 @@ def dapg_success(task: str, goal_flags: np.ndarray) -> tuple[bool, bool]:
 
 
 @dataclass(frozen=True)
-class Replay:
-    """An episode replayed in an env, with what the env said about it.
+class HandDapgIngestOptions(IngestOptions):
+    """The options of ``ingest_hand_dapg`` as given, which are the flags of ``rrlfd ingest hand-dapg``.
+
+    ``HandDapgIngestConfig`` checks them.
 
     Args:
-        episode: the recorded data (observations before each action, actions, rewards, sim states).
-        success: ``info["success"]`` after the last action (Adroit: DAPG's rule; UR5: at that step).
-        success_any: the goal held after some action.
-        full_states: [T, F] the replayed ``full_state`` observations (Adroit), else ``None``.
+        source: The hand_dapg `{task}-v0_demos.pickle` file.
+        task: The Adroit task of the demos (door, hammer, pen, relocate).
+        out: The HDF5 dataset to create (it must not exist).
+        image_size: Camera resolution (default: the env's, 128).
+        camera: Camera name (default: the task's, `vil_camera`; Pen `fixed`).
+        only_successful: Keep only the demos whose replay succeeds by DAPG's rule (default: keep all, as the
+            paper's BC did).
+        demos: Indices of the demos to ingest (default: all).
     """
 
-    episode: EpisodeData
-    success: bool
-    success_any: bool
-    full_states: np.ndarray | None
-
-
-StateCorrection = Callable[[gym.Env, int], bool]
-"""``correct(raw_env, t)`` may overwrite the simulator state before step t is recorded; True if it did."""
-
-
-def replay_actions(
-    env: gym.Env,
-    actions: np.ndarray,
-    *,
-    seed: int,
-    options: Mapping[str, Any] | None = None,
-    extra_views: Sequence[Any] = (),
-    correct: StateCorrection | None = None,
-    attrs: Mapping[str, Any] | None = None,
-) -> Replay:
-    """Replay ``actions`` from ``env.reset(seed=seed, options=options)``, all of them (no time limit).
-
-    Args:
-        env: an env built by ``make_env`` (the unwrapped env is stepped, so the horizon does not apply).
-        actions: [T, D] the actions; they are cast to float32 first (what the dataset stores).
-        seed: the reset seed (stored as the episode's seed).
-        options: reset options (``{"initial_state_dict": ...}`` for Adroit).
-        extra_views: UR5 viewpoints of views 1 ... V - 1 to render at every step.
-        correct: optional state correction applied before each step is recorded (state-based re-rendering).
-        attrs: episode attributes to store (``success`` and ``success_any`` are set from the replay).
-
-    Returns:
-        The replay.
-    """
-    spec = get_task(task_of(env))
-    raw = env.unwrapped
-    actions = np.asarray(actions, dtype=np.float32)
-    obs, info = env.reset(seed=seed, options=dict(options) if options is not None else None)
-    keys = (spec.image_key, *spec.proprio_keys, *spec.full_state_keys)
-    columns: dict[str, list[np.ndarray]] = {key: [] for key in keys}
-    rewards, states = [], []
-    success_any = False
-    for t, action in enumerate(actions):
-        if correct is not None and correct(raw, t):
-            obs = raw.get_obs()
-        states.append(raw.get_sim_state())
-        columns[spec.image_key].append(stack_views(env, obs, extra_views))
-        for key in keys[1:]:
-            columns[key].append(np.array(obs[key], dtype=np.float32))
-        obs, reward, _, _, info = raw.step(action)
-        rewards.append(float(reward))
-        success_any = success_any or bool(info.get(K.INFO_GOAL_ACHIEVED, info[K.INFO_SUCCESS]))
-    success = bool(info[K.INFO_SUCCESS])
-    stored = {key: np.stack(values) for key, values in columns.items()}
-    episode = EpisodeData(
-        obs=stored,
-        actions=actions,
-        rewards=np.asarray(rewards, dtype=np.float32),
-        sim_states=np.stack(states),
-        seed=seed,
-        success=success,
-        attrs={**dict(attrs or {}), "success_any": success_any},
-    )
-    return Replay(episode, success, success_any, stored.get(K.FULL_STATE))
+    demos: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
-class HandDapgIngestConfig:
-    """What ``ingest_hand_dapg`` converts.
-
-    Args:
-        source: the hand_dapg ``{task}-v0_demos.pickle`` file.
-        task: the Adroit task of the demos.
-        out: the HDF5 dataset to create (it must not exist).
-        image_size: S, the camera resolution (``None``: the env's default, 128).
-        camera: the camera name (``None``: the task's default).
-        only_successful: keep only the demos whose replay succeeds by DAPG's rule (default: keep all).
-        demos: indices of the demos to ingest (empty: all), in the order given.
+class HandDapgIngestConfig(HandDapgIngestOptions):
+    """What ``ingest_hand_dapg`` converts: the options, checked (the task must be an Adroit task).
 
     Raises:
         ConfigError: an option is invalid.
     """
 
-    source: Path
-    task: str
-    out: Path
-    image_size: int | None = None
-    camera: str | None = None
-    only_successful: bool = False
-    demos: tuple[int, ...] = ()
-
     def __post_init__(self) -> None:
         _adroit(self.task)
-        if self.image_size is not None and (
-            isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or self.image_size < 1
-        ):
-            raise ConfigError(f"`image_size` must be a positive integer; got {self.image_size!r}.")
-        bad = [i for i in self.demos if isinstance(i, bool) or not isinstance(i, int) or i < 0]
-        if bad or len(set(self.demos)) != len(self.demos):
-            raise ConfigError(f"`demos` must be distinct non-negative indices; got {list(self.demos)}.")
-
-
-@dataclass(frozen=True)
-class IngestSummary:
-    """What an ingestion did (the fields of the command's JSON line).
-
-    Args:
-        task: the task.
-        file: the dataset written.
-        source: what was read.
-        demos: demos read from the source.
-        episodes: episodes stored.
-        steps: their steps.
-        replay_success: demos whose replay succeeded (DAPG rule at the last step).
-        replay_success_any: demos whose replay reached the goal at some step.
-        recorded_success: demos successful as recorded, or ``None`` if the source does not tell.
-        recorded_success_any: demos that reached the goal at some recorded step, or ``None``.
-        seconds: wall-clock time.
-    """
-
-    task: str
-    file: str
-    source: str
-    demos: int
-    episodes: int
-    steps: int
-    replay_success: int
-    replay_success_any: int
-    recorded_success: int | None
-    recorded_success_any: int | None
-    seconds: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """The summary as a JSON-able dict."""
-        return dataclasses.asdict(self)
-
-
-def check_new_output(out: Path) -> None:
-    """Refuse an existing output dataset.
-
-    Raises:
-        DataError: ``out`` exists.
-    """
-    if Path(out).exists():
-        raise DataError(
-            f"{out} already exists; choose another `--out` or delete it first (existing data is never "
-            "overwritten)."
-        )
+        check_image_size(self.image_size)
+        check_indices("demos", self.demos)
 
 
 def ingest_hand_dapg(config: HandDapgIngestConfig, *, progress: bool = True) -> IngestSummary:
@@ -419,19 +290,38 @@ def ingest_hand_dapg(config: HandDapgIngestConfig, *, progress: bool = True) -> 
         progress: show a tqdm progress bar on stderr.
 
     Returns:
-        The summary.
+        The summary (``demos``: the demos replayed; ``episodes``: those stored).
 
     Raises:
         MissingFileError: the source does not exist.
         DataError: the source is not a hand_dapg pickle, does not fit the task, or ``out`` exists.
         ConfigError: a demo index is out of range.
     """
-    from tqdm import tqdm
-
     start = time.perf_counter()
     spec = _adroit(config.task)
     check_new_output(config.out)
     demos = load_hand_dapg_demos(config.source)
+    indices = _demo_indices(config, spec, demos)
+    source_name = Path(config.source).name
+
+    def replay_one(env: gym.Env, index: int) -> tuple[Replay, Recorded | None]:
+        return _replay_demo(env, spec, demos[index], index, source_name)
+
+    return write_replays(
+        config,
+        spec,
+        indices,
+        replay_one,
+        expert=HUMAN_EXPERT,
+        desc=f"ingest {spec.name}",
+        unit="demo",
+        start=start,
+        progress=progress,
+    )
+
+
+def _demo_indices(config: HandDapgIngestConfig, spec: TaskSpec, demos: Sequence[HandDapgDemo]) -> list[int]:
+    """The demos to ingest, checked against the file (indices in range, actions of the task's size)."""
     indices = list(config.demos) or list(range(len(demos)))
     if max(indices) >= len(demos):
         raise ConfigError(
@@ -444,70 +334,27 @@ def ingest_hand_dapg(config: HandDapgIngestConfig, *, progress: bool = True) -> 
                 f"{config.source} demo {index} has {demos[index].actions.shape[1]}-d actions, but "
                 f"{spec.name} has {spec.action_dim}; is it a demo file of another task?"
             )
-    kwargs: dict[str, Any] = {}
-    if config.image_size is not None:
-        kwargs["image_size"] = config.image_size
-    if config.camera is not None:
-        kwargs["camera"] = config.camera
-    env = make_env(spec.name, **kwargs)
-    counts = {"replay": 0, "replay_any": 0, "recorded": 0, "recorded_any": 0, "episodes": 0, "steps": 0}
-    recorded_known = True
-    try:
-        camera, _ = describe_camera(env)
-        writer = DatasetWriter(
-            config.out,
-            spec.name,
-            int(env.unwrapped.config.image_size),
-            camera=camera,
-            expert=HUMAN_EXPERT,
-            env_config=eval_env_config(env),
-        )
-        with writer:
-            for index in tqdm(indices, desc=f"ingest {spec.name}", unit="demo", disable=not progress):
-                demo = demos[index]
-                flags = recorded_goal_flags(spec.name, demo.observations, demo.rewards)
-                attrs: dict[str, Any] = {"source": f"{Path(config.source).name}#{index}"}
-                if flags is None:
-                    recorded_known = False
-                else:
-                    recorded, recorded_any = dapg_success(spec.name, flags)
-                    attrs.update(recorded_success=recorded, recorded_success_any=recorded_any)
-                    counts["recorded"] += recorded
-                    counts["recorded_any"] += recorded_any
-                replay = replay_actions(
-                    env,
-                    demo.actions,
-                    seed=index,
-                    options={"initial_state_dict": demo.init_state_dict},
-                    attrs=attrs,
-                )
-                if replay.full_states is not None and replay.full_states.shape == demo.observations.shape:
-                    error = np.abs(replay.full_states - demo.observations)
-                    replay.episode.attrs.update(
-                        replay_initial_obs_error=float(error[0].max()),
-                        replay_max_obs_error=float(error.max()),
-                    )
-                counts["replay"] += replay.success
-                counts["replay_any"] += replay.success_any
-                if replay.success or not config.only_successful:
-                    writer.add_episode(replay.episode)
-                    counts["episodes"] += 1
-                    counts["steps"] += replay.episode.length
-    finally:
-        env.close()
-    return IngestSummary(
-        task=spec.name,
-        file=str(config.out),
-        source=str(config.source),
-        demos=len(indices),
-        episodes=counts["episodes"],
-        steps=counts["steps"],
-        replay_success=counts["replay"],
-        replay_success_any=counts["replay_any"],
-        recorded_success=counts["recorded"] if recorded_known else None,
-        recorded_success_any=counts["recorded_any"] if recorded_known else None,
-        seconds=round(time.perf_counter() - start, 3),
+    return indices
+
+
+def _replay_demo(
+    env: gym.Env, spec: TaskSpec, demo: HandDapgDemo, index: int, source_name: str
+) -> tuple[Replay, Recorded | None]:
+    """Replay demo ``index`` from its initial state, with its recorded success and the replay's drift."""
+    flags = recorded_goal_flags(spec.name, demo.observations, demo.rewards)
+    recorded = None if flags is None else dapg_success(spec.name, flags)
+    attrs: dict[str, Any] = {"source": f"{source_name}#{index}"}
+    if recorded is not None:
+        attrs.update(recorded_success=recorded[0], recorded_success_any=recorded[1])
+    replay = replay_actions(
+        env,
+        demo.actions,
+        seed=index,
+        options={"initial_state_dict": demo.init_state_dict},
+        attrs=attrs,
     )
+    note_obs_error(replay, demo.observations)
+    return replay, recorded
 
 
 def _adroit(task: str) -> TaskSpec:
@@ -523,6 +370,7 @@ __all__ = [
     "HUMAN_EXPERT",
     "HandDapgDemo",
     "HandDapgIngestConfig",
+    "HandDapgIngestOptions",
     "HandDapgUnpickler",
     "IngestSummary",
     "Replay",

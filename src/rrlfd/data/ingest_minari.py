@@ -40,17 +40,11 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from rrlfd import keys as K
-from rrlfd.data.collect import describe_camera, eval_env_config, viewpoints_from_attr, viewpoints_to_attr
-from rrlfd.data.hdf5_writer import DatasetWriter
-from rrlfd.data.ingest import (
-    IngestSummary,
-    StateCorrection,
-    check_new_output,
-    dapg_success,
-    replay_actions,
-)
-from rrlfd.envs import TaskSpec, get_task, make_env
+from rrlfd import keys as rk
+from rrlfd.data import _replay
+from rrlfd.data.collect import viewpoints_from_attr, viewpoints_to_attr
+from rrlfd.data.ingest import dapg_success
+from rrlfd.envs import TaskSpec, get_task
 from rrlfd.errors import ConfigError, DataError, MissingFileError
 
 MINARI_ROOT_VARIABLE = "MINARI_DATASETS_PATH"
@@ -132,45 +126,44 @@ def load_minari_dataset(source: str | Path, datasets_path: Path | None = None) -
 
 
 @dataclass(frozen=True)
-class MinariIngestConfig:
-    """What ``ingest_minari`` converts.
+class MinariIngestOptions(_replay.IngestOptions):
+    """The options of ``ingest_minari`` as given, which are the flags of ``rrlfd ingest minari``.
+
+    ``MinariIngestConfig`` checks them.
 
     Args:
-        source: a Minari dataset id or folder.
-        task: the task of the data (registry name).
-        out: the HDF5 dataset to create (it must not exist).
-        image_size: S, the camera resolution (``None``: the env's default).
-        camera: the camera name of an Adroit task (``None``: the task's default).
-        only_successful: keep only the episodes whose re-rendering succeeds (default: keep all).
-        episodes: indices of the episodes to ingest (empty: all), in the order given.
-        datasets_path: the local Minari folder for a dataset id (default: Minari's).
+        source: A Minari dataset id in the local Minari folder (such as `D4RL/door/human-v2`), or a dataset
+            folder.
+        task: The task of the data (see `rrlfd envs`).
+        out: The HDF5 dataset to create (it must not exist).
+        image_size: Camera resolution (default: the env's, 240 for UR5 and 128 for Adroit).
+        camera: Camera name of an Adroit task (default: the task's).
+        only_successful: Keep only the episodes whose re-rendering succeeds (default: keep all).
+        episodes: Indices of the episodes to ingest (default: all).
+        datasets_path: The local Minari folder of dataset ids (default: `$MINARI_DATASETS_PATH` or
+            `~/.minari/datasets`).
+    """
+
+    episodes: tuple[int, ...] = ()
+    datasets_path: Path | None = None
+
+
+@dataclass(frozen=True)
+class MinariIngestConfig(MinariIngestOptions):
+    """What ``ingest_minari`` converts: the options, checked.
 
     Raises:
         ConfigError: an option is invalid.
     """
 
-    source: str
-    task: str
-    out: Path
-    image_size: int | None = None
-    camera: str | None = None
-    only_successful: bool = False
-    episodes: tuple[int, ...] = ()
-    datasets_path: Path | None = None
-
     def __post_init__(self) -> None:
         spec = get_task(self.task)
-        if self.image_size is not None and (
-            isinstance(self.image_size, bool) or not isinstance(self.image_size, int) or self.image_size < 1
-        ):
-            raise ConfigError(f"`image_size` must be a positive integer; got {self.image_size!r}.")
+        _replay.check_image_size(self.image_size)
         if self.camera is not None and spec.suite != "adroit":
             raise ConfigError(
                 f"task {spec.name!r} has a fixed default camera; drop `--camera {self.camera}`."
             )
-        bad = [i for i in self.episodes if isinstance(i, bool) or not isinstance(i, int) or i < 0]
-        if bad or len(set(self.episodes)) != len(self.episodes):
-            raise ConfigError(f"`episodes` must be distinct non-negative indices; got {list(self.episodes)}.")
+        _replay.check_indices("episodes", self.episodes)
 
 
 def render_mode(infos: Mapping[str, Any] | None, sim_state_size: int | None, length: int) -> RenderMode:
@@ -192,13 +185,13 @@ def render_mode(infos: Mapping[str, Any] | None, sim_state_size: int | None, len
         return "sim_state"
     state = infos.get(STATE_INFO)
     if isinstance(state, Mapping) and all(
-        isinstance(state.get(key), np.ndarray) and len(state[key]) == length + 1 for key in (K.QPOS, K.QVEL)
+        isinstance(state.get(key), np.ndarray) and len(state[key]) == length + 1 for key in (rk.QPOS, rk.QVEL)
     ):
         return "state"
     return "replay"
 
 
-def _correction(mode: RenderMode, infos: Mapping[str, Any]) -> StateCorrection | None:
+def _correction(mode: RenderMode, infos: Mapping[str, Any]) -> _replay.StateCorrection | None:
     """The per-step state correction of ``mode``."""
     if mode == "sim_state":
         states = infos[SIM_STATE_INFO]
@@ -214,7 +207,7 @@ def _correction(mode: RenderMode, infos: Mapping[str, Any]) -> StateCorrection |
     if mode == "state":
         import mujoco
 
-        qpos, qvel = infos[STATE_INFO][K.QPOS], infos[STATE_INFO][K.QVEL]
+        qpos, qvel = infos[STATE_INFO][rk.QPOS], infos[STATE_INFO][rk.QVEL]
 
         def set_joints(raw: gym.Env, t: int) -> bool:
             if t == 0:
@@ -230,7 +223,8 @@ def _correction(mode: RenderMode, infos: Mapping[str, Any]) -> StateCorrection |
 
 def _recorded_success(
     spec: TaskSpec, infos: Mapping[str, Any] | None, length: int
-) -> tuple[bool, bool] | None:
+) -> _replay.Recorded | None:
+    """The recorded (success, success_any) from the per-step ``success`` infos [T + 1], if there are any."""
     flags = (infos or {}).get(SUCCESS_INFO)
     if not isinstance(flags, np.ndarray) or flags.shape != (length + 1,):
         return None
@@ -240,15 +234,16 @@ def _recorded_success(
     return bool(after_actions[-1]), bool(after_actions.any())
 
 
-def _recorded_full_states(observations: Any, length: int, dim: int) -> np.ndarray | None:
+def _recorded_full_states(observations: Any, length: int) -> np.ndarray | None:
+    """The recorded ``full_state`` before each of the ``length`` actions [T, F], if the episode has it."""
     if isinstance(observations, Mapping):
-        observations = observations.get(K.FULL_STATE)
-    if isinstance(observations, np.ndarray) and observations.shape == (length + 1, dim):
+        observations = observations.get(rk.FULL_STATE)
+    if isinstance(observations, np.ndarray) and observations.ndim == 2 and len(observations) == length + 1:
         return observations[:length].astype(np.float64)
     return None
 
 
-def ingest_minari(config: MinariIngestConfig, *, progress: bool = True) -> IngestSummary:
+def ingest_minari(config: MinariIngestConfig, *, progress: bool = True) -> _replay.IngestSummary:
     """Re-render the episodes of a Minari dataset in our env and write them to a new dataset.
 
     Args:
@@ -263,12 +258,36 @@ def ingest_minari(config: MinariIngestConfig, *, progress: bool = True) -> Inges
         DataError: the dataset does not fit the task (action size, views), or ``out`` exists.
         ConfigError: an episode index is out of range.
     """
-    from tqdm import tqdm
-
     start = time.perf_counter()
     spec = get_task(config.task)
-    check_new_output(config.out)
+    _replay.check_new_output(config.out)
     dataset = load_minari_dataset(config.source, config.datasets_path)
+    indices = _episode_indices(config, spec, dataset)
+    metadata = dict(zip(indices, dataset.storage.get_episode_metadata(indices), strict=True))
+    views = {index: _viewpoints(spec, metadata[index], dataset.id, index) for index in indices}
+
+    def replay_one(env: gym.Env, index: int) -> tuple[_replay.Replay, _replay.Recorded | None] | None:
+        episode = dataset[index]
+        if len(episode) < 1:
+            return None
+        return _ingest_episode(env, spec, episode, metadata[index], views[index], index, dataset.id)
+
+    return _replay.write_replays(
+        config,
+        spec,
+        indices,
+        replay_one,
+        expert=f"minari:{dataset.id}",
+        desc=f"ingest {dataset.id}",
+        unit="ep",
+        start=start,
+        num_views=_num_views(views, dataset.id),
+        progress=progress,
+    )
+
+
+def _episode_indices(config: MinariIngestConfig, spec: TaskSpec, dataset: Any) -> list[int]:
+    """The episodes to ingest, checked against the dataset (its action size, indices in range)."""
     action_shape = getattr(dataset.action_space, "shape", None)
     if action_shape != (spec.action_dim,):
         raise DataError(
@@ -283,66 +302,15 @@ def ingest_minari(config: MinariIngestConfig, *, progress: bool = True) -> Inges
         raise ConfigError(
             f"Minari dataset {dataset.id} has {total} episodes; got `--episodes` {list(config.episodes)}."
         )
-    metadata = dict(zip(indices, dataset.storage.get_episode_metadata(indices), strict=True))
-    views = {index: _viewpoints(spec, metadata[index], dataset.id, index) for index in indices}
+    return indices
+
+
+def _num_views(views: Mapping[int, list[Any]], dataset_id: str) -> int:
+    """V, the views per step of the episodes to ingest (they must all have the same)."""
     num_views = {len(v) + 1 for v in views.values()}
     if len(num_views) != 1:
-        raise DataError(f"Minari dataset {dataset.id} mixes episodes with {sorted(num_views)} camera views.")
-    kwargs: dict[str, Any] = {}
-    if config.image_size is not None:
-        kwargs["image_size"] = config.image_size
-    if config.camera is not None:
-        kwargs["camera"] = config.camera
-    env = make_env(spec.name, **kwargs)
-    counts = {"replay": 0, "replay_any": 0, "recorded": 0, "recorded_any": 0, "episodes": 0, "steps": 0}
-    recorded_known = True
-    try:
-        camera, _ = describe_camera(env)
-        writer = DatasetWriter(
-            config.out,
-            spec.name,
-            int(env.unwrapped.config.image_size),
-            num_views=num_views.pop(),
-            camera=camera,
-            expert=f"minari:{dataset.id}",
-            env_config=eval_env_config(env),
-        )
-        with writer:
-            for index in tqdm(indices, desc=f"ingest {dataset.id}", unit="ep", disable=not progress):
-                episode = dataset[index]
-                length = len(episode)
-                if length < 1:
-                    continue
-                summary = _ingest_episode(
-                    env, spec, episode, metadata[index], views[index], index, dataset.id
-                )
-                replay, recorded = summary
-                if recorded is None:
-                    recorded_known = False
-                else:
-                    counts["recorded"] += recorded[0]
-                    counts["recorded_any"] += recorded[1]
-                counts["replay"] += replay.success
-                counts["replay_any"] += replay.success_any
-                if replay.success or not config.only_successful:
-                    writer.add_episode(replay.episode)
-                    counts["episodes"] += 1
-                    counts["steps"] += replay.episode.length
-    finally:
-        env.close()
-    return IngestSummary(
-        task=spec.name,
-        file=str(config.out),
-        source=str(config.source),
-        demos=len(indices),
-        episodes=counts["episodes"],
-        steps=counts["steps"],
-        replay_success=counts["replay"],
-        replay_success_any=counts["replay_any"],
-        recorded_success=counts["recorded"] if recorded_known else None,
-        recorded_success_any=counts["recorded_any"] if recorded_known else None,
-        seconds=round(time.perf_counter() - start, 3),
-    )
+        raise DataError(f"Minari dataset {dataset_id} mixes episodes with {sorted(num_views)} camera views.")
+    return num_views.pop()
 
 
 def _viewpoints(spec: TaskSpec, metadata: Mapping[str, Any], dataset_id: str, index: int) -> list[Any]:
@@ -369,8 +337,8 @@ def _ingest_episode(
     extra_views: list[Any],
     index: int,
     dataset_id: str,
-) -> tuple[Any, tuple[bool, bool] | None]:
-    """Re-render one Minari episode; returns (the replay, the recorded (success, success_any) or None)."""
+) -> tuple[_replay.Replay, _replay.Recorded | None]:
+    """Re-render one Minari episode; returns the replay and the recorded (success, success_any) or None."""
     length = len(episode)
     raw = env.unwrapped
     infos = episode.infos or {}
@@ -396,7 +364,7 @@ def _ingest_episode(
             f"Minari dataset {dataset_id} episode {index}: actions of shape {list(actions.shape)}, expected "
             f"[{length}, {spec.action_dim}]."
         )
-    replay = replay_actions(
+    replay = _replay.replay_actions(
         env,
         actions,
         seed=seed,
@@ -405,13 +373,7 @@ def _ingest_episode(
         correct=_correction(mode, infos),
         attrs=attrs,
     )
-    if replay.full_states is not None:
-        recorded_obs = _recorded_full_states(episode.observations, length, replay.full_states.shape[1])
-        if recorded_obs is not None:
-            error = np.abs(replay.full_states - recorded_obs)
-            replay.episode.attrs.update(
-                replay_initial_obs_error=float(error[0].max()), replay_max_obs_error=float(error.max())
-            )
+    _replay.note_obs_error(replay, _recorded_full_states(episode.observations, length))
     return replay, recorded
 
 
@@ -422,6 +384,7 @@ __all__ = [
     "SUCCESS_INFO",
     "VIEWPOINTS_METADATA",
     "MinariIngestConfig",
+    "MinariIngestOptions",
     "RenderMode",
     "ingest_minari",
     "load_minari_dataset",

@@ -2,11 +2,11 @@
 
 As the original's ``create_split``: ``val_size`` < 1 is a fraction of the timesteps (or episodes), rounded,
 at least 1; ``val_size`` >= 1 is a count. Without a seed the validation set is the tail: with
-``by="timestep"`` the last 5 % of all timesteps (the end of the final demo or demos, spec pitfall 10), with
-``by="episode"`` the last episodes. With a seed the validation items are drawn at random (NumPy's
-``default_rng(seed)``), the same for the same seed. ``DataSplit.to_dict`` stores the validation indices
-themselves, so a later stage (residual training) rebuilds the same split, and so the same statistics, bit for
-bit without depending on the random generator.
+``by="timestep"`` the last 5 % of all timesteps (the end of the final demo or demos, docs/original.md,
+pitfall 10), with ``by="episode"`` the last episodes. With a seed the validation items are drawn at random
+(NumPy's ``default_rng(seed)``), the same for the same seed. ``DataSplit.to_dict`` stores the validation
+indices themselves, so a later stage (residual training) rebuilds the same split, and so the same statistics,
+bit for bit without depending on the random generator.
 
 Shapes: N timesteps of all episodes concatenated in dataset order, E episodes.
 """

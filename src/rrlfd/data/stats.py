@@ -4,8 +4,8 @@ The statistics are the per-dimension mean and population standard deviation (div
 float64) over the training timesteps only, from the raw recorded actions (before the gripper preprocessing),
 as the original's ``compute_dataset_stats``. The scheme is zeromean_unitvar: x ↦ (x − μ)/(σ + ε), ε = 1e-8.
 The gripper command (action dim ``gripper_index``) and the ``grip_velocity`` input are never normalized: they
-stay ±2 everywhere (spec pitfall 9). Denormalization follows the original: n ↦ n·σ + μ, and the ``centered``
-scheme of residual actions r ↦ r·σ (no mean shift).
+stay ±2 everywhere (docs/original.md, pitfall 9). Denormalization follows the original: n ↦ n·σ + μ, and the
+``centered`` scheme of residual actions r ↦ r·σ (no mean shift).
 
 Optional std floor (``proprio_std_floor``, off by default = the original): a proprioception dimension whose
 σ is below the floor is stored with σ = 1, so it is only centred. Without it, a dimension that never varies
@@ -26,11 +26,11 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 
 EPS = 1e-8
 """ε of the zeromean_unitvar scheme."""
-UNNORMALIZED_KEYS = (K.GRIP_VELOCITY,)
+UNNORMALIZED_KEYS = (rk.GRIP_VELOCITY,)
 """Proprioception keys that are never normalized."""
 _ACTION = "action"
 _FORMAT = "zeromean_unitvar"

@@ -1,4 +1,4 @@
-"""BC action targets at time offsets, and the binary gripper labels (spec 4.2).
+"""BC action targets at time offsets, and the binary gripper labels (docs/original.md §4.2).
 
 For step t of an episode of T steps and offset o the target is the action at index min(t + o, T − 1)
 (offset 0 is the current action). The gripper label of each target index k is 1 (close) if the gripper

@@ -24,7 +24,7 @@ import pickle
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -123,12 +123,51 @@ _ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
 }
 
 
-class RestrictedUnpickler(pickle.Unpickler):
-    """A ``pickle.Unpickler`` that resolves only the globals a DAPG/mjrl policy pickle needs.
+_UNREADABLE = (pickle.UnpicklingError, EOFError, AttributeError, TypeError, ValueError)
+"""What unpickling a file that is not a readable pickle raises."""
 
-    Raises:
-        DataError: from ``load()``, when the pickle names any other global.
+
+class SafeUnpickler(pickle.Unpickler):
+    """A ``pickle.Unpickler`` of files that may name only known globals, with one-line errors (``load_file``).
+
+    A subclass's ``find_class`` refuses every other global with a ``DataError`` (so ``load()`` raises it), and
+    its class attributes describe its files.
     """
+
+    kind: ClassVar[str] = "restricted"
+    """What the files hold, for the message of an unreadable one (``DAPG policy``)."""
+    missing: ClassVar[str] = "no file at {path}; check the path."
+    """The message when there is no file (``{path}`` is replaced by the path)."""
+    read_errors: ClassVar[tuple[type[Exception], ...]] = ()
+    """Exception types that mean an unreadable file, besides the usual ones of ``pickle``."""
+
+    @classmethod
+    def load_file(cls, path: Path) -> Any:
+        """Unpickle the file ``path``.
+
+        Raises:
+            MissingFileError: there is no file at ``path``.
+            DataError: the file names a refused global, or it is not a readable pickle.
+        """
+        if not path.is_file():
+            raise MissingFileError(cls.missing.format(path=path))
+        try:
+            with path.open("rb") as file:
+                return cls(file).load()
+        except DataError as err:
+            raise DataError(f"{path}: {err}") from None
+        except (*_UNREADABLE, *cls.read_errors) as err:
+            raise DataError(
+                f"{path} is not a readable {cls.kind} pickle ({type(err).__name__}: {err})."
+            ) from err
+
+
+class RestrictedUnpickler(SafeUnpickler):
+    """A ``SafeUnpickler`` that resolves only the globals a DAPG/mjrl policy pickle needs."""
+
+    kind = "DAPG policy"
+    missing = "DAPG policy {path} does not exist; check the path."
+    read_errors = (RuntimeError,)
 
     def find_class(self, module: str, name: str) -> Any:
         """Return the stand-in for ``module.name``, or refuse it."""
@@ -155,17 +194,7 @@ def read_dapg_network(path: Path) -> StateMLP:
         DataError: the file is not such a pickle (or names a forbidden global).
     """
     path = Path(path)
-    if not path.is_file():
-        raise MissingFileError(f"DAPG policy {path} does not exist; check the path.")
-    try:
-        with path.open("rb") as file:
-            policy = RestrictedUnpickler(file).load()
-    except DataError as err:
-        raise DataError(f"{path}: {err}") from None
-    except (pickle.UnpicklingError, EOFError, AttributeError, TypeError, ValueError, RuntimeError) as err:
-        raise DataError(
-            f"{path} is not a readable DAPG policy pickle ({type(err).__name__}: {err})."
-        ) from err
+    policy = RestrictedUnpickler.load_file(path)
     if not isinstance(policy, MjrlGaussianMLP) or not isinstance(
         getattr(policy, "model", None), MjrlFCNetwork
     ):
@@ -224,4 +253,4 @@ def _network_from_fc(fc: MjrlFCNetwork, path: Path) -> StateMLP:
     return network
 
 
-__all__ = ["RestrictedUnpickler", "load_dapg_policy", "read_dapg_network"]
+__all__ = ["RestrictedUnpickler", "SafeUnpickler", "load_dapg_policy", "read_dapg_network"]

@@ -1,6 +1,6 @@
 """The four Adroit tasks: Door, Hammer, Pen and Relocate (the ``rrlfd/Adroit*-v0`` entry points).
 
-Observation sizes (float32 unless noted; the ROBOT dims match reference/rrlfd_spec.md §3.3):
+Observation sizes (float32 unless noted; the ROBOT dims match docs/original.md §3.3):
 
 | task | qpos | qvel | palm_pos | tactile | robot | full_state | action | steps | camera |
 |---|---|---|---|---|---|---|---|---|---|
@@ -84,18 +84,23 @@ def _distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.linalg.norm(a - b))
 
 
+def _clipped_41_sensors_layout(num_object_dofs: int, qvel_clip: float | None = None) -> ProprioLayout:
+    """The Door and Hammer layout: qpos and qvel, and the first 41 sensor values clipped to [-5, 5]."""
+    return ProprioLayout(
+        num_object_dofs=num_object_dofs,
+        has_qvel=True,
+        qvel_clip=qvel_clip,
+        tactile=_FIRST_41_SENSORS,
+        tactile_clip=_TACTILE_CLIP,
+    )
+
+
 class DoorEnv(AdroitEnv):
     """Undo the latch and swing the door open (goal: hinge at least 1.35 rad)."""
 
     task: ClassVar[str] = "door"
     full_state_dim: ClassVar[int] = FULL_STATE_DIMS["door"]
-    proprio_layout: ClassVar[ProprioLayout] = ProprioLayout(
-        num_object_dofs=2,
-        has_qvel=True,
-        qvel_clip=None,
-        tactile=_FIRST_41_SENSORS,
-        tactile_clip=_TACTILE_CLIP,
-    )
+    proprio_layout: ClassVar[ProprioLayout] = _clipped_41_sensors_layout(num_object_dofs=2)
     _v1_class: ClassVar[type[MujocoEnv]] = _v1.AdroitHandDoorEnv
 
     def _hinge_angle(self) -> float:
@@ -122,12 +127,8 @@ class HammerEnv(AdroitEnv):
 
     task: ClassVar[str] = "hammer"
     full_state_dim: ClassVar[int] = FULL_STATE_DIMS["hammer"]
-    proprio_layout: ClassVar[ProprioLayout] = ProprioLayout(
-        num_object_dofs=6,
-        has_qvel=True,
-        qvel_clip=_HAMMER_QVEL_CLIP,
-        tactile=_FIRST_41_SENSORS,
-        tactile_clip=_TACTILE_CLIP,
+    proprio_layout: ClassVar[ProprioLayout] = _clipped_41_sensors_layout(
+        num_object_dofs=6, qvel_clip=_HAMMER_QVEL_CLIP
     )
     _v1_class: ClassVar[type[MujocoEnv]] = _v1.AdroitHandHammerEnv
 
@@ -210,19 +211,17 @@ class RelocateEnv(AdroitEnv):
     )
     _v1_class: ClassVar[type[MujocoEnv]] = _v1.AdroitHandRelocateEnv
 
-    def _ball_to_target(self) -> float:
+    def _ball_and_target(self) -> tuple[np.ndarray, np.ndarray]:
         sim = self._sim
-        return _distance(self.data.xpos[sim.obj_body_id], self.data.site_xpos[sim.target_obj_site_id])
+        return self.data.xpos[sim.obj_body_id], self.data.site_xpos[sim.target_obj_site_id]
 
     def _goal_achieved(self) -> bool:
-        return self._ball_to_target() < _BALL_GOAL_DISTANCE
+        return _distance(*self._ball_and_target()) < _BALL_GOAL_DISTANCE
 
     def _shaped_reward(self) -> float:
-        sim, data = self._sim, self.data
-        ball = data.xpos[sim.obj_body_id]
-        palm = data.site_xpos[sim.S_grasp_site_id]
-        target = data.site_xpos[sim.target_obj_site_id]
-        ball_to_target = self._ball_to_target()
+        ball, target = self._ball_and_target()
+        palm = self.data.site_xpos[self._sim.S_grasp_site_id]
+        ball_to_target = _distance(ball, target)
         reward = -_RELOCATE_GRASP_WEIGHT * _distance(palm, ball)
         if ball[2] > _RELOCATE_LIFT_HEIGHT:
             reward += _RELOCATE_LIFT_BONUS

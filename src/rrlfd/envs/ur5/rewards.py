@@ -1,4 +1,4 @@
-"""Dense rewards of the UR5 tasks (RRLfD's ``MimeRewardWrapper``, spec 3.4).
+"""Dense rewards of the UR5 tasks (RRLfD's ``MimeRewardWrapper``, docs/original.md §3.4).
 
 The env pays ``multiplier * dense + float(success)`` with ``reward="dense"``; these functions give ``dense``.
 Positions are [3] arrays in the robot-base frame, metres; ``g = grip_state / 1.0490667`` is the finger
@@ -8,8 +8,9 @@ closure in [0, 1].
 - Pick, type 2: ``-d - (1 - g) + (z_tool - z_table)`` while the cube is grasped, ``-d - (1 - g)`` while the
   cube is within 2 cm of the tool on every axis, ``-d`` otherwise (d = ``|cube - tool|``).
   In the original code an ``if`` where an ``elif`` was meant lets the generic ``distance_to_goal`` branch
-  overwrite this value with ``-d``, so Pick type 2 trains on type 1 there (spec pitfall 9.1.6). We implement
-  type 2 as intended; pass ``dense_reward_type=1`` to reproduce what the original actually optimized.
+  overwrite this value with ``-d``, so Pick type 2 trains on type 1 there (docs/original.md, pitfall 6). We
+  implement type 2 as intended; pass ``dense_reward_type=1`` to reproduce what the original actually
+  optimized.
 - Bowl, type 1: ``-|cube - tool| - |cube - bowl|``.
 - Bowl, type 2: Pick type 2, minus ``|cube - bowl|`` in the grasped branch.
 - Push (both types): ``-|cube - tool| - |cube - goal centre|``.
@@ -78,6 +79,8 @@ def bowl_dense_reward(
     reward_type: DenseRewardType,
 ) -> float:
     """Dense Bowl reward.
+
+    Type 1 is Pick's type 1 minus ``|cube - bowl|``; type 2 is Pick's type 2, minus it in the grasped branch.
 
     Args:
         cube: [3] cube centre.

@@ -1,22 +1,23 @@
 """The table scene around the robot: table, cage walls, objects, the camera and its depth conversion.
 
-Camera (spec 3.1.4, MIME20): looks at the robot base (0, 0, 0) from 1.62 m, yaw 90 deg, pitch -28 deg,
-vertical FOV 60 deg, near 0.5, far 2.0, TinyRenderer with light direction (2, 0, 1) and no shadows. From there
-the eye is at (1.43, 0, 0.76), looking back over the workspace (x 0.25-0.8 m) at the robot, so the literal
-values frame the workspace of our robot, which stands at the origin as Mime's does: they are used unchanged.
+Camera (docs/original.md §3.1.4, MIME20): looks at the robot base (0, 0, 0) from 1.62 m, yaw 90 deg, pitch -28
+deg, vertical FOV 60 deg, near 0.5, far 2.0, TinyRenderer with light direction (2, 0, 1) and no shadows. From
+there the eye is at (1.43, 0, 0.76), looking back over the workspace (x 0.25-0.8 m) at the robot, so the
+literal values frame the workspace of our robot, which stands at the origin as Mime's does: they are used
+unchanged.
 
-Cage (spec 3.1.3): Mime loads four inward-facing one-sided wall planes at +-scale from the cage origin, with
-scale U[0.45, 0.7] and origin U[0, 0.05]^3 + (0, 0, 0.2). We build the same walls as one-sided quads, which
-TinyRenderer culls when seen from behind, as it culls Mime's planes: the eye is outside the cage (at least
-1.25 m from the origin horizontally, the cage at most 0.75 m), so the wall between the camera and the robot
-is never drawn, and the other three make the background. Mime's planes are 30 m wide; our quads cover what
-any of our viewpoints can see (up to 1.5 m high, the side walls up to x = 1.2 m), as does the floor quad
-drawn over the infinite collision plane. Big shapes are what TinyRenderer spends its time on, so this matters
-for speed. The cage's z offset moves nothing visible (as in Mime, whose walls extend far above and below the
-table).
+Cage (docs/original.md §3.1.3): Mime loads four inward-facing one-sided wall planes at +-scale from the cage
+origin, with scale U[0.45, 0.7] and origin U[0, 0.05]^3 + (0, 0, 0.2). We build the same walls as one-sided
+quads, which TinyRenderer culls when seen from behind, as it culls Mime's planes: the eye is outside the cage
+(at least 1.25 m from the origin horizontally, the cage at most 0.75 m), so the wall between the camera and
+the robot is never drawn, and the other three make the background. Mime's planes are 30 m wide; our quads
+cover what any of our viewpoints can see (up to 1.5 m high, the side walls up to x = 1.2 m), as does the floor
+quad drawn over the infinite collision plane. Big shapes are what TinyRenderer spends its time on, so this
+matters for speed. The cage's z offset moves nothing visible (as in Mime, whose walls extend far above and
+below the table).
 
-Depth (spec 3.1.4): metric = far*near / (far - (far - near)*z_buffer), pixels at or nearer than ``near`` are
-set to ``far``, and the uint8 value is 255*(metric - near)/(far - near).
+Depth (docs/original.md §3.1.4): metric = far*near / (far - (far - near)*z_buffer), pixels at or nearer
+than ``near`` are set to ``far``, and the uint8 value is 255*(metric - near)/(far - near).
 
 Shapes: V views, S image side (pixels).
 """
@@ -31,7 +32,7 @@ import pybullet as p
 
 from rrlfd.errors import ConfigError
 
-# Camera (spec 3.1.4).
+# Camera (docs/original.md §3.1.4).
 DEFAULT_FOV = 60.0
 DEFAULT_NEAR = 0.5
 DEFAULT_FAR = 2.0
@@ -39,13 +40,13 @@ _LIGHT_DIRECTION = (2.0, 0.0, 1.0)
 _UP_AXIS_Z = 2
 _DEPTH_MAX = 255.0
 
-# Random-viewpoint ranges (spec 3.1.4): a uniform offset within +- each value.
+# Random-viewpoint ranges (docs/original.md §3.1.4): a uniform offset within +- each value.
 VIEW_TARGET_RANGE = 0.05
 VIEW_DISTANCE_RANGE = 0.05
 VIEW_YAW_RANGE = 20.0
 VIEW_PITCH_RANGE = 6.0
 
-# Cage (spec 3.1.3).
+# Cage (docs/original.md §3.1.3).
 CAGE_SCALE_RANGE = (0.45, 0.7)
 CAGE_OFFSET_MAX = 0.05
 CAGE_HEIGHT_OFFSET = 0.2
@@ -109,7 +110,7 @@ class Viewpoint:
 
 
 DEFAULT_VIEWPOINT = Viewpoint()
-"""The fixed camera of Mime's ``...CamEnv`` (spec 3.1.4)."""
+"""The fixed camera of Mime's ``...CamEnv`` (docs/original.md §3.1.4)."""
 
 WORKSPACE_VIEWPOINT = Viewpoint(
     target=(0.525, 0.0, 0.05), distance=0.9, yaw=90.0, pitch=-45.0, near=0.3, far=1.5
@@ -154,7 +155,7 @@ def sample_viewpoints(
 
 
 def depth_to_uint8(z_buffer: np.ndarray, near: float, far: float) -> np.ndarray:
-    """Convert an OpenGL depth buffer to Mime's uint8 depth (spec 3.1.4).
+    """Convert an OpenGL depth buffer to Mime's uint8 depth (docs/original.md §3.1.4).
 
     Args:
         z_buffer: [S, S] non-linear depth buffer in [0, 1] from ``getCameraImage``.
@@ -234,7 +235,7 @@ def add_table(client: int) -> int:
 
 
 def add_cage(client: int, rng: np.random.Generator) -> tuple[float, np.ndarray]:
-    """Add the randomized visual-only cage walls (spec 3.1.3), one-sided and facing inwards.
+    """Add the randomized visual-only cage walls (docs/original.md §3.1.3), one-sided and facing inwards.
 
     Returns:
         The scale drawn from U[0.45, 0.7] and the cage origin [3].
@@ -341,24 +342,22 @@ def add_bowl(
         centre = (mid_radius * np.cos(angle), mid_radius * np.sin(angle), mid_z)
         orientation = p.getQuaternionFromEuler((0.0, geometry.tilt, angle))
         shapes.append((p.GEOM_BOX, {"halfExtents": (thick / 2, chord / 2, slant / 2)}, centre, orientation))
+    geometry_arrays = {
+        "shapeTypes": [s[0] for s in shapes],
+        "radii": [s[1].get("radius", 0.0) for s in shapes],
+        "halfExtents": [s[1].get("halfExtents", (0, 0, 0)) for s in shapes],
+        "lengths": [s[1].get("length", 0.0) for s in shapes],
+        "physicsClientId": client,
+    }
+    positions, orientations = [s[2] for s in shapes], [s[3] for s in shapes]
     collision = p.createCollisionShapeArray(
-        shapeTypes=[s[0] for s in shapes],
-        radii=[s[1].get("radius", 0.0) for s in shapes],
-        halfExtents=[s[1].get("halfExtents", (0, 0, 0)) for s in shapes],
-        lengths=[s[1].get("length", 0.0) for s in shapes],
-        collisionFramePositions=[s[2] for s in shapes],
-        collisionFrameOrientations=[s[3] for s in shapes],
-        physicsClientId=client,
+        **geometry_arrays, collisionFramePositions=positions, collisionFrameOrientations=orientations
     )
     visual = p.createVisualShapeArray(
-        shapeTypes=[s[0] for s in shapes],
-        radii=[s[1].get("radius", 0.0) for s in shapes],
-        halfExtents=[s[1].get("halfExtents", (0, 0, 0)) for s in shapes],
-        lengths=[s[1].get("length", 0.0) for s in shapes],
-        visualFramePositions=[s[2] for s in shapes],
-        visualFrameOrientations=[s[3] for s in shapes],
+        **geometry_arrays,
+        visualFramePositions=positions,
+        visualFrameOrientations=orientations,
         rgbaColors=[rgba] * len(shapes),
-        physicsClientId=client,
     )
     return p.createMultiBody(mass, collision, visual, basePosition=position, physicsClientId=client)
 
