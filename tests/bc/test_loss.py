@@ -1,4 +1,4 @@
-"""bc_loss on hand-made batches whose terms are worked out by hand (spec 4.5)."""
+"""bc_loss on hand-made batches whose terms are worked out by hand (docs/original.md §4.5)."""
 
 import math
 

@@ -24,7 +24,7 @@ def test_resnet_output_shapes_with_gripper(in_channels: int, size: int) -> None:
     assert out.features.shape == (5, 256)
     assert out.continuous.shape == (5, 4, 3)
     assert out.grip_logits is not None and out.grip_logits.shape == (5, 4, 2)
-    # Spec 4.3: no hidden FC layer, a single Dense(264 -> 20).
+    # docs/original.md §4.3: no hidden FC layer, a single Dense(264 -> 20).
     assert isinstance(net.head, nn.Linear)
     assert (net.head.in_features, net.head.out_features) == (264, 20)
 
@@ -37,7 +37,7 @@ def test_handvil_output_shapes_without_gripper() -> None:
     assert out.features.shape == (2, 200)
     assert out.continuous.shape == (2, 4, 28)
     assert out.grip_logits is None
-    # Spec 4.7 head: fc2 with 128 + robot_dim units and tanh, then the linear output.
+    # docs/original.md §4.7 head: fc2 with 128 + robot_dim units and tanh, then the linear output.
     fc2, act, fc_out = net.head
     assert (fc2.in_features, fc2.out_features) == (206, 134)
     assert isinstance(act, nn.Tanh)

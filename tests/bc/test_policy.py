@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.bc import (
     ActionSpec,
     BCNetwork,
@@ -76,8 +76,8 @@ def test_preprocessing_is_exactly_the_validation_samples(bc_run: Path, pick_data
     for step in (0, 1, 5, 40):  # the first steps repeat the first frame, as FrameStack does
         dataset, position = samples[step]
         sample = dataset[position]
-        assert torch.equal(image[step], sample[K.BATCH_IMAGE])
-        assert proprio is not None and torch.equal(proprio[step], sample[K.BATCH_PROPRIO])
+        assert torch.equal(image[step], sample[rk.BATCH_IMAGE])
+        assert proprio is not None and torch.equal(proprio[step], sample[rk.BATCH_PROPRIO])
 
 
 def test_base_outputs_for_the_residual(bc_run: Path, pick_data: Path) -> None:  # noqa: F811
@@ -124,7 +124,7 @@ def test_mismatches_are_rejected_naming_both_values(bc_run: Path, tmp_path: Path
             policy.reset(env)
     finally:
         env.close()
-    obs = {K.DEPTH: np.zeros((3, 32, 32), np.uint8)}
+    obs = {rk.DEPTH: np.zeros((3, 32, 32), np.uint8)}
     with pytest.raises(DataError, match="no proprioception key `grip_state`"):
         policy.act(obs)
     # A run directory whose run.json does not match its checkpoint.
@@ -140,7 +140,7 @@ def test_std_floor_keeps_a_never_varying_input_finite(tmp_path: Path) -> None:
     path = tmp_path / "flat.h5"
     episodes = [make_episode("pick", 24, 32, seed=s) for s in range(2)]
     for episode in episodes:
-        episode.obs[K.GRIP_STATE][:] = 0.25  # never varies
+        episode.obs[rk.GRIP_STATE][:] = 0.25  # never varies
     with DatasetWriter(path, "pick", 32) as writer:
         for episode in episodes:
             writer.add_episode(episode)
@@ -148,8 +148,8 @@ def test_std_floor_keeps_a_never_varying_input_finite(tmp_path: Path) -> None:
     train_bc(tiny(epochs=1), path, floored, progress=False)
     train_bc(tiny(epochs=1, data_proprio_std_floor=None), path, original, progress=False)
     obs = {key: episodes[0].obs[key][3] for key in get_task("pick").proprio_keys}
-    obs[K.DEPTH] = np.repeat(episodes[0].obs[K.DEPTH][3], 3, axis=0)  # [3, 32, 32]
-    obs[K.GRIP_STATE] = np.array([1.0], np.float32)  # the gripper closes at evaluation
+    obs[rk.DEPTH] = np.repeat(episodes[0].obs[rk.DEPTH][3], 3, axis=0)  # [3, 32, 32]
+    obs[rk.GRIP_STATE] = np.array([1.0], np.float32)  # the gripper closes at evaluation
     _, proprio = load_bc_policy(floored).preprocess(obs)
     assert proprio is not None and proprio[0, 0].item() == pytest.approx(0.75)  # (x − μ) / 1
     _, proprio = load_bc_policy(original).preprocess(obs)
@@ -172,10 +172,10 @@ def write_artifact(folder: Path) -> None:
     torch.manual_seed(0)
     spec = get_task("pick")
     episode = make_episode("pick", 40, ARTIFACT_SIZE, seed=3)
-    episode.obs[K.GRIP_STATE][:] = 0.0  # σ = 0: floored to 1
+    episode.obs[rk.GRIP_STATE][:] = 0.0  # σ = 0: floored to 1
     proprio = {key: episode.obs[key] for key in spec.proprio_keys}
     stats = compute_norm_stats(episode.actions, proprio, spec.gripper_index, proprio_std_floor=1e-6)
-    observation = ObservationSpec(K.DEPTH, ARTIFACT_SIZE, 3, 3, spec.proprio_keys, (1, 1, 3, 3))
+    observation = ObservationSpec(rk.DEPTH, ARTIFACT_SIZE, 3, 3, spec.proprio_keys, (1, 1, 3, 3))
     kwargs = {
         "encoder": "handvil",
         "in_channels": 3,
@@ -208,7 +208,7 @@ def write_artifact(folder: Path) -> None:
         extra={"epoch": 0},
     )
     rng = np.random.default_rng(1)
-    inputs = {K.DEPTH: rng.integers(0, 256, (4, 3, ARTIFACT_SIZE, ARTIFACT_SIZE)).astype(np.uint8)}
+    inputs = {rk.DEPTH: rng.integers(0, 256, (4, 3, ARTIFACT_SIZE, ARTIFACT_SIZE)).astype(np.uint8)}
     for key, dim in zip(spec.proprio_keys, observation.proprio_dims, strict=True):
         inputs[key] = rng.normal(size=(4, dim)).astype(np.float32)
     np.savez(folder / "inputs.npz", **inputs)

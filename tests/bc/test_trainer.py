@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from safetensors.torch import load_file
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.bc import BC_PRESETS, BCConfig, load_bc_policy, rebuild_norm_stats, train_bc
 from rrlfd.bc.config import cpu_has_native_bf16
 from rrlfd.data import DataSplit, NormStats, gripper_labels, open_dataset, stack_indices
 from rrlfd.data.collect import CollectConfig, collect_demos
 from rrlfd.errors import ConfigError, DataError, MissingFileError
-from rrlfd.logging import MetricsLogger
+from rrlfd.metrics import MetricsLogger
 from rrlfd.runs import read_json, read_yaml
 
 IMAGE_SIZE = 32
@@ -50,7 +50,7 @@ def episode_obs(data: Path, index: int, keys: tuple[str, ...]) -> tuple[dict[str
         episode = reader.episode(index)
     stacks = stack_indices([episode.length], 3)  # [T, 3], the first frame repeated at the start
     obs = {key: episode.obs[key] for key in keys}
-    obs[K.DEPTH] = episode.obs[K.DEPTH][:, 0][stacks]  # [T, 3, S, S]
+    obs[rk.DEPTH] = episode.obs[rk.DEPTH][:, 0][stacks]  # [T, 3, S, S]
     return obs, episode.actions
 
 
@@ -75,7 +75,7 @@ def test_tiny_run_overfits_one_episode(pick_data: Path, tmp_path: Path) -> None:
     std = policy.action_std.numpy()
     error = np.abs(env_action[:, 1:] - actions[:, 1:]) / std[1:]  # in demo standard deviations
     assert error.mean() < 0.5, error.mean()
-    labels = gripper_labels(obs[K.GRIP_VELOCITY][:, 0], [0])[:, 0]  # the training labels (1 = close)
+    labels = gripper_labels(obs[rk.GRIP_VELOCITY][:, 0], [0])[:, 0]  # the training labels (1 = close)
     assert set(np.unique(env_action[:, 0])) <= {-2.0, 2.0}
     assert np.mean((env_action[:, 0] < 0) == labels) > 0.85
 

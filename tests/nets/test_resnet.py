@@ -81,7 +81,7 @@ def test_convs_are_bias_free_and_bn_uses_keras_settings() -> None:
 
 
 def test_bn_running_stats_follow_keras_momentum() -> None:
-    """Keras momentum 0.1: running <- 0.1 * running + 0.9 * batch (pitfall 12)."""
+    """Keras momentum 0.1: running <- 0.1 * running + 0.9 * batch (docs/original.md, pitfall 12)."""
     torch.manual_seed(0)
     net = ResNet18Narrow(3).train()
     stem_conv, stem_bn = net.stem[0], net.stem[1]

@@ -1,15 +1,16 @@
 """The BC network: an image encoder, the proprioception concatenated to its features, and the action head.
 
-Spec 4.3–4.4 and 4.7. The encoder features and the normalized proprioception are concatenated in the
-original's order [features, proprioception]. The head predicts the action at each of the K target offsets
+docs/original.md §4.3–4.4 and §4.7. The encoder features and the normalized proprioception are concatenated in
+the original's order [features, proprioception]. The head predicts the action at each of the K target offsets
 (t, t+10, t+20, t+30 by default):
 
-- ``"linear"`` (the ResNet's, spec 4.3): one Dense layer, no hidden layer, no activation (264 → 20 for Pick);
-- ``"handvil"`` (spec 4.7): Dense(128 + P) → tanh → Dense.
+- ``"linear"`` (the ResNet's, docs/original.md §4.3): one Dense layer, no hidden layer, no activation (264 →
+20 for Pick);
+- ``"handvil"`` (docs/original.md §4.7): Dense(128 + P) → tanh → Dense.
 
 Output layout, per offset block: with a binary gripper, 2 logits (0 = open, 1 = close) followed by the D − 1
 normalized continuous components; without one (Adroit), the D normalized continuous components. The gripper
-command is never normalized: at inference it is +2 (open) or −2 (close), spec 4.4.
+command is never normalized: at inference it is +2 (open) or −2 (close), docs/original.md §4.4.
 
 Shapes: B batch, K target offsets, D action dims (Dc continuous ones), F feature dims, P proprioception dims,
 C/H/W image.

@@ -3,13 +3,13 @@
 ``BCPolicy`` is what ``rrlfd eval --policy RUN`` runs (the ``Policy`` protocol: ``reset(env)``, ``act(obs)``)
 and the base policy the residual learner builds on (``rrlfd.base_policy.BasePolicy``: ``base_outputs``,
 ``action_std``, ``feature_dim``; STYLE rule 20). It applies exactly the
-training-time preprocessing without augmentation (spec 4.1, 4.4): the ``FrameStack`` frames [T, S, S(, 3)]
-are fused early, centre-cropped with the training crop margin and scaled to [-1, 1] (``preprocess_frames``,
-the same code as the validation samples); the proprioception keys are normalized and concatenated in the
-task's order with the training statistics. The network runs in eval mode (BatchNorm moving statistics), in
-fp32 with channels_last (the fastest batch-1 mode here, feasibility.md §5b), without gradients.
-The env action is the offset-0 prediction denormalized: the gripper command ±2 unnormalized, the continuous
-components n·σ + μ, then clipped to the env's action bounds.
+training-time preprocessing without augmentation (docs/original.md §4.1, §4.4): the ``FrameStack`` frames [T,
+S, S(, 3)] are fused early, centre-cropped with the training crop margin and scaled to [-1, 1]
+(``preprocess_frames``, the same code as the validation samples); the proprioception keys are normalized and
+concatenated in the task's order with the training statistics. The network runs in eval mode (BatchNorm moving
+statistics), in fp32 with channels_last (the fastest batch-1 mode here, benchmarks/bc_network_speed.md),
+without gradients. The env action is the offset-0 prediction denormalized: the gripper command ±2
+unnormalized, the continuous components n·σ + μ, then clipped to the env's action bounds.
 
 Checkpoint format (``save_bc_checkpoint``; ``rrlfd.checkpoint.save_weights``): ``NAME.safetensors`` holds
 ``network.*`` (the ``BCNetwork`` state dict) and ``normalizer.*`` (the ``Normalizer`` buffers); ``NAME.json``

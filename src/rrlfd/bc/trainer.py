@@ -1,4 +1,6 @@
-"""BC training (spec 4.6): Adam on the BC loss, validation every epoch, best/last checkpoints, resuming.
+"""BC training: Adam on the BC loss, validation every epoch, best/last checkpoints, resuming.
+
+docs/original.md §4.6.
 
 ``train_bc`` runs one ``rrlfd train-bc`` call end to end in a run directory (``rrlfd.runs``):
 
@@ -28,9 +30,9 @@ import time
 import warnings
 from collections.abc import Iterator
 from contextlib import AbstractContextManager
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -38,7 +40,7 @@ from torch import Tensor
 from torch.utils.data import DataLoader
 
 from rrlfd import __version__
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.bc.bf16_simulation import SimulatedBf16
 from rrlfd.bc.config import BCConfig, cpu_has_native_bf16
 from rrlfd.bc.loss import bc_loss
@@ -58,7 +60,7 @@ from rrlfd.data import (
 )
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, MissingFileError
-from rrlfd.logging import MetricsLogger
+from rrlfd.metrics import MetricsLogger
 from rrlfd.runs import RunDir, check_same_run, read_json, read_yaml, write_json, write_run_info, write_yaml
 from rrlfd.utils import seed_everything
 
@@ -71,7 +73,7 @@ _TERMS = ("loss", "l2", "ce", "grip_accuracy")
 
 
 class BCTrainer:
-    """Train a ``BCNetwork`` with the RRLfD BC objective (Alakuijala et al. 2021, spec 4.5–4.6).
+    """Train a ``BCNetwork`` with the RRLfD BC objective (Alakuijala et al. 2021, docs/original.md §4.5–4.6).
 
     Owns the network, the Adam optimizer and the counters; ``state_dict``/``load_state_dict`` cover everything
     needed to resume bit for bit (with the loaders' sampler and generator states).
@@ -132,11 +134,11 @@ class BCTrainer:
 
     def _step_loss(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, dict[str, Tensor]]:
         """Forward one batch; return the loss [], the batch size [] and the loss terms (0-d tensors)."""
-        image = batch[K.BATCH_IMAGE].to(self.device).contiguous(memory_format=self._memory_format)
-        proprio = batch.get(K.BATCH_PROPRIO)
+        image = batch[rk.BATCH_IMAGE].to(self.device).contiguous(memory_format=self._memory_format)
+        proprio = batch.get(rk.BATCH_PROPRIO)
         proprio = None if proprio is None else proprio.to(self.device)
-        target = batch[K.BATCH_ACTION].to(self.device)  # [B, K, Dc]
-        label = batch.get(K.BATCH_GRIP_LABEL)  # [B, K] or None
+        target = batch[rk.BATCH_ACTION].to(self.device)  # [B, K, Dc]
+        label = batch.get(rk.BATCH_GRIP_LABEL)  # [B, K] or None
         label = None if label is None else label.to(self.device)
         with self._precision():
             output = self.network(image, proprio)
@@ -290,6 +292,54 @@ def _action_spec(spec: TaskSpec) -> ActionSpec:
         env.close()
 
 
+@dataclass(frozen=True)
+class _OpenedRun:
+    """What ``_open_run`` found: the dataset, the config resolved for it, and what the run directory holds."""
+
+    cfg: BCConfig
+    info: DatasetInfo
+    spec: TaskSpec
+    identity: dict[str, Any]
+    existing: bool
+    """The run directory holds this run (``config.yaml`` with the same identity)."""
+    resuming: bool
+    """... and its ``train_state.pt``: training continues from it."""
+    finished_summary: dict[str, Any] | None
+    """The stored ``summary.json`` if the run is already finished, else None."""
+
+
+class _RunData(NamedTuple):
+    """The loaders, the training statistics, the split and the env keyword arguments of a run."""
+
+    train_loader: DataLoader
+    val_loader: DataLoader
+    stats: NormStats
+    data_split: DataSplit
+    env_kwargs: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class _Checkpointer:
+    """Writes ``checkpoints/NAME`` of a run: the network and everything ``load_bc_policy`` needs with it."""
+
+    run: RunDir
+    cfg: BCConfig
+    data_facts: dict[str, Any]
+    """The dataset's path, creation time and episode count."""
+    policy: dict[str, Any]
+    """``save_bc_checkpoint``'s description of the policy: ``task``, ``network_kwargs``, ``observation``,
+    ``action``, ``stats`` and ``env``."""
+
+    def save(self, trainer: BCTrainer, name: str, val_loss: float | None) -> None:
+        extra = {
+            "config": self.cfg.to_dict(),
+            "epoch": trainer.epoch,
+            "val_loss": val_loss,
+            "data": self.data_facts,
+        }
+        save_bc_checkpoint(self.run.checkpoint(name), trainer.network, **self.policy, extra=extra)
+
+
 def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished: bool) -> dict[str, Any]:
     last = trainer.last_metrics
     return {
@@ -348,6 +398,24 @@ def train_bc(
         ConfigError: if the image size does not match, or ``out`` holds something other than this run.
     """
     data, run = Path(data), RunDir(Path(out))
+    opened = _open_run(cfg, data, run, task, resume, max_epochs_this_call)
+    if opened.finished_summary is not None:
+        return {**opened.finished_summary, "existing": True}
+    run_data = _write_run_files(opened, data, run, preset, workers)
+    trainer, checkpointer = _build_or_resume(opened, run_data, data, run, device, progress)
+    _train_epochs(trainer, checkpointer, run, opened.resuming, max_epochs_this_call)
+    return _finish(trainer, run, opened.spec.name, opened.resuming)
+
+
+def _open_run(
+    cfg: BCConfig,
+    data: Path,
+    run: RunDir,
+    task: str | None,
+    resume: bool,
+    max_epochs_this_call: int | None,
+) -> _OpenedRun:
+    """Step 1: check the arguments, the dataset (task, image size) and what the run directory holds."""
     if max_epochs_this_call is not None and max_epochs_this_call < 1:
         raise ConfigError(f"`max_epochs_this_call` must be at least 1; got {max_epochs_this_call}.")
     if run.path.exists() and not run.path.is_dir():
@@ -357,28 +425,47 @@ def train_bc(
     cfg = _resolve_image_size(cfg, info, spec, data)
     identity = _identity(cfg, info, data)
     existing = check_same_run(run, identity)
-    if existing and run.summary.is_file() and read_json(run.summary).get("finished"):
-        return {**read_json(run.summary), "existing": True}
+    finished_summary = None
+    if existing and run.summary.is_file():
+        stored = read_json(run.summary)
+        finished_summary = stored if stored.get("finished") else None
     resuming = existing and run.train_state.is_file()
-    if resuming and not resume:
+    if finished_summary is None and resuming and not resume:
         raise ConfigError(
             f"{run.path} holds an unfinished run of this config; pass `--resume` to continue it or a new "
             "`--out`."
         )
-    saved_split = DataSplit.from_dict(read_json(run.split)) if existing and run.split.is_file() else None
+    return _OpenedRun(cfg, info, spec, identity, existing, resuming, finished_summary)
 
+
+def _write_run_files(
+    opened: _OpenedRun, data: Path, run: RunDir, preset: str | None, workers: int
+) -> _RunData:
+    """Step 2: build the loaders (on the stored split when there is one); write config, split and run info."""
+    cfg, spec = opened.cfg, opened.spec
+    saved_split = None
+    if opened.existing and run.split.is_file():
+        saved_split = DataSplit.from_dict(read_json(run.split))
     train_loader, val_loader, stats, data_split = make_bc_dataloaders(
         data, spec.name, cfg.data, cfg.batch_size, workers, cfg.seed, data_split=saved_split
     )
-    write_yaml(run.config, {**identity, "preset": preset, "rrlfd_version": __version__})
+    write_yaml(run.config, {**opened.identity, "preset": preset, "rrlfd_version": __version__})
     write_json(run.split, data_split.to_dict())
-    margin = crop_margin(info.image_size, cfg.data.crop_margin)
-    env_kwargs = {**info.env_config, "frame_stack": cfg.data.num_frames}
+    env_kwargs = {**opened.info.env_config, "frame_stack": cfg.data.num_frames}
     write_run_info(run, RUN_KIND, spec.name, env_kwargs)
+    return _RunData(train_loader, val_loader, stats, data_split, env_kwargs)
 
+
+def _build_or_resume(
+    opened: _OpenedRun, run_data: _RunData, data: Path, run: RunDir, device: str, progress: bool
+) -> tuple[BCTrainer, _Checkpointer]:
+    """Step 3: seed, build the network and the trainer, then load the saved train state when resuming."""
+    cfg, info, spec, stats = opened.cfg, opened.info, opened.spec, run_data.stats
+    margin = crop_margin(info.image_size, cfg.data.crop_margin)
     seed_everything(cfg.seed)
     network_kwargs = _network_kwargs(cfg, spec, stats, margin, info.image_size)
-    trainer = BCTrainer(cfg, BCNetwork(**network_kwargs), train_loader, val_loader, device, progress)
+    network = BCNetwork(**network_kwargs)
+    trainer = BCTrainer(cfg, network, run_data.train_loader, run_data.val_loader, device, progress)
     observation = ObservationSpec(
         image_key=spec.image_key,
         image_size=info.image_size,
@@ -387,60 +474,59 @@ def train_bc(
         proprio_keys=spec.proprio_keys,
         proprio_dims=tuple(len(stats.proprio[key].mean) for key in spec.proprio_keys),
     )
-    action = _action_spec(spec)
+    policy = {
+        "task": spec.name,
+        "network_kwargs": network_kwargs,
+        "observation": observation,
+        "action": _action_spec(spec),
+        "stats": stats,
+        "env": run_data.env_kwargs,
+    }
     data_facts = {
         "path": str(data.resolve()),
         "created": info.created,
-        "episodes": len(data_split.episode_lengths),
+        "episodes": len(run_data.data_split.episode_lengths),
     }
-
-    def save_checkpoint(name: str, val_loss: float | None) -> None:
-        extra = {"config": cfg.to_dict(), "epoch": trainer.epoch, "val_loss": val_loss, "data": data_facts}
-        save_bc_checkpoint(
-            run.checkpoint(name),
-            trainer.network,
-            task=spec.name,
-            network_kwargs=network_kwargs,
-            observation=observation,
-            action=action,
-            stats=stats,
-            env=env_kwargs,
-            extra=extra,
-        )
-
-    if resuming:
+    checkpointer = _Checkpointer(run, cfg, data_facts, policy)
+    if opened.resuming:
         trainer.load_state_dict(load_state(run.train_state))
     elif run.tensorboard.is_dir():  # an earlier attempt of this run stopped before its first saved state
         shutil.rmtree(run.tensorboard)
+    return trainer, checkpointer
+
+
+def _train_epochs(
+    trainer: BCTrainer,
+    checkpointer: _Checkpointer,
+    run: RunDir,
+    resuming: bool,
+    max_epochs_this_call: int | None,
+) -> None:
+    """Step 4: validate the initial network (epoch 0, new runs only), then train and validate each epoch."""
     logger = MetricsLogger(run.metrics, run.tensorboard, "epoch", trainer.epoch if resuming else None)
     with logger:
         if not resuming:  # epoch 0: validation of the initial network, as the original
             start = time.perf_counter()
             metrics = trainer.validate()
             trainer.elapsed_s += time.perf_counter() - start
-            _end_of_epoch(trainer, metrics, logger, save_checkpoint, run)
+            _end_of_epoch(trainer, metrics, logger, checkpointer, run)
         done_this_call = 0
-        while trainer.epoch < cfg.epochs and (
+        while trainer.epoch < trainer.cfg.epochs and (
             max_epochs_this_call is None or done_this_call < max_epochs_this_call
         ):
             start = time.perf_counter()
             metrics = trainer.train_epoch()
             metrics |= trainer.validate()
             trainer.elapsed_s += time.perf_counter() - start
-            _end_of_epoch(trainer, metrics, logger, save_checkpoint, run)
+            _end_of_epoch(trainer, metrics, logger, checkpointer, run)
             done_this_call += 1
-    finished = trainer.epoch >= cfg.epochs
-    summary = {**_summary(trainer, run, cfg, spec.name, finished), "resumed": resuming, "existing": False}
-    if finished:
-        write_json(run.summary, summary)
-    return summary
 
 
 def _end_of_epoch(
     trainer: BCTrainer,
     metrics: dict[str, float | None],
     logger: MetricsLogger,
-    save_checkpoint: Any,
+    checkpointer: _Checkpointer,
     run: RunDir,
 ) -> None:
     """Log the epoch, save ``last`` (and ``best`` if the validation loss improved), then the train state."""
@@ -450,11 +536,21 @@ def _end_of_epoch(
         trainer.epoch,
         {**metrics, "charts/samples": float(trainer.samples), "charts/elapsed_s": trainer.elapsed_s},
     )
-    save_checkpoint(LAST, val_loss)
+    checkpointer.save(trainer, LAST, val_loss)
     if val_loss is not None and val_loss < trainer.best_val_loss:
         trainer.best_val_loss, trainer.best_epoch = val_loss, trainer.epoch
-        save_checkpoint(BEST, val_loss)
+        checkpointer.save(trainer, BEST, val_loss)
     save_state(run.train_state, trainer.state_dict())
+
+
+def _finish(trainer: BCTrainer, run: RunDir, task: str, resuming: bool) -> dict[str, Any]:
+    """Step 5: the summary of this call, written to ``summary.json`` once the last epoch is done."""
+    cfg = trainer.cfg
+    finished = trainer.epoch >= cfg.epochs
+    summary = {**_summary(trainer, run, cfg, task, finished), "resumed": resuming, "existing": False}
+    if finished:
+        write_json(run.summary, summary)
+    return summary
 
 
 def rebuild_norm_stats(run_dir: Path, data: Path | None = None) -> NormStats:

@@ -168,37 +168,80 @@ def write_report(
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     plot_curve(evaluations, out_dir / CURVE_FILE, base=base, title=f"{task}: residual RL on a frozen BC base")
-    esc = html.escape
-    rows = [
+    page = _page(
+        title,
+        task,
+        results=_result_rows({"BC base": base, "BC + residual (DMPO)": residual}),
+        paired=_paired_paragraph(paired),
+        video=_video_section(comparison, out_dir),
+        stages=_stage_rows(stages),
+        settings=_setting_rows(settings or {}),
+        links=_link_items(links or {}, out_dir),
+    )
+    index = out_dir / "index.html"
+    index.write_text(page)
+    return index
+
+
+def _row(*cells: str) -> str:
+    """One table row of already escaped cells."""
+    return "<tr>" + "".join(f"<td>{cell}</td>" for cell in cells) + "</tr>"
+
+
+def _result_rows(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """The success table's rows, one per policy (name → evaluation); the rows leave out ``</tr>``."""
+    return "".join(
         f"<tr><td>{name}</td><td>{_fmt_rate(r)}</td><td>{r.get('episodes', '')}</td><td>{_fmt_len(r)}</td>"
-        for name, r in (("BC base", base), ("BC + residual (DMPO)", residual))
-    ]
-    stage_rows = "".join(f"<tr><td>{esc(k)}</td><td>{v:.0f} s</td></tr>" for k, v in stages.items())
-    total = sum(stages.values())
-    setting_rows = "".join(
-        f"<tr><td>{esc(str(k))}</td><td>{esc(str(v))}</td></tr>" for k, v in (settings or {}).items()
+        for name, r in results.items()
     )
-    link_items = "".join(
-        f'<li><a href="{esc(_relative(p, out_dir))}">{esc(name)}</a></li>'
-        for name, p in (links or {}).items()
+
+
+def _stage_rows(stages: Mapping[str, float]) -> str:
+    """A row of seconds per stage, then the total."""
+    rows = "".join(_row(html.escape(k), f"{v:.0f} s") for k, v in stages.items())
+    return rows + _row("<b>total</b>", f"<b>{sum(stages.values()):.0f} s</b>")
+
+
+def _setting_rows(settings: Mapping[str, Any]) -> str:
+    return "".join(_row(html.escape(str(k)), html.escape(str(v))) for k, v in settings.items())
+
+
+def _link_items(links: Mapping[str, Path], out_dir: Path) -> str:
+    """A list item per file, linked relative to the report."""
+    esc = html.escape
+    return "".join(
+        f'<li><a href="{esc(_relative(p, out_dir))}">{esc(name)}</a></li>' for name, p in links.items()
     )
-    paired_line = ""
-    if paired is not None:
-        paired_line = (
-            f"<p>On the same states the residual solved <b>{paired.gained}</b> that the base failed and "
-            f"failed <b>{paired.lost}</b> that the base solved (exact sign test, two-sided p = "
-            f"{paired.p_value:.3f}).</p>"
-        )
-    video = ""
-    if comparison is not None:
-        video = (
-            f"<h2>Base (left) and residual (right) from the same held-out state (seed {comparison.seed})</h2>"
-            f"<p>base: {'success' if comparison.base_success else 'failure'}, residual: "
-            f"{'success' if comparison.residual_success else 'failure'}</p>"
-            f'<video controls loop src="{esc(_relative(comparison.path, out_dir))}" width="520"></video>'
-        )
+
+
+def _paired_paragraph(paired: PairedComparison | None) -> str:
+    if paired is None:
+        return ""
+    return (
+        f"<p>On the same states the residual solved <b>{paired.gained}</b> that the base failed and "
+        f"failed <b>{paired.lost}</b> that the base solved (exact sign test, two-sided p = "
+        f"{paired.p_value:.3f}).</p>"
+    )
+
+
+def _video_section(comparison: Comparison | None, out_dir: Path) -> str:
+    if comparison is None:
+        return ""
+    return (
+        f"<h2>Base (left) and residual (right) from the same held-out state (seed {comparison.seed})</h2>"
+        f"<p>base: {'success' if comparison.base_success else 'failure'}, residual: "
+        f"{'success' if comparison.residual_success else 'failure'}</p>"
+        f'<video controls loop src="{html.escape(_relative(comparison.path, out_dir))}" width="520"></video>'
+    )
+
+
+def _page(
+    title: str, task: str, *, results: str, paired: str, video: str, stages: str, settings: str, links: str
+) -> str:
+    """The whole HTML page around its parts (each already HTML)."""
+    esc = html.escape
     when = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    page = f"""<!doctype html>
+    return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{esc(title)}</title>
 <style>
 body {{ font-family: system-ui, sans-serif; max-width: 900px; margin: 2em auto; padding: 0 1em; }}
@@ -210,18 +253,15 @@ td, th {{ border-bottom: 1px solid #ddd; padding: 0.3em 1em 0.3em 0; text-align:
 <p>Task <b>{esc(task)}</b>. Success rates on the fixed held-out initial states with 95 % Wilson intervals.
 Generated {when} on {esc(platform.node())} ({esc(platform.processor() or platform.machine())}).</p>
 <table><tr><th>policy</th><th>success</th><th>episodes</th><th>mean length of successes</th></tr>
-{"".join(rows)}</table>
-{paired_line}
+{results}</table>
+{paired}
 <img src="{CURVE_FILE}" alt="evaluation success against training frames" width="640">
 {video}
-<h2>Time per stage</h2><table>{stage_rows}<tr><td><b>total</b></td><td><b>{total:.0f} s</b></td></tr></table>
-<h2>Settings</h2><table>{setting_rows}</table>
-<h2>Files</h2><ul>{link_items}</ul>
+<h2>Time per stage</h2><table>{stages}</table>
+<h2>Settings</h2><table>{settings}</table>
+<h2>Files</h2><ul>{links}</ul>
 </body></html>
 """
-    index = out_dir / "index.html"
-    index.write_text(page)
-    return index
 
 
 def _fmt_len(result: Mapping[str, Any]) -> str:

@@ -1,13 +1,14 @@
 """Keras conventions of the original networks: the ``v1`` initializers and the BatchNorm settings.
 
-Spec 4.3 ("Init v1"): conv kernels are VarianceScaling(scale 2, fan_out, truncated normal), dense kernels
-VarianceScaling(scale 1, fan_in, uniform) = U(±sqrt(3 / fan_in)), dense biases VarianceScaling(scale 1/3,
-uniform) applied to the bias vector itself (Keras takes fan_in = n_out for a 1-D shape) = U(±sqrt(1 / n_out)).
-Conv biases (HandVilNet only; the ResNet's convs have none) start at zero (spec 4.7), BatchNorm at γ = 1,
-β = 0.
+docs/original.md §4.3 ("Init v1"): conv kernels are VarianceScaling(scale 2, fan_out, truncated normal), dense
+kernels VarianceScaling(scale 1, fan_in, uniform) = U(±sqrt(3 / fan_in)), dense biases VarianceScaling(scale
+1/3, uniform) applied to the bias vector itself (Keras takes fan_in = n_out for a 1-D shape) = U(±sqrt(1 /
+n_out)). Conv biases (HandVilNet only; the ResNet's convs have none) start at zero (docs/original.md §4.7),
+BatchNorm at γ = 1, β = 0.
 
-BatchNorm (pitfall 12): Keras' ``momentum=0.1`` means moving ← 0.1·moving + 0.9·batch, which is PyTorch's
-``momentum=0.9`` (PyTorch weights the *batch* statistic by ``momentum``), not PyTorch's default 0.1; ε = 1e-5.
+BatchNorm (docs/original.md, pitfall 12): Keras' ``momentum=0.1`` means moving ← 0.1·moving + 0.9·batch,
+which is PyTorch's ``momentum=0.9`` (PyTorch weights the *batch* statistic by ``momentum``), not PyTorch's
+default 0.1; ε = 1e-5.
 The residual agent's features depend on these moving statistics, so the value matters.
 
 Shapes: conv weight [C_out, C_in, kH, kW], dense weight [F_out, F_in], bias [F_out].
@@ -21,7 +22,10 @@ from torch import Tensor, nn
 from rrlfd.nets.init import fans, variance_scaling_
 
 BN_MOMENTUM = 0.9
-"""PyTorch BatchNorm momentum equal to Keras' 0.1: running ← 0.1·running + 0.9·batch (spec pitfall 12)."""
+"""PyTorch BatchNorm momentum equal to Keras' 0.1: running ← 0.1·running + 0.9·batch.
+
+docs/original.md, pitfall 12.
+"""
 BN_EPS = 1e-5
 """BatchNorm epsilon of the original networks."""
 

@@ -1,7 +1,7 @@
 """The Adroit alternative BC encoder: the small conv net of Jain et al. (2019), with late fusion.
 
-This is the original's ``HandVilNet`` up to its first dense layer (spec 4.7). Each frame goes through the same
-convolutions on its own:
+This is the original's ``HandVilNet`` up to its first dense layer (docs/original.md §4.7). Each frame goes
+through the same convolutions on its own:
 
 | layer | output for a 128 input |
 |---|---|

@@ -1,6 +1,6 @@
 """The BC encoder of the UR5 tasks: a ResNet-18 whose four residual stages have half the usual width.
 
-This is the original's ``Resnet18Narrow32`` (spec 4.3, pitfall 14), written in plain torch:
+This is the original's ``Resnet18Narrow32`` (docs/original.md §4.3, pitfall 14), written in plain torch:
 
 | stage | layers | output for a 224 input |
 |---|---|---|
@@ -28,7 +28,7 @@ from rrlfd.nets.conv_init import batch_norm_2d, init_v1_
 from rrlfd.utils import check_shape
 
 DEFAULT_STEM_CHANNELS = 64
-"""Filters of the stem conv (not halved, spec pitfall 14)."""
+"""Filters of the stem conv (not halved, docs/original.md, pitfall 14)."""
 DEFAULT_WIDTHS = (32, 64, 128, 256)
 """Filters of the four residual stages: half of ResNet-18's (64, 128, 256, 512)."""
 

@@ -1,15 +1,30 @@
 """DMPO hyper-parameters: one frozen dataclass and the two sets of MPO constants as presets.
 
-The defaults are Acme's TF DMPO defaults as RRLfD ran them (Acme before 2022-05-24; spec 5.5, 6.1, 6.2), with
-the RRLfD network and critic settings (run.sh: policy 3×256, critic 3×512, σ₀ = 0.1, atoms on [0, 1]).
-RRLfD's run.sh used learning rates of 3.3e-4; Acme's default, kept here, is 1e-4.
+The defaults are Acme's TF DMPO defaults as RRLfD ran them (Acme before 2022-05-24; docs/original.md §5.5,
+§6.1, §6.2), with the RRLfD network and critic settings (run.sh: policy 3×256, critic 3×512, σ₀ = 0.1, atoms
+on [0, 1]). RRLfD's run.sh used learning rates of 3.3e-4; Acme's default, kept here, is 1e-4.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from rrlfd.errors import ConfigError
+
+_POSITIVE_FIELDS = (
+    "policy_init_std",
+    "epsilon",
+    "epsilon_penalty",
+    "epsilon_mean",
+    "epsilon_std",
+    "policy_lr",
+    "critic_lr",
+    "dual_lr",
+    "samples_per_insert",
+)
+_COUNT_FIELDS = ("num_samples", "target_update_period", "n_step", "batch_size", "min_replay_size")
 
 
 def _require(ok: bool, message: str) -> None:
@@ -103,44 +118,27 @@ class DMPOConfig:
                 len(sizes) > 0 and all(s >= 1 for s in sizes),
                 f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
             )
-        _require(self.policy_init_std > 0, f"`policy_init_std` must be > 0, got {self.policy_init_std}.")
-        _require(self.policy_min_std >= 0, f"`policy_min_std` must be >= 0, got {self.policy_min_std}.")
-        _require(self.num_atoms >= 2, f"`num_atoms` must be at least 2, got {self.num_atoms}.")
+        self._require_each(_POSITIVE_FIELDS, lambda value: value > 0, "> 0")
+        self._require_each(("policy_min_std", "critic_warmup_steps"), lambda value: value >= 0, ">= 0")
+        self._require_each(("num_atoms",), lambda value: value >= 2, "at least 2")
+        self._require_each(_COUNT_FIELDS, lambda value: value >= 1, "at least 1")
         _require(
             self.vmin < self.vmax, f"`vmin` must be below `vmax`, got vmin={self.vmin} and vmax={self.vmax}."
         )
-        _require(self.num_samples >= 1, f"`num_samples` must be at least 1, got {self.num_samples}.")
-        for name in ("epsilon", "epsilon_penalty", "epsilon_mean", "epsilon_std"):
-            value = getattr(self, name)
-            _require(value > 0, f"`{name}` must be > 0, got {value}.")
-        for name in ("policy_lr", "critic_lr", "dual_lr"):
-            value = getattr(self, name)
-            _require(value > 0, f"`{name}` must be > 0, got {value}.")
         _require(
             self.max_grad_norm is None or self.max_grad_norm > 0,
             f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
         )
-        _require(
-            self.target_update_period >= 1,
-            f"`target_update_period` must be at least 1, got {self.target_update_period}.",
-        )
         _require(0 < self.discount <= 1, f"`discount` must be in (0, 1], got {self.discount}.")
-        _require(
-            self.critic_warmup_steps >= 0,
-            f"`critic_warmup_steps` must be >= 0, got {self.critic_warmup_steps}.",
-        )
-        _require(self.n_step >= 1, f"`n_step` must be at least 1, got {self.n_step}.")
-        _require(self.batch_size >= 1, f"`batch_size` must be at least 1, got {self.batch_size}.")
-        _require(
-            self.min_replay_size >= 1, f"`min_replay_size` must be at least 1, got {self.min_replay_size}."
-        )
         _require(
             self.max_replay_size >= self.batch_size,
             f"`max_replay_size` must be >= `batch_size` ({self.batch_size}), got {self.max_replay_size}.",
         )
-        _require(
-            self.samples_per_insert > 0, f"`samples_per_insert` must be > 0, got {self.samples_per_insert}."
-        )
+
+    def _require_each(self, names: tuple[str, ...], ok: Callable[[Any], bool], requirement: str) -> None:
+        for name in names:
+            value = getattr(self, name)
+            _require(ok(value), f"`{name}` must be {requirement}, got {value}.")
 
     @property
     def min_observations(self) -> int:

@@ -8,14 +8,14 @@ from __future__ import annotations
 import contextlib
 import copy
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
-from rrlfd.rl.dmpo.losses import categorical_critic_loss, mpo_policy_loss
+from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
 from rrlfd.rl.replay import Transition
 from rrlfd.utils import check_shape
@@ -32,6 +32,39 @@ def _adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(parameters, lr=lr, foreach=True)
 
 
+class _Targets(NamedTuple):
+    """What the target networks give at the next observation o_t (no gradient)."""
+
+    mean: Tensor
+    """[B, D] μ′ of the target policy."""
+    std: Tensor
+    """[B, D] σ′ of the target policy."""
+    actions: Tensor
+    """[N, B, D] actions sampled from it."""
+    logits: Tensor
+    """[N, B, K] target critic logits for them."""
+    q_values: Tensor
+    """[N, B] their expected values (the E-step's Q)."""
+
+
+class _CriticStep(NamedTuple):
+    loss: Tensor
+    """[] detached critic loss."""
+    stats: CriticLossStats
+    grad_norm: Tensor
+    """[] global gradient norm before clipping."""
+
+
+class _PolicyStep(NamedTuple):
+    stats: PolicyLossStats
+    mean: Tensor
+    """[B, D] detached μ of the online policy."""
+    std: Tensor
+    """[B, D] detached σ of the online policy."""
+    grad_norm: Tensor | None
+    """[] global gradient norm before clipping; None when the policy was held."""
+
+
 class DMPOLearner:
     """Distributional MPO learner (Abdolmaleki et al. 2018; Acme ``acme/agents/tf/dmpo/learning.py``).
 
@@ -39,7 +72,7 @@ class DMPOLearner:
 
     1. targets under ``no_grad``: the target policy at the *next* observation o_t, N actions sampled from it,
        and the target critic's distributions for them (used both for the critic bootstrap and as the E-step's
-       Q-values, as in Acme's TF DMPO, spec pitfall 19);
+       Q-values, as in Acme's TF DMPO, docs/original.md, pitfall 19);
     2. the critic step: categorical TD loss against the projected mixture, clipped to ``max_grad_norm``;
     3. the policy step: MPO loss with the online policy at o_t, clipped to ``max_grad_norm``;
     4. the dual step: temperatures and multipliers (not clipped), then clamped to the log-space floor;
@@ -87,86 +120,80 @@ class DMPOLearner:
             Metrics as detached 0-d tensors on the learner's device (no host sync here), with names
             ``loss/...``, ``dual/...``, ``kl/...``, ``q/...``, ``policy/...``, ``opt/...``.
         """
-        cfg = self.cfg
         o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
-        num_samples, batch_size, action_dim = cfg.num_samples, o_t.shape[0], self.policy.action_dim
-        atoms = self.critic.atoms
+        train_policy = self.num_steps >= self.cfg.critic_warmup_steps  # a burn-in holds the policy and duals
+        targets = self._targets(o_t)
+        critic = self._critic_step(o_tm1, a_tm1, r_t, discount_t, targets)
+        policy = self._policy_step(o_t, targets, train_policy)
+        if train_policy:
+            self._dual_step()
+        self._target_sync()
+        return _metrics(targets, critic, policy)
 
-        # 1. Targets: π′(·|o_t), a_j ~ π′, Z′(o_t, a_j).
+    def _targets(self, o_t: Tensor) -> _Targets:
+        """Step 1, under ``no_grad``: π′(·|o_t), N actions a_j ~ π′ and Z′(o_t, a_j)."""
+        num_samples, batch_size, action_dim = self.cfg.num_samples, o_t.shape[0], self.policy.action_dim
         with torch.no_grad():
             with self._autocast():
-                target_mean, target_std = self.target_policy(o_t)  # [B, D] each
+                mean, std = self.target_policy(o_t)  # [B, D] each
                 noise = torch.randn(
                     (num_samples, batch_size, action_dim),
                     generator=self.generator,
                     device=self.device,
-                    dtype=target_mean.dtype,
+                    dtype=mean.dtype,
                 )
-                sampled_actions = target_mean + target_std * noise  # [N, B, D]
-                target_logits = self.target_critic.forward_tiled(o_t, sampled_actions)  # [N, B, K]
-            q_values = self.target_critic.mean(target_logits)  # [N, B]
+                actions = mean + std * noise  # [N, B, D]
+                logits = self.target_critic.forward_tiled(o_t, actions)  # [N, B, K]
+            q_values = self.target_critic.mean(logits)  # [N, B]
+        return _Targets(mean, std, actions, logits, q_values)
 
-        # 2. Critic step.
+    def _critic_step(
+        self, o_tm1: Tensor, a_tm1: Tensor, r_t: Tensor, discount_t: Tensor, targets: _Targets
+    ) -> _CriticStep:
+        """Step 2: the categorical TD loss against the projected mixture; one Adam step, clipped."""
         with self._autocast():
             logits_tm1 = self.critic(o_tm1, a_tm1)  # [B, K]
-        critic_loss, critic_stats = categorical_critic_loss(logits_tm1, r_t, discount_t, target_logits, atoms)
+        loss, stats = categorical_critic_loss(logits_tm1, r_t, discount_t, targets.logits, self.critic.atoms)
         self.critic_optimizer.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        grad_norm_critic = self._clip_gradients(self.critic.parameters())
+        loss.backward()
+        grad_norm = self._clip_gradients(self.critic.parameters())
         self.critic_optimizer.step()
+        return _CriticStep(loss.detach(), stats, grad_norm)
 
-        # 3. Policy step and 4. dual step: one backward; the loss's stop-gradients keep the two apart.
+    def _policy_step(self, o_t: Tensor, targets: _Targets, train: bool) -> _PolicyStep:
+        """Step 3: the MPO loss with the online policy at o_t; with ``train``, one Adam step, clipped.
+
+        The one backward of the MPO loss also fills the duals' gradients (its stop-gradients keep the policy
+        and the dual terms apart); ``_dual_step`` applies them. Without ``train`` (the critic burn-in) the
+        loss only feeds the metrics and ``grad_norm`` is None.
+        """
         with self._autocast():
-            online_mean, online_std = self.policy(o_t)  # [B, D] each
-        duals = self.duals()
-        policy_loss, policy_stats = mpo_policy_loss(
-            online_mean, online_std, target_mean, target_std, sampled_actions, q_values, duals, cfg
+            mean, std = self.policy(o_t)  # [B, D] each
+        loss, stats = mpo_policy_loss(
+            mean, std, targets.mean, targets.std, targets.actions, targets.q_values, self.duals(), self.cfg
         )
-        grad_norm_policy = None
-        if self.num_steps >= cfg.critic_warmup_steps:  # a burn-in holds the policy until the critic fits
+        grad_norm = None
+        if train:
             self.policy_optimizer.zero_grad(set_to_none=True)
             self.dual_optimizer.zero_grad(set_to_none=True)
-            policy_loss.backward()
-            grad_norm_policy = self._clip_gradients(self.policy.parameters())
+            loss.backward()
+            grad_norm = self._clip_gradients(self.policy.parameters())
             self.policy_optimizer.step()
-            self.dual_optimizer.step()
-            self.duals.clamp_()
+        return _PolicyStep(stats, mean.detach(), std.detach(), grad_norm)
 
-        # 5. Target sync (the copy made at construction served steps 0 ... period - 1).
+    def _dual_step(self) -> None:
+        """Step 4: one Adam step of the temperatures and multipliers (not clipped), then their floor."""
+        self.dual_optimizer.step()
+        self.duals.clamp_()
+
+    def _target_sync(self) -> None:
+        """Step 5: count the step and copy into the targets at each multiple of ``target_update_period``.
+
+        The copy made at construction served steps 0 ... period - 1.
+        """
         self.num_steps += 1
-        if self.num_steps % cfg.target_update_period == 0:
+        if self.num_steps % self.cfg.target_update_period == 0:
             self.sync_targets()
-
-        metrics = {
-            "loss/critic": critic_loss.detach(),
-            "loss/policy": policy_stats.loss_policy,
-            "loss/policy_mean": policy_stats.loss_policy_mean,
-            "loss/policy_std": policy_stats.loss_policy_std,
-            "loss/kl_penalty": policy_stats.loss_kl_penalty,
-            "loss/alpha": policy_stats.loss_alpha,
-            "loss/temperature": policy_stats.loss_temperature,
-            "loss/penalty_temperature": policy_stats.loss_penalty_temperature,
-            "dual/temperature": policy_stats.temperature,
-            "dual/penalty_temperature": policy_stats.penalty_temperature,
-            "dual/alpha_mean": policy_stats.alpha_mean,
-            "dual/alpha_std": policy_stats.alpha_std,
-            "kl/q_rel": policy_stats.kl_q_rel,
-            "kl/mean_rel": policy_stats.kl_mean_rel,
-            "kl/std_rel": policy_stats.kl_std_rel,
-            "q/mean": q_values.mean(),
-            "q/min": policy_stats.q_min,
-            "q/max": policy_stats.q_max,
-            "q/online_tm1": critic_stats.q_tm1,
-            "q/target_tm1": critic_stats.target_q,
-            "policy/std_mean": online_std.detach().mean(),
-            "policy/std_min": policy_stats.std_min,
-            "policy/std_max": policy_stats.std_max,
-            "policy/mean_abs": online_mean.detach().abs().mean(),
-            "policy/out_of_bound_rate": policy_stats.out_of_bound_rate,
-            "opt/grad_norm_critic": grad_norm_critic,
-            "opt/grad_norm_policy": grad_norm_policy,
-        }
-        return {name: value for name, value in metrics.items() if value is not None}
 
     def _check_batch(self, batch: Transition) -> Transition:
         batch = Transition(*(x.to(self.device, non_blocking=True) for x in batch))
@@ -247,3 +274,38 @@ class DMPOLearner:
         self.dual_optimizer.load_state_dict(state["dual_optimizer"])
         self.generator.set_state(state["generator"])
         self.num_steps = int(state["num_steps"])
+
+
+def _metrics(targets: _Targets, critic: _CriticStep, policy: _PolicyStep) -> dict[str, Tensor]:
+    """The named metrics of one update (None values left out)."""
+    stats = policy.stats
+    metrics = {
+        "loss/critic": critic.loss,
+        "loss/policy": stats.loss_policy,
+        "loss/policy_mean": stats.loss_policy_mean,
+        "loss/policy_std": stats.loss_policy_std,
+        "loss/kl_penalty": stats.loss_kl_penalty,
+        "loss/alpha": stats.loss_alpha,
+        "loss/temperature": stats.loss_temperature,
+        "loss/penalty_temperature": stats.loss_penalty_temperature,
+        "dual/temperature": stats.temperature,
+        "dual/penalty_temperature": stats.penalty_temperature,
+        "dual/alpha_mean": stats.alpha_mean,
+        "dual/alpha_std": stats.alpha_std,
+        "kl/q_rel": stats.kl_q_rel,
+        "kl/mean_rel": stats.kl_mean_rel,
+        "kl/std_rel": stats.kl_std_rel,
+        "q/mean": targets.q_values.mean(),
+        "q/min": stats.q_min,
+        "q/max": stats.q_max,
+        "q/online_tm1": critic.stats.q_tm1,
+        "q/target_tm1": critic.stats.target_q,
+        "policy/std_mean": policy.std.mean(),
+        "policy/std_min": stats.std_min,
+        "policy/std_max": stats.std_max,
+        "policy/mean_abs": policy.mean.abs().mean(),
+        "policy/out_of_bound_rate": stats.out_of_bound_rate,
+        "opt/grad_norm_critic": critic.grad_norm,
+        "opt/grad_norm_policy": policy.grad_norm,
+    }
+    return {name: value for name, value in metrics.items() if value is not None}

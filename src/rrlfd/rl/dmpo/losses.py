@@ -135,6 +135,22 @@ def categorical_critic_loss(
     return loss, stats
 
 
+# ------------------------------------------------------------------------------------------ duals
+
+
+class DualValues(NamedTuple):
+    """The MPO dual variables after projection (softplus(log x) + 1e-8)."""
+
+    temperature: Tensor
+    """[] η of the E-step."""
+    alpha_mean: Tensor
+    """[D] (or [1]) multipliers of the mean constraint."""
+    alpha_std: Tensor
+    """[D] (or [1]) multipliers of the std constraint."""
+    penalty_temperature: Tensor | None
+    """[] temperature of the action-penalization objective (None when it is off)."""
+
+
 # ----------------------------------------------------------------------------------------- E-step
 
 
@@ -183,6 +199,51 @@ def action_penalty_cost(actions: Tensor, bound: float = ACTION_PENALTY_BOUND) ->
         [N, B] cost (≤ 0), used like a Q-value with its own temperature.
     """
     return -torch.linalg.vector_norm(actions - actions.clamp(-bound, bound), dim=-1)
+
+
+class EStep(NamedTuple):
+    """The E-step's parts (``mpo_e_step``)."""
+
+    weights: Tensor
+    """[N, B] weights of the sampled actions (columns sum to 1, or to 2 with action penalization)."""
+    loss_temperature: Tensor
+    """[] dual loss of the temperature η."""
+    loss_penalty_temperature: Tensor | None
+    """[] dual loss of the action-penalization temperature (None when it is off)."""
+    kl_q: Tensor
+    """[B] KL(w ‖ uniform) of the value weights alone (``nonparametric_kl``)."""
+
+
+def mpo_e_step(q_values: Tensor, actions: Tensor, duals: DualValues, cfg: DMPOConfig) -> EStep:
+    """Re-weight the sampled actions by their values and, with MO-MPO, by their out-of-bound cost.
+
+    Reads ``epsilon``, ``epsilon_penalty`` and ``action_penalization`` from ``cfg``. With action penalization
+    the weights are the sum of the value weights and the penalty weights, each a softmax over N with its own
+    temperature.
+
+    Args:
+        q_values: [N, B] values of the sampled actions (no gradient flows into them).
+        actions: [N, B, D] the sampled actions (no gradient).
+        duals: the projected dual variables (``temperature``, ``penalty_temperature``).
+        cfg: the DMPO settings.
+
+    Returns:
+        The weights, the temperature losses and the weights' KL.
+
+    Raises:
+        ValueError: if action penalization is on but ``duals.penalty_temperature`` is None.
+    """
+    weights, loss_temperature = e_step_weights_and_temperature_loss(q_values, cfg.epsilon, duals.temperature)
+    kl_q = nonparametric_kl(weights)  # [B]
+    loss_penalty_temperature = None
+    if cfg.action_penalization:
+        if duals.penalty_temperature is None:
+            raise ValueError("action penalization is on but `duals.penalty_temperature` is None.")
+        penalty_weights, loss_penalty_temperature = e_step_weights_and_temperature_loss(
+            action_penalty_cost(actions), cfg.epsilon_penalty, duals.penalty_temperature
+        )
+        weights = weights + penalty_weights  # [N, B], columns now sum to 2
+    return EStep(weights, loss_temperature, loss_penalty_temperature, kl_q)
 
 
 # ----------------------------------------------------------------------------------------- M-step
@@ -289,17 +350,54 @@ def kl_penalty_and_dual_loss(kl: Tensor, alpha: Tensor, epsilon: float) -> tuple
     return penalty, dual_loss
 
 
-class DualValues(NamedTuple):
-    """The MPO dual variables after projection (softplus(log x) + 1e-8)."""
+class KLConstraints(NamedTuple):
+    """The M-step's KL constraints on the mean and on the std (``kl_constraint_losses``)."""
 
-    temperature: Tensor
-    """[] η of the E-step."""
-    alpha_mean: Tensor
-    """[D] (or [1]) multipliers of the mean constraint."""
-    alpha_std: Tensor
-    """[D] (or [1]) multipliers of the std constraint."""
-    penalty_temperature: Tensor | None
-    """[] temperature of the action-penalization objective (None when it is off)."""
+    kl_mean: Tensor
+    """[B, D] (or [B, 1]) KL(N(μ′, σ′) ‖ N(μ, σ′)), detached."""
+    kl_std: Tensor
+    """[B, D] (or [B, 1]) KL(N(μ′, σ′) ‖ N(μ′, σ)), detached."""
+    penalty_mean: Tensor
+    """[] Σ_D sg(α_mean)·mean_B KL_mean (trains the policy)."""
+    penalty_std: Tensor
+    """[] Σ_D sg(α_std)·mean_B KL_std (trains the policy)."""
+    loss_alpha_mean: Tensor
+    """[] dual loss of the mean multipliers."""
+    loss_alpha_std: Tensor
+    """[] dual loss of the std multipliers."""
+
+
+def kl_constraint_losses(
+    online_mean: Tensor,
+    online_std: Tensor,
+    target_mean: Tensor,
+    target_std: Tensor,
+    duals: DualValues,
+    cfg: DMPOConfig,
+) -> KLConstraints:
+    """Penalties and dual losses of the decoupled KL constraints, per dimension or summed over D.
+
+    Reads ``epsilon_mean``, ``epsilon_std`` and ``per_dim_constraining`` from ``cfg``.
+
+    Args:
+        online_mean: [B, D] μ.
+        online_std: [B, D] σ.
+        target_mean: [B, D] μ′ (no gradient).
+        target_std: [B, D] σ′ (no gradient).
+        duals: the projected dual variables (``alpha_mean``, ``alpha_std``: [D], or [1] when summed).
+        cfg: the DMPO settings.
+
+    Returns:
+        The KLs, the penalties and the dual losses.
+    """
+    kl_mean, kl_std = decoupled_gaussian_kl(online_mean, online_std, target_mean, target_std)  # [B, D] each
+    if not cfg.per_dim_constraining:
+        kl_mean, kl_std = kl_mean.sum(-1, keepdim=True), kl_std.sum(-1, keepdim=True)  # [B, 1] each
+    penalty_mean, loss_alpha_mean = kl_penalty_and_dual_loss(kl_mean, duals.alpha_mean, cfg.epsilon_mean)
+    penalty_std, loss_alpha_std = kl_penalty_and_dual_loss(kl_std, duals.alpha_std, cfg.epsilon_std)
+    return KLConstraints(
+        kl_mean.detach(), kl_std.detach(), penalty_mean, penalty_std, loss_alpha_mean, loss_alpha_std
+    )
 
 
 class PolicyLossStats(NamedTuple):
@@ -359,6 +457,8 @@ def mpo_policy_loss(
     ``per_dim_constraining`` from ``cfg``. The scalar returned is
     L_mean + L_std + penalty_mean + penalty_std + dual_mean + dual_std + L_η (+ L_η_penalty); thanks to the
     stop-gradients its gradient trains the policy through the first four terms and the duals through the rest.
+    The parts: the E-step (``mpo_e_step``), the decoupled M-step (``m_step_losses``) and its KL constraints
+    (``kl_constraint_losses``).
 
     Args:
         online_mean: [B, D] μ of the online policy (with gradient).
@@ -375,59 +475,60 @@ def mpo_policy_loss(
     """
     actions = actions.detach()
     target_mean, target_std = target_mean.detach(), target_std.detach()
-
-    # E-step: re-weight the sampled actions by their values (and, MO-MPO, by their out-of-bound cost).
-    weights, loss_temperature = e_step_weights_and_temperature_loss(q_values, cfg.epsilon, duals.temperature)
-    kl_q = nonparametric_kl(weights)  # [B]
-    loss_penalty_temperature = None
-    if cfg.action_penalization:
-        if duals.penalty_temperature is None:
-            raise ValueError("action penalization is on but `duals.penalty_temperature` is None.")
-        penalty_weights, loss_penalty_temperature = e_step_weights_and_temperature_loss(
-            action_penalty_cost(actions), cfg.epsilon_penalty, duals.penalty_temperature
-        )
-        weights = weights + penalty_weights  # [N, B], columns now sum to 2
-
-    # M-step: weighted maximum likelihood, decoupled into a mean and a std part, each KL-constrained.
+    e_step = mpo_e_step(q_values, actions, duals, cfg)
     loss_policy_mean, loss_policy_std = m_step_losses(
-        online_mean, online_std, target_mean, target_std, actions, weights
+        online_mean, online_std, target_mean, target_std, actions, e_step.weights
     )
-    kl_mean, kl_std = decoupled_gaussian_kl(online_mean, online_std, target_mean, target_std)  # [B, D] each
-    if not cfg.per_dim_constraining:
-        kl_mean, kl_std = kl_mean.sum(-1, keepdim=True), kl_std.sum(-1, keepdim=True)  # [B, 1] each
-    penalty_mean, loss_alpha_mean = kl_penalty_and_dual_loss(kl_mean, duals.alpha_mean, cfg.epsilon_mean)
-    penalty_std, loss_alpha_std = kl_penalty_and_dual_loss(kl_std, duals.alpha_std, cfg.epsilon_std)
+    kl = kl_constraint_losses(online_mean, online_std, target_mean, target_std, duals, cfg)
 
-    loss_policy = loss_policy_mean + loss_policy_std + penalty_mean + penalty_std
-    loss_dual = loss_alpha_mean + loss_alpha_std + loss_temperature
-    if loss_penalty_temperature is not None:
-        loss_dual = loss_dual + loss_penalty_temperature
+    loss_policy = loss_policy_mean + loss_policy_std + kl.penalty_mean + kl.penalty_std
+    loss_dual = kl.loss_alpha_mean + kl.loss_alpha_std + e_step.loss_temperature
+    if e_step.loss_penalty_temperature is not None:
+        loss_dual = loss_dual + e_step.loss_penalty_temperature
     loss = loss_policy + loss_dual
+    m_step = (loss_policy_mean, loss_policy_std)
+    return loss, _policy_loss_stats(
+        loss_policy, m_step, e_step, kl, online_std, actions, q_values, duals, cfg
+    )
+
+
+@torch.no_grad()
+def _policy_loss_stats(
+    loss_policy: Tensor,
+    m_step: tuple[Tensor, Tensor],
+    e_step: EStep,
+    kl: KLConstraints,
+    online_std: Tensor,
+    actions: Tensor,
+    q_values: Tensor,
+    duals: DualValues,
+    cfg: DMPOConfig,
+) -> PolicyLossStats:
+    """The diagnostics of ``mpo_policy_loss`` (shapes as there); ``m_step`` is (L_mean, L_std)."""
+    loss_policy_mean, loss_policy_std = m_step
 
     def sg(x: Tensor | None) -> Tensor | None:
         return None if x is None else x.detach()
 
-    with torch.no_grad():
-        q = q_values.detach()
-        stats = PolicyLossStats(
-            loss_policy=loss_policy.detach(),
-            loss_policy_mean=loss_policy_mean.detach(),
-            loss_policy_std=loss_policy_std.detach(),
-            loss_kl_penalty=(penalty_mean + penalty_std).detach(),
-            loss_alpha=(loss_alpha_mean + loss_alpha_std).detach(),
-            loss_temperature=loss_temperature.detach(),
-            loss_penalty_temperature=sg(loss_penalty_temperature),
-            temperature=duals.temperature.detach(),
-            penalty_temperature=sg(duals.penalty_temperature) if cfg.action_penalization else None,
-            alpha_mean=duals.alpha_mean.detach().mean(),
-            alpha_std=duals.alpha_std.detach().mean(),
-            kl_q_rel=kl_q.mean() / cfg.epsilon,
-            kl_mean_rel=kl_mean.detach().mean() / cfg.epsilon_mean,
-            kl_std_rel=kl_std.detach().mean() / cfg.epsilon_std,
-            q_min=q.min(0).values.mean(),
-            q_max=q.max(0).values.mean(),
-            std_min=online_std.detach().min(-1).values.mean(),
-            std_max=online_std.detach().max(-1).values.mean(),
-            out_of_bound_rate=(actions.abs() > ACTION_PENALTY_BOUND).any(-1).to(q.dtype).mean(),
-        )
-    return loss, stats
+    q = q_values.detach()
+    return PolicyLossStats(
+        loss_policy=loss_policy.detach(),
+        loss_policy_mean=loss_policy_mean.detach(),
+        loss_policy_std=loss_policy_std.detach(),
+        loss_kl_penalty=(kl.penalty_mean + kl.penalty_std).detach(),
+        loss_alpha=(kl.loss_alpha_mean + kl.loss_alpha_std).detach(),
+        loss_temperature=e_step.loss_temperature.detach(),
+        loss_penalty_temperature=sg(e_step.loss_penalty_temperature),
+        temperature=duals.temperature.detach(),
+        penalty_temperature=sg(duals.penalty_temperature) if cfg.action_penalization else None,
+        alpha_mean=duals.alpha_mean.detach().mean(),
+        alpha_std=duals.alpha_std.detach().mean(),
+        kl_q_rel=e_step.kl_q.mean() / cfg.epsilon,
+        kl_mean_rel=kl.kl_mean.mean() / cfg.epsilon_mean,
+        kl_std_rel=kl.kl_std.mean() / cfg.epsilon_std,
+        q_min=q.min(0).values.mean(),
+        q_max=q.max(0).values.mean(),
+        std_min=online_std.detach().min(-1).values.mean(),
+        std_max=online_std.detach().max(-1).values.mean(),
+        out_of_bound_rate=(actions.abs() > ACTION_PENALTY_BOUND).any(-1).to(q.dtype).mean(),
+    )

@@ -2,8 +2,9 @@
 
 Shapes: B batch, N sampled actions, D action dims, K critic atoms, F observation features.
 
-As in Acme 0.2.x (spec 5.4): the policy is a LayerNormMLP torso and a ``MultivariateNormalDiagHead``; the
-critic concatenates the observation and the action clipped to its bounds (``CriticMultiplexer`` +
+As in Acme 0.2.x (docs/original.md §5.4): the policy is a LayerNormMLP torso and a
+``MultivariateNormalDiagHead``; the critic concatenates the observation and the action clipped to its bounds
+(``CriticMultiplexer`` +
 ``ClipToSpec``), then a LayerNormMLP and a ``DiscreteValuedHead``. Network outputs are cast back to the dtype
 of the input, so under bfloat16 autocast the losses still receive float32 tensors.
 """
