@@ -1,17 +1,14 @@
 """The BC training config (``BCConfig``) and its named presets (``BC_PRESETS``: ``paper``, ``cpu``, ``tiny``).
 
-``paper`` is the original's run.sh (spec 1.4, 4.6): frames at the original's size (240 px UR5, 128 px
-Adroit), 100 epochs of Adam (lr 1e-3, ε 1e-7, batch 64) in fp32, validation on the last 5 % of the
-timesteps (the tail of the last demo, no seed, augmented as the original, pitfalls 10–11), no std floor.
+``paper`` reproduces the original's run.sh (docs/original.md §1.4, §4.6): the original frame size (240 px UR5,
+128 px Adroit), 100 epochs of Adam (lr 1e-3, ε 1e-7, batch 64) in fp32, and validation on the last 5 % of the
+timesteps, unseeded and augmented as the original (docs/original.md, pitfalls 10–11).
 
-``cpu`` is what the project's 2-core machine trains in minutes (``benchmarks/bc_train_speed.md``):
-channels_last, bf16 autocast only where the CPU computes bf16 natively (AMX or AVX512-BF16: 1.2–2.3× faster
-than fp32, feasibility.md §5a; without them autocast emulates bf16 and is about 7× *slower*, measured on an
-AVX2-only AMD EPYC), 64 or 84 px data (any size is accepted), 30 epochs, and a seeded split of whole
-episodes (10 %), so that the validation loss — which picks the ``best`` checkpoint — measures generalization
-to unseen initial states instead of the end of one demo; validation frames are centre-cropped, not
-augmented, so the selection is not noisy. Proprioception dimensions that never vary in the demos are only
-centred (``proprio_std_floor``, see ``rrlfd.data.stats``).
+``cpu`` trains in minutes on a small CPU machine: 64 or 84 px data (any size), 30 epochs, channels_last, bf16
+autocast only where the CPU computes bf16 natively, and a seeded 10 % split of whole episodes validated on
+centre crops, so that the ``best`` checkpoint is the one that generalizes to unseen initial states.
+Proprioception dimensions that never vary in the demos are only centred (``proprio_std_floor``, see
+``rrlfd.data.stats``). Its speeds, with and without bf16, are in ``benchmarks/bc_train_speed.md``.
 
 ``tiny`` is for tests: a couple of epochs of a few small batches, fp32, any image size.
 """
@@ -31,9 +28,9 @@ from rrlfd.errors import ConfigError
 PresetName = Literal["paper", "cpu", "tiny"]
 
 ORIGINAL_IMAGE_SIZES = {"ur5": 240, "adroit": 128}
-"""The original's frame size for each suite (spec 1.4 ``image_size``), used by ``image_size="original"``."""
+"""The original's frame size for each suite (docs/original.md §1.4), used by ``image_size="original"``."""
 KERAS_ADAM_EPS = 1e-7
-"""Adam's ε in Keras (the original's optimizer); PyTorch's default is 1e-8 (pitfall 13)."""
+"""Adam's ε in Keras (the original's optimizer); PyTorch's default is 1e-8 (docs/original.md, pitfall 13)."""
 DEFAULT_STD_FLOOR = 1e-6
 """The ``cpu``/``tiny`` proprioception std floor: dimensions with σ below it are only centred."""
 
