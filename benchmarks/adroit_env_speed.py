@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import EpisodeResult, get_task, make_env, run_episode
 from rrlfd.experts import make_expert
 
@@ -56,7 +56,7 @@ def expert_episode(env, policy, seed: int) -> tuple[EpisodeResult, int]:
     """Run one episode; also count the steps on which the goal held."""
     infos: list[dict] = []
     result = run_episode(env, policy, seed, on_step=lambda *step: infos.append(step[-1]))
-    return result, sum(info[K.INFO_GOAL_ACHIEVED] for info in infos)
+    return result, sum(info[rk.INFO_GOAL_ACHIEVED] for info in infos)
 
 
 def raw_v1_successes(task: str, policy, seeds: range) -> list[bool]:
@@ -76,7 +76,7 @@ def raw_v1_successes(task: str, policy, seeds: range) -> list[bool]:
         obs, _ = env.reset(seed=seed)
         goal_steps = 0
         for _ in range(get_task(task).max_episode_steps):
-            obs, _, _, _, info = env.step(policy.act({K.FULL_STATE: obs.astype(np.float32)}))
+            obs, _, _, _, info = env.step(policy.act({rk.FULL_STATE: obs.astype(np.float32)}))
             goal_steps += bool(info["success"])
         out.append(goal_steps > threshold)
     return out
@@ -116,7 +116,7 @@ def main() -> None:
         seconds = time.perf_counter() - start
         raw = raw_v1_successes(task, policy, seeds)
         success = [result.success for result, _ in episodes]
-        success_any = [result.info[K.INFO_SUCCESS_ANY] for result, _ in episodes]
+        success_any = [result.info[rk.INFO_SUCCESS_ANY] for result, _ in episodes]
         n, first = len(seeds), min(10, len(seeds))
         print(
             f"| {task} | {sum(success[:first])}/{first} | {sum(success)}/{n} | {sum(success_any)}/{n} | "

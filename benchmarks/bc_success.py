@@ -36,8 +36,8 @@ import torch
 from rrlfd.bc import BC_PRESETS, train_bc
 from rrlfd.bc.policy import load_bc_policy
 from rrlfd.data.collect import CollectConfig, collect_demos
-from rrlfd.eval.policies import read_run_info
-from rrlfd.eval.protocol import EvalConfig, evaluate
+from rrlfd.eval.protocol import EvalConfig, evaluate_policy
+from rrlfd.policies import read_run_info
 
 
 def demos_file(cache: Path, task: str, size: int, camera: str, episodes: int) -> Path:
@@ -67,7 +67,7 @@ def run_one(
     train_s = time.perf_counter() - started
     env_kwargs = dict(read_run_info(out).get("env", {}))
     started = time.perf_counter()
-    result = evaluate(task, env_kwargs, functools.partial(load_bc_policy, out), eval_cfg)
+    result = evaluate_policy(task, env_kwargs, functools.partial(load_bc_policy, out), eval_cfg)
     result.write_csv(out / "eval_episodes.csv")
     row = {
         "task": task,

@@ -25,8 +25,9 @@ from rrlfd.eval.protocol import (
     read_per_seed_success,
 )
 from rrlfd.eval.stats import paired_sign_test
+from rrlfd.experiments.pipeline import train_residual
+from rrlfd.rl.residual import EVAL_HISTORY_FILE
 from rrlfd.rl.residual.config import RESIDUAL_PRESETS
-from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, train_residual
 
 # `fast` as these rows measured it (until 2026-12-16): a 3x256 critic, a learner step per 4 frames, γ = 0.99.
 # The `fast` preset now also has γ = 0.999: the `fast_discount_0.999` row.
@@ -106,10 +107,12 @@ def main() -> None:
         )
         dmpo = dataclasses.replace(preset.dmpo, **VARIANTS[name])
         run_dir = args.out / name
-        train_residual(args.bc, run_dir, residual, dmpo, progress=False)
+        train_residual(
+            f"bc:{args.bc}", None, run_dir, preset="cpu", residual=residual, dmpo=dmpo, progress=False
+        )
         history = json.loads((run_dir / EVAL_HISTORY_FILE).read_text())["evaluations"]
         for record in history:
-            episodes = run_dir / "eval" / f"residual_{record['frames']:09d}.csv"
+            episodes = run_dir / record.get("eval_dir", f"eval/residual_{record['frames']:09d}")
             paired = paired_sign_test(base, read_per_seed_success(episodes))
             row = {"variant": name, "frames": record["frames"], "success_rate": record["success_rate"]}
             print(json.dumps({**row, "ci95": record["ci95"], **paired.as_dict()}), flush=True)

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import get_task, make_env, run_episode
 from rrlfd.experts.scripted import make_scripted_expert
 
@@ -36,7 +36,7 @@ def evaluate(task: str, seeds: range) -> dict:
         "failed_seeds": [r.seed for r in results if not r.success],
         "mean_length": float(np.mean(lengths)) if lengths else float("nan"),
         "max_length": int(max(lengths)) if lengths else 0,
-        "failures": sorted({r.info[K.INFO_FAILURE] for r in results if r.info[K.INFO_FAILURE]}),
+        "failures": sorted({r.info[rk.INFO_FAILURE] for r in results if r.info[rk.INFO_FAILURE]}),
     }
 
 
@@ -58,7 +58,7 @@ def demo_protocol(task: str, seeds: range) -> dict:
             if terminated or trunc:
                 truncated += int(trunc)
                 break
-        successes.append(bool(info[K.INFO_SUCCESS]))
+        successes.append(bool(info[rk.INFO_SUCCESS]))
         lengths.append(steps)
     env.close()
     return {

@@ -32,7 +32,7 @@ def test_train_bc_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert config["preset"] == "tiny" and config["config"]["epochs"] == 1  # the flag overrides the preset
     assert config["config"]["batch_size"] == 8 and config["config"]["bf16"] is True  # the rest is tiny's
     programmatic = Args.from_preset("tiny", data, run, epochs=1, bf16=True)  # what the CLI built
-    assert dataclasses.replace(programmatic.config(), image_size=32) == BCConfig.from_dict(config["config"])
+    assert dataclasses.replace(programmatic.bc, image_size=32) == BCConfig.from_dict(config["config"])
 
     assert main([*argv, "--epochs", "1", "--bf16"]) == 0  # the same run again: reported, not retrained
     assert last_json_line(capsys)["existing"] is True
@@ -55,3 +55,18 @@ def test_train_bc_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["train-bc", "--data", str(data), "--out", str(tmp_path / "r"), "--image-size", "84"]) == 2
     err = capsys.readouterr().err.strip()
     assert "recorded at 32 px" in err and "`rrlfd collect --task pick --image-size 84" in err
+
+
+def test_a_bc_runs_config_reproduces_the_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = collect_pick(tmp_path / "pick.h5", episodes=2)
+    first, second = tmp_path / "a", tmp_path / "b"
+    flags = ["--preset", "tiny", "--epochs", "1", "--seed", "3", "--bc.batch-size", "4", "--no-progress"]
+    assert main(["train-bc", "--data", str(data), "--out", str(first), *flags]) == 0
+    line = last_json_line(capsys)
+    rerun = ["train-bc", "--config", str(first / "config.yaml"), "--out", str(second), "--no-progress"]
+    assert main(rerun) == 0
+    again = last_json_line(capsys)
+    stored, reproduced = read_yaml(first / "config.yaml"), read_yaml(second / "config.yaml")
+    assert reproduced == stored and stored["config"]["batch_size"] == 4 and stored["config"]["seed"] == 3
+    keys = ("epochs", "best_val_loss")
+    assert {k: again.get(k) for k in keys} == {k: line.get(k) for k in keys}

@@ -1,58 +1,107 @@
-import dataclasses
+"""`rrlfd train-residual`: nested config flags over presets, short aliases, `--config` round trips, bases."""
+
+import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from rrlfd.commands.train_residual import PRESETS
-from rrlfd.rl.dmpo.config import DMPO_PRESETS
+from rrlfd.cli import _expand_aliases, _parse, main
+from rrlfd.commands import train_residual
 from rrlfd.rl.residual.config import RESIDUAL_PRESETS
+from rrlfd.runs import read_yaml
+
+TINY = ["--preset", "tiny", "--no-progress", "--residual.eval-workers", "1"]
 
 
-def _args(preset="cpu", **flags):
-    return PRESETS[preset].__class__(
-        **{**PRESETS[preset].__dict__, "bc": Path("bc"), "out": Path("out"), **flags}
-    )
+def _parsed(*flags):
+    return _parse(train_residual, ["--base", "scripted", "--out", "out", *flags], "rrlfd train-residual")
 
 
 @pytest.mark.parametrize("preset", sorted(RESIDUAL_PRESETS))
-def test_each_preset_keeps_its_own_mpo_constants_by_default(preset):
-    _, dmpo = _args(preset).configs()
-    assert dmpo == RESIDUAL_PRESETS[preset].dmpo
+def test_each_preset_is_the_default_of_every_field(preset):
+    args = _parsed("--preset", preset)
+    assert (args.residual, args.dmpo) == (RESIDUAL_PRESETS[preset].residual, RESIDUAL_PRESETS[preset].dmpo)
 
 
-def test_mpo_constants_then_explicit_bounds_override_the_preset():
-    _, dmpo = _args(mpo_constants="acme").configs()
-    acme = DMPO_PRESETS["acme"]
-    assert (dmpo.epsilon_mean, dmpo.init_log_alpha_mean) == (acme.epsilon_mean, acme.init_log_alpha_mean)
-    # An explicit bound wins over the named constants.
-    _, dmpo = _args(mpo_constants="acme", epsilon_mean=0.02, init_log_temperature=-2.0).configs()
-    assert (dmpo.epsilon_mean, dmpo.init_log_temperature) == (0.02, -2.0)
-    assert dmpo.init_log_alpha_std == acme.init_log_alpha_std
+def test_nested_flags_and_short_forms_override_the_preset():
+    args = _parsed(
+        "--preset", "fast", "--frames", "500", "--c=0.3", "--seed", "4", "--dmpo.discount", "0.995",
+        "--residual.visible-state", "full", "--residual.no-base-features",
+    )  # fmt: skip
+    fast = RESIDUAL_PRESETS["fast"]
+    assert args.residual == replace(
+        fast.residual, frames=500, residual_scale=0.3, seed=4, visible_state="full", base_features=False
+    )
+    assert args.dmpo == replace(fast.dmpo, discount=0.995)
 
 
-def test_critic_warmup_flag_reaches_the_learner_config():
-    assert _args("fast").configs()[1].critic_warmup_steps == 0  # off unless asked for
-    _, dmpo = _args("fast", critic_warmup_steps=1500).configs()
-    assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, critic_warmup_steps=1500)
+def test_bc_is_the_short_form_of_base():
+    assert _expand_aliases(["--bc", "runs/x", "--frames=3"], train_residual.ALIASES) == [
+        "--base", "runs/x", "--residual.frames=3",
+    ]  # fmt: skip
 
 
-@pytest.mark.parametrize(("flag", "value"), [("n_step", 20), ("discount", 0.995)])
-def test_return_flags_reach_the_learner_config(flag, value):
-    assert getattr(_args("cpu").configs()[1], flag) == {"n_step": 5, "discount": 0.99}[flag]  # the paper's
-    _, dmpo = _args("fast", **{flag: value}).configs()
-    assert dmpo == dataclasses.replace(RESIDUAL_PRESETS["fast"].dmpo, **{flag: value})
+def test_a_scripted_base_trains_from_the_command_line_and_its_config_reproduces_the_run(tmp_path, capsys):
+    first, second = tmp_path / "a", tmp_path / "b"
+    argv = ["train-residual", "--base", "scripted:0.5", "--task", "pick", *TINY, "--frames", "120"]
+    assert main([*argv, "--out", str(first), "--residual.eval-every", "60"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["base_run"] == "scripted:0.5" and summary["frames"] == 120
+    assert summary["residual_inputs"] == "base action + robot state"  # a script has no features
+    assert summary["learner"] == "dmpo" and summary["preset"] == "tiny"
+    config = read_yaml(first / "config.yaml")
+    assert config["residual"]["eval_every"] == 60 and config["preset"] == "tiny"
+
+    assert (
+        main(
+            ["train-residual", "--config", str(first / "config.yaml"), "--out", str(second), "--no-progress"]
+        )
+        == 0
+    )
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert read_yaml(second / "config.yaml") == config
+    assert [again[k] for k in ("final_success", "learner_steps")] == [
+        summary[k] for k in ("final_success", "learner_steps")
+    ]
+    first_rows = (first / "metrics.csv").read_text().splitlines()
+    assert (second / "metrics.csv").read_text().splitlines()[0] == first_rows[0]
+
+    # The run's policy evaluates from its directory: the scripted base is rebuilt from `base_run`.
+    assert main(["eval", "--policy", str(second), "--episodes", "1", "--workers", "1", "--no-progress"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 1
 
 
-@pytest.mark.parametrize("preset", ["cpu", "fast"])
 @pytest.mark.parametrize(
-    ("flag", "paper", "other"),
+    ("base", "message"),
     [
-        ("bootstrap_time_limit", True, False),
-        ("visible_state", "robot", "full"),
-        ("base_features", True, False),
+        ("scripted", "needs `--task`"),
+        ("scripted:loud", "noise must be a number"),
+        ("python:nowhere", "python:package.module:factory"),
+        ("nothing-here", "unknown base"),
     ],
 )
-def test_residual_flags_reach_the_residual_config(preset, flag, paper, other):
-    assert getattr(_args(preset).configs()[0], flag) == paper
-    residual, _ = _args(preset, **{flag: other}).configs()
-    assert residual == dataclasses.replace(RESIDUAL_PRESETS[preset].residual, **{flag: other})
+def test_bad_bases_are_one_line_errors(tmp_path, capsys, base, message):
+    argv = ["train-residual", "--base", base, "--out", str(tmp_path / "r"), *TINY]
+    if base != "scripted":
+        argv += ["--task", "pick"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and message in err and "\n" not in err
+    assert not (tmp_path / "r").exists()
+
+
+def user_base_factory(task):
+    """A user's base factory: what `--base python:tests.test_cli_residual:user_base_factory` calls."""
+    from rrlfd.rl.residual import ScriptedBase
+
+    return ScriptedBase(task, action_noise=0.2)
+
+
+def test_a_python_factory_is_a_base(tmp_path, capsys):
+    out = tmp_path / "r"
+    base = "python:tests.test_cli_residual:user_base_factory"
+    argv = ["train-residual", "--base", base, "--task", "pick", "--out", str(out), *TINY, "--frames", "60"]
+    assert main([*argv, "--residual.eval-every", "60"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["base_run"] == base
+    assert Path(out / "checkpoints" / "final.safetensors").is_file()

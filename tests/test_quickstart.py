@@ -8,10 +8,11 @@ import json
 import imageio.v3 as iio
 import pytest
 
-from rrlfd.commands.quickstart import QUICKSTART_PRESETS, Args, residual_inputs, run
+from rrlfd.commands.quickstart import Args, run
 from rrlfd.data import open_dataset
 from rrlfd.errors import ConfigError
 from rrlfd.eval.report import CURVE_FILE, VIDEO_FILE
+from rrlfd.experiments.quickstart import QUICKSTART_PRESETS, residual_inputs
 
 
 def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys):
@@ -79,6 +80,11 @@ def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
     meta = json.loads((tmp_path / "qs" / "residual" / "checkpoints" / "final.json").read_text())
     assert meta["visible_state"] == "full"  # the tiny preset alone sees the robot only
     assert meta["base_features"] is False  # and the features
+    summary = json.loads((tmp_path / "qs" / "summary.json").read_text())
+    assert summary["residual_inputs"] == "base action + robot state + object positions (privileged)"
+    assert summary["learner"] == "dmpo" and summary["residual_preset"] == "tiny"
+    index = (tmp_path / "qs" / "report" / "index.html").read_text()
+    assert "object positions (privileged)" in index and "DMPO, preset tiny" in index
 
 
 @pytest.mark.parametrize(
@@ -94,5 +100,4 @@ def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
 def test_the_cpu_preset_shows_the_residual_the_objects_where_the_task_has_them(
     visible_state, base_features, suite, expected
 ):
-    args = Args(visible_state=visible_state, base_features=base_features)
-    assert residual_inputs(args, QUICKSTART_PRESETS["cpu"], suite) == expected
+    assert residual_inputs(visible_state, base_features, QUICKSTART_PRESETS["cpu"], suite) == expected

@@ -4,9 +4,10 @@ Each command module defines a frozen dataclass ``Args`` (tyro turns its fields a
 ``--help``) and ``run(args) -> dict``; the dict is the command's summary, already printed as its last line of
 JSON. Modules are imported only when their command runs, so ``rrlfd --help`` is instant.
 
-A module that also defines ``PRESETS`` (name -> ``Args`` instance) and ``DEFAULT_PRESET`` gets a preset:
-``--preset NAME`` picks the instance whose values are the defaults, and explicit flags override them
-(``tyro.cli(..., default=PRESETS[name])``, STYLE rule 7). ``--help`` shows the chosen preset's values.
+A module that also defines ``default_args(preset, config)`` and ``DEFAULT_PRESET`` gets presets and run
+configs: ``--preset NAME`` or ``--config RUN/config.yaml`` picks the ``Args`` whose values are the defaults,
+and explicit flags override them (``tyro.cli(..., default=...)``). ``--help`` shows the chosen defaults. A
+module's ``ALIASES`` (short flag -> full flag) are rewritten before parsing.
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import typing
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 from rrlfd.errors import RrlfdError
 
@@ -56,21 +60,44 @@ def _usage(group: str | None = None) -> str:
     return "\n".join(lines)
 
 
-def _preset_name(argv: Sequence[str], default: str) -> str:
-    """The value of the last ``--preset NAME`` or ``--preset=NAME`` in ``argv`` (``default`` if none)."""
-    name = default
+def _flag_value(argv: Sequence[str], flag: str) -> str | None:
+    """The value of the last ``FLAG VALUE`` or ``FLAG=VALUE`` in ``argv`` (``None`` if absent)."""
+    value = None
     for index, arg in enumerate(argv):
-        if arg == "--preset" and index + 1 < len(argv):
-            name = argv[index + 1]
-        elif arg.startswith("--preset="):
-            name = arg.split("=", 1)[1]
-    return name
+        if arg == flag and index + 1 < len(argv):
+            value = argv[index + 1]
+        elif arg.startswith(flag + "="):
+            value = arg.split("=", 1)[1]
+    return value
+
+
+def _expand_aliases(argv: Sequence[str], aliases: dict[str, str]) -> list[str]:
+    """Rewrite the short flags (``--frames 5`` or ``--frames=5``) to the full ones."""
+    out = []
+    for arg in argv:
+        flag, sep, value = arg.partition("=")
+        out.append(aliases[flag] + sep + value if flag in aliases else arg)
+    return out
+
+
+def _parse(module: Any, argv: list[str], prog: str) -> Any:
+    """Build the command's ``Args`` from ``argv``, over its preset's or run config's defaults."""
+    import tyro
+
+    argv = _expand_aliases(argv, getattr(module, "ALIASES", {}))
+    default_args = getattr(module, "default_args", None)
+    if default_args is None:
+        return tyro.cli(module.Args, args=argv, prog=prog)
+    preset = _flag_value(argv, "--preset") or module.DEFAULT_PRESET
+    config = _flag_value(argv, "--config")
+    # An unknown preset falls back to the default one; tyro then rejects the `--preset` value.
+    presets = typing.get_args(module.PresetName)
+    default = default_args(preset if preset in presets else module.DEFAULT_PRESET, config and Path(config))
+    return tyro.cli(module.Args, args=argv, prog=prog, default=default)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``), run the command and return the exit code."""
-    import tyro
-
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
@@ -93,14 +120,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         module_name = target
     os.environ.setdefault("MUJOCO_GL", "egl")
     module = importlib.import_module(f"rrlfd.commands.{module_name}")
-    presets = getattr(module, "PRESETS", None)
-    if presets is None:
-        args = tyro.cli(module.Args, args=rest, prog=prog)
-    else:  # an unknown name falls back to the default preset; tyro then rejects the `--preset` value
-        default = presets.get(_preset_name(rest, module.DEFAULT_PRESET), presets[module.DEFAULT_PRESET])
-        args = tyro.cli(module.Args, args=rest, prog=prog, default=default)
     try:
-        module.run(args)
+        module.run(_parse(module, rest, prog))
     except RrlfdError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

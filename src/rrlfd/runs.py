@@ -3,9 +3,9 @@
 A run directory ``runs/<name>/`` holds (DESIGN.md "Run directories"):
 
 - ``config.yaml``: the resolved config and what identifies the run (task, data), enough to reproduce it;
-- ``run.json``: ``{"kind", "task", "env"}``, what ``rrlfd eval --policy RUN`` needs (``rrlfd.eval.policies``);
+- ``run.json``: ``{"kind", "task", "env"}``, what ``rrlfd eval --policy RUN`` needs (``rrlfd.policies``);
 - ``summary.json``: the final JSON line of the command;
-- ``metrics.csv`` and ``tb/`` (TensorBoard events): the same namespaced metrics (``rrlfd.logging``);
+- ``metrics.csv`` and ``tb/`` (TensorBoard events): the same namespaced metrics (``rrlfd.metrics``);
 - ``checkpoints/NAME.safetensors`` + ``NAME.json``: weights and their description (``rrlfd.checkpoint``);
 - ``train_state.pt``: optimizer, RNG and counters for resuming; ``split.json``: the train/validation split.
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Collection, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ from rrlfd.utils import to_jsonable
 
 CONFIG_FILE = "config.yaml"
 RUN_FILE = "run.json"
-"""The name ``rrlfd.eval.policies`` reads (``RUN_FILE`` there)."""
+"""What ``rrlfd.policies.read_run_info`` reads."""
 SUMMARY_FILE = "summary.json"
 SPLIT_FILE = "split.json"
 METRICS_FILE = "metrics.csv"
@@ -135,6 +135,22 @@ def read_yaml(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise DataError(f"{path} does not hold a mapping; the run directory is damaged.")
     return data
+
+
+def config_from_dict(cls: type[Any], data: Mapping[str, Any], source: Path) -> Any:
+    """Rebuild a flat config dataclass from its ``asdict`` in a run's ``config.yaml`` (lists become tuples).
+
+    Raises:
+        DataError: ``data`` names a setting ``cls`` does not have.
+    """
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise DataError(
+            f"{source}: {cls.__name__} has no setting {', '.join(unknown)}; the file is from another version "
+            "of rrlfd or was edited by hand."
+        )
+    return cls(**{key: tuple(value) if isinstance(value, list) else value for key, value in data.items()})
 
 
 def write_run_info(run: RunDir, kind: str, task: str, env: Mapping[str, Any]) -> Path:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import get_task, make_env
 from rrlfd.envs.adroit import (
     FULL_STATE_DIMS,
@@ -22,7 +22,7 @@ from rrlfd.envs.adroit.rendering import backend_error_message, select_gl_backend
 from rrlfd.errors import ConfigError, DataError
 
 TASKS = ("door", "hammer", "pen", "relocate")
-ROBOT_DIMS = {"door": 100, "hammer": 98, "pen": 72, "relocate": 54}  # reference/rrlfd_spec.md §3.3
+ROBOT_DIMS = {"door": 100, "hammer": 98, "pen": 72, "relocate": 54}  # docs/original.md §3.3
 SIZE = 64
 
 
@@ -52,15 +52,15 @@ def test_observation_layout(task):
     spec = get_task(task)
     env = make_env(task, image_size=SIZE)
     obs, info = env.reset(seed=0)
-    assert list(obs) == [K.RGB, *spec.proprio_keys, K.FULL_STATE]
-    assert obs[K.RGB].dtype == np.uint8 and obs[K.RGB].shape == (SIZE, SIZE, 3)
-    for key in (*spec.proprio_keys, K.FULL_STATE):
+    assert list(obs) == [rk.RGB, *spec.proprio_keys, rk.FULL_STATE]
+    assert obs[rk.RGB].dtype == np.uint8 and obs[rk.RGB].shape == (SIZE, SIZE, 3)
+    for key in (*spec.proprio_keys, rk.FULL_STATE):
         assert obs[key].dtype == np.float32 and obs[key].ndim == 1, key
     assert sum(obs[key].size for key in spec.proprio_keys) == ROBOT_DIMS[task]
-    assert obs[K.PALM_POS].shape == (3,)
-    assert obs[K.FULL_STATE].shape == (FULL_STATE_DIMS[task],)
+    assert obs[rk.PALM_POS].shape == (3,)
+    assert obs[rk.FULL_STATE].shape == (FULL_STATE_DIMS[task],)
     assert env.action_space.shape == (spec.action_dim,)
-    assert info == {K.INFO_SUCCESS: False, K.INFO_SUCCESS_ANY: False, K.INFO_GOAL_ACHIEVED: False}
+    assert info == {rk.INFO_SUCCESS: False, rk.INFO_SUCCESS_ANY: False, rk.INFO_GOAL_ACHIEVED: False}
     obs = _random_steps(env, 10)
     assert env.observation_space.contains(obs)
     env.close()
@@ -71,20 +71,20 @@ def test_observation_values_follow_the_spec():
     door.reset(seed=0)
     obs = _random_steps(door, 5)
     sim = door.unwrapped.data
-    np.testing.assert_array_equal(obs[K.QPOS], sim.qpos[:-2].astype(np.float32))
-    np.testing.assert_array_equal(obs[K.TACTILE], np.clip(sim.sensordata[:41], -5, 5).astype(np.float32))
-    np.testing.assert_array_equal(obs[K.FULL_STATE], door.unwrapped._sim._get_obs().astype(np.float32))
+    np.testing.assert_array_equal(obs[rk.QPOS], sim.qpos[:-2].astype(np.float32))
+    np.testing.assert_array_equal(obs[rk.TACTILE], np.clip(sim.sensordata[:41], -5, 5).astype(np.float32))
+    np.testing.assert_array_equal(obs[rk.FULL_STATE], door.unwrapped._sim._get_obs().astype(np.float32))
     hammer = make_env("hammer", image_size=None)
     hammer.reset(seed=0)
     obs = _random_steps(hammer, 20)
     qvel = hammer.unwrapped.data.qvel
     assert np.abs(qvel).max() > 1  # the clip below is exercised
-    np.testing.assert_array_equal(obs[K.QVEL], np.clip(qvel[:-6], -1, 1).astype(np.float32))
+    np.testing.assert_array_equal(obs[rk.QVEL], np.clip(qvel[:-6], -1, 1).astype(np.float32))
     relocate = make_env("relocate", image_size=None)
     obs, _ = relocate.reset(seed=0)
-    assert K.QVEL not in obs and K.RGB not in obs
+    assert rk.QVEL not in obs and rk.RGB not in obs
     np.testing.assert_array_equal(
-        obs[K.TACTILE], relocate.unwrapped.data.sensordata[20:41].astype(np.float32)
+        obs[rk.TACTILE], relocate.unwrapped.data.sensordata[20:41].astype(np.float32)
     )
 
 
@@ -95,7 +95,7 @@ def test_reset_is_a_pure_function_of_the_seed(task):
     state_seed_7 = env.unwrapped.get_sim_state()
     _random_steps(env, 5)
     other, _ = env.reset(seed=8)
-    assert not np.array_equal(other[K.FULL_STATE], first[K.FULL_STATE])  # the scene is randomized
+    assert not np.array_equal(other[rk.FULL_STATE], first[rk.FULL_STATE])  # the scene is randomized
     _random_steps(env, 5)
     moved = env.unwrapped.get_sim_state()
     moved[:3] += 0.05  # a scene row outside v1's randomized coordinates (e.g. the ball's height)
@@ -150,8 +150,8 @@ def test_sparse_reward_and_end_on_success(end_on_success):
     for _ in range(30):
         env.unwrapped.set_sim_state(open_state)  # hold the door open: the goal is achieved on every step
         _, reward, terminated, _, info = env.step(zero)
-        assert info[K.INFO_GOAL_ACHIEVED] and info[K.INFO_SUCCESS_ANY]
-        assert info[K.INFO_SUCCESS] == (len(rewards) >= 25)
+        assert info[rk.INFO_GOAL_ACHIEVED] and info[rk.INFO_SUCCESS_ANY]
+        assert info[rk.INFO_SUCCESS] == (len(rewards) >= 25)
         rewards.append(reward)
         terminations.append(terminated)
         if terminated:
@@ -161,7 +161,7 @@ def test_sparse_reward_and_end_on_success(end_on_success):
     else:
         assert rewards == [0.0] * 25 + [1.0] * 5 and not any(terminations)
     env.reset(seed=0)
-    assert not env.step(zero)[4][K.INFO_SUCCESS_ANY]  # a new episode starts counting afresh
+    assert not env.step(zero)[4][rk.INFO_SUCCESS_ANY]  # a new episode starts counting afresh
 
 
 @pytest.mark.parametrize(("task", "body"), [("door", "frame"), ("relocate", "Object")])
@@ -188,7 +188,7 @@ def test_dense_reward_penalizes_the_palm_distance(task, body):
     env.reset(seed=0)
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     _, reward, _, _, info = env.step(zero)
-    assert reward == pytest.approx(2.0 * unwrapped._shaped_reward() + float(info[K.INFO_SUCCESS]))
+    assert reward == pytest.approx(2.0 * unwrapped._shaped_reward() + float(info[rk.INFO_SUCCESS]))
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -199,7 +199,7 @@ def test_sim_state_round_trip_reproduces_the_observation(task):
     state = env.unwrapped.get_sim_state()
     assert state.dtype == np.float64 and state.shape == (env.unwrapped.sim_state_size,)
     later = _random_steps(env, 8, seed=1)
-    assert not np.array_equal(later[K.QPOS], obs[K.QPOS])
+    assert not np.array_equal(later[rk.QPOS], obs[rk.QPOS])
     env.unwrapped.set_sim_state(state)
     _assert_obs_equal(obs, env.unwrapped.get_obs())
     # A fresh env, never reset, restores the same observation and continues identically.
@@ -223,7 +223,7 @@ def test_reset_from_initial_state_dict(task):
     env = make_env(task, image_size=None)
     obs, info = env.reset(seed=11, options={"initial_state_dict": state_dict})
     _assert_obs_equal(expected, obs)
-    assert not info[K.INFO_SUCCESS]
+    assert not info[rk.INFO_SUCCESS]
     del state_dict["qvel"]
     with pytest.raises(DataError, match="lacks qvel"):
         env.reset(options={"initial_state_dict": state_dict})
@@ -244,7 +244,7 @@ def test_reset_from_a_hand_dapg_demo_state(shared_adroit):
 def test_rendering():
     env = make_env("pen", image_size=SIZE, render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
-    frame = obs[K.RGB]
+    frame = obs[rk.RGB]
     assert frame.std() > 10 and len(np.unique(frame.reshape(-1, 3), axis=0)) > 50
     np.testing.assert_array_equal(env.render(), frame)  # render() at the observation size reuses the frame
     env.close()
@@ -252,8 +252,8 @@ def test_rendering():
     video = make_env("door", image_size=None, render_mode="rgb_array", render_size=48)
     video.reset(seed=0)
     assert video.render().shape == (48, 48, 3)
-    fixed = make_env("door", image_size=SIZE, camera="fixed").reset(seed=0)[0][K.RGB]
-    assert not np.array_equal(fixed, make_env("door", image_size=SIZE).reset(seed=0)[0][K.RGB])
+    fixed = make_env("door", image_size=SIZE, camera="fixed").reset(seed=0)[0][rk.RGB]
+    assert not np.array_equal(fixed, make_env("door", image_size=SIZE).reset(seed=0)[0][rk.RGB])
 
 
 def test_fast_renderer_matches_mujoco_renderer():
@@ -264,7 +264,7 @@ def test_fast_renderer_matches_mujoco_renderer():
     reference = mujoco.Renderer(model, SIZE, SIZE)  # the model already has the fast settings
     reference.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
     reference.update_scene(env.unwrapped.data, camera="vil_camera")
-    np.testing.assert_array_equal(obs[K.RGB], reference.render())
+    np.testing.assert_array_equal(obs[rk.RGB], reference.render())
     reference.close()
     env.close()
 

@@ -7,7 +7,7 @@ import pybullet as p
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import get_task, make_env
 from rrlfd.envs.ur5 import (
     DEFAULT_VIEWPOINT,
@@ -62,15 +62,15 @@ def test_observations_match_the_space_and_the_task_spec(task):
     env = make_env(task, image_size=32, rgb=True)
     obs, info = env.reset(seed=0)
     spec = get_task(task)
-    expected = {K.DEPTH, K.RGB, *spec.proprio_keys, *spec.full_state_keys}
+    expected = {rk.DEPTH, rk.RGB, *spec.proprio_keys, *spec.full_state_keys}
     assert set(obs) == expected == set(env.observation_space.spaces)
-    assert obs[K.DEPTH].shape == (32, 32) and obs[K.DEPTH].dtype == np.uint8
-    assert obs[K.RGB].shape == (32, 32, 3) and obs[K.RGB].dtype == np.uint8
+    assert obs[rk.DEPTH].shape == (32, 32) and obs[rk.DEPTH].dtype == np.uint8
+    assert obs[rk.RGB].shape == (32, 32, 3) and obs[rk.RGB].dtype == np.uint8
     for key in (*spec.proprio_keys, *spec.full_state_keys):
         assert obs[key].dtype == np.float32 and obs[key].ndim == 1
-    assert obs[K.GRIP_STATE].shape == (1,) and obs[K.TOOL_POSITION].shape == (3,)
+    assert obs[rk.GRIP_STATE].shape == (1,) and obs[rk.TOOL_POSITION].shape == (3,)
     assert env.observation_space.contains(obs)
-    assert info == {K.INFO_SUCCESS: False, K.INFO_GRASPED: False, K.INFO_FAILURE: ""}
+    assert info == {rk.INFO_SUCCESS: False, rk.INFO_GRASPED: False, rk.INFO_FAILURE: ""}
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs) and isinstance(reward, float)
     assert env.action_space.shape == (spec.action_dim,)
@@ -79,7 +79,7 @@ def test_observations_match_the_space_and_the_task_spec(task):
 
 def test_state_only_env_has_no_camera(pick):
     obs, _ = pick.reset(seed=0)
-    assert K.DEPTH not in obs and K.RGB not in obs
+    assert rk.DEPTH not in obs and rk.RGB not in obs
     with pytest.raises(ValueError, match="no camera"):
         pick.render_views([DEFAULT_VIEWPOINT])
 
@@ -165,7 +165,7 @@ def test_same_seed_gives_the_same_episode_after_other_seeds(task):
     first = rollout(5000)
     other = rollout(5001)
     again = rollout(5000)
-    assert not np.array_equal(first[0][K.TOOL_POSITION], other[0][K.TOOL_POSITION])
+    assert not np.array_equal(first[0][rk.TOOL_POSITION], other[0][rk.TOOL_POSITION])
     for a, b in zip(first, again, strict=True):
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])
@@ -233,8 +233,8 @@ def test_tool_tracks_a_straight_line_and_keeps_pointing_down(ik_substeps):
     for step in range(1, 16):
         obs, *_ = env.step(np.array([0.0, *velocity]))
         np.testing.assert_allclose(env.tool_target, start + velocity * 0.1 * step, atol=1e-9)
-        assert np.linalg.norm(obs[K.TOOL_POSITION] - env.tool_target) < 1e-3
-    np.testing.assert_allclose(obs[K.LINEAR_VELOCITY], velocity, atol=2e-3)
+        assert np.linalg.norm(obs[rk.TOOL_POSITION] - env.tool_target) < 1e-3
+    np.testing.assert_allclose(obs[rk.LINEAR_VELOCITY], velocity, atol=2e-3)
     state = p.getLinkState(env._ids.body, env._ids.tool_link, physicsClientId=env.client)
     np.testing.assert_allclose(quaternion_matrix(state[5])[:, 2], [0, 0, -1], atol=1e-3)
     env.close()
@@ -247,7 +247,7 @@ def test_out_of_workspace_targets_are_held(pick):
     high = pick.workspace[1]
     assert pick.tool_target[2] <= high[2] and pick.tool_target[2] > high[2] - 0.075 * R.SIM_DT - 1e-9
     assert pick.tool_target[0] <= high[0]
-    assert np.all(obs[K.TOOL_POSITION] <= high + 1e-3)
+    assert np.all(obs[rk.TOOL_POSITION] <= high + 1e-3)
     assert pick.arm.num_rejected > 0
     held = pick.tool_target
     pick.step(np.array([0.0, 0.075, 0.0, 0.075]))
@@ -265,8 +265,8 @@ def test_blocked_arm_fails_with_joint_error_too_large(pick):
         obs, reward, terminated, truncated, info = pick.step(np.array([0.0, 0.0, 0.0, -0.075]))
         if terminated:
             break
-    assert terminated and not truncated and not info[K.INFO_SUCCESS]
-    assert info[K.INFO_FAILURE] == "Joint error too large."
+    assert terminated and not truncated and not info[rk.INFO_SUCCESS]
+    assert info[rk.INFO_FAILURE] == "Joint error too large."
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -275,19 +275,19 @@ def test_blocked_arm_fails_with_joint_error_too_large(pick):
 
 def test_gripper_state_and_velocity_signals(pick):
     obs, _ = pick.reset(seed=0)
-    assert obs[K.GRIP_STATE][0] == 0.0 and obs[K.GRIP_VELOCITY][0] == 2.0
+    assert obs[rk.GRIP_STATE][0] == 0.0 and obs[rk.GRIP_VELOCITY][0] == 2.0
     obs, *_ = pick.step(np.array([-1.5, 0.0, 0.0, 0.0]))
-    assert obs[K.GRIP_VELOCITY][0] == -1.5 and 0.0 < obs[K.GRIP_STATE][0] < 0.2
+    assert obs[rk.GRIP_VELOCITY][0] == -1.5 and 0.0 < obs[rk.GRIP_STATE][0] < 0.2
     obs = _lift_closed(pick, steps=10)
-    assert obs[K.GRIP_VELOCITY][0] == -2.0
-    np.testing.assert_allclose(obs[K.GRIP_STATE][0], R.GRIP_STATE_CLOSED, rtol=1e-3)
+    assert obs[rk.GRIP_VELOCITY][0] == -2.0
+    np.testing.assert_allclose(obs[rk.GRIP_STATE][0], R.GRIP_STATE_CLOSED, rtol=1e-3)
     obs, *_ = pick.step(np.array([0.5, 0.0, 0.0, 0.0]))
-    assert obs[K.GRIP_VELOCITY][0] == 0.5
+    assert obs[rk.GRIP_VELOCITY][0] == 0.5
     obs, *_ = pick.step(np.array([0.0, 0.0, 0.0, 0.0]))  # 0 keeps opening (Mime replays the closing)
-    assert obs[K.GRIP_STATE][0] < R.GRIP_STATE_CLOSED - 0.05
+    assert obs[rk.GRIP_STATE][0] < R.GRIP_STATE_CLOSED - 0.05
     for _ in range(10):
         obs, *_ = pick.step(np.array([2.0, 0.0, 0.0, 0.0]))
-    assert obs[K.GRIP_VELOCITY][0] == 2.0 and obs[K.GRIP_STATE][0] < 1e-3
+    assert obs[rk.GRIP_VELOCITY][0] == 2.0 and obs[rk.GRIP_STATE][0] < 1e-3
 
 
 def _grasp_cube(env):
@@ -303,7 +303,7 @@ def _grasp_cube(env):
             env.step(np.array([0.0, *(offset / np.linalg.norm(offset) * speed)]))
     for _ in range(20):
         *_, info = env.step(np.array([-2.0, 0.0, 0.0, 0.0]))
-        if info[K.INFO_GRASPED]:
+        if info[rk.INFO_GRASPED]:
             break
     return info
 
@@ -311,12 +311,12 @@ def _grasp_cube(env):
 def test_grasp_attaches_and_opening_releases(pick):
     pick.reset(seed=3)
     info = _grasp_cube(pick)
-    assert info[K.INFO_GRASPED] and pick.gripper.attached == pick.cube
+    assert info[rk.INFO_GRASPED] and pick.gripper.attached == pick.cube
     for _ in range(15):
         *_, info = pick.step(np.array([0.0, 0.0, 0.0, 0.075]))
-    assert info[K.INFO_GRASPED] and pick.cube_position[2] > 0.08 and info[K.INFO_SUCCESS]
+    assert info[rk.INFO_GRASPED] and pick.cube_position[2] > 0.08 and info[rk.INFO_SUCCESS]
     *_, info = pick.step(np.array([2.0, 0.0, 0.0, 0.0]))
-    assert not info[K.INFO_GRASPED] and pick.gripper.attached is None
+    assert not info[rk.INFO_GRASPED] and pick.gripper.attached is None
     for _ in range(10):
         pick.step(np.array([0.0, 0.0, 0.0, 0.0]))
     assert pick.cube_position[2] == pytest.approx(pick.cube_size / 2, abs=3e-3)
@@ -341,7 +341,7 @@ def test_sparse_reward_is_one_on_success_and_ends_the_episode(pick):
         rewards.append(reward)
         if terminated:
             break
-    assert terminated and info[K.INFO_SUCCESS] and rewards[-1] == 1.0 and set(rewards[:-1]) == {0.0}
+    assert terminated and info[rk.INFO_SUCCESS] and rewards[-1] == 1.0 and set(rewards[:-1]) == {0.0}
 
 
 def test_without_end_on_success_the_episode_goes_on():
@@ -351,8 +351,8 @@ def test_without_end_on_success_the_episode_goes_on():
     successes = []
     for _ in range(25):
         _, reward, terminated, _, info = env.step(np.array([0.0, 0.0, 0.0, 0.075]))
-        assert not terminated and reward == float(info[K.INFO_SUCCESS])
-        successes.append(info[K.INFO_SUCCESS])
+        assert not terminated and reward == float(info[rk.INFO_SUCCESS])
+        successes.append(info[rk.INFO_SUCCESS])
     assert successes[-1] and successes.count(True) > 1
     env.close()
 
@@ -441,10 +441,10 @@ def test_depth_conversion_follows_the_spec():
 def test_default_camera_sees_the_workspace():
     env = BowlEnv(image_size=64, rgb=True)
     obs, _ = env.reset(seed=3)
-    background = obs[K.DEPTH].copy()
+    background = obs[rk.DEPTH].copy()
     # Lift the bowl out of view: the depth changes where it was, inside the frame.
     p.resetBasePositionAndOrientation(env.bowl, (0, 0, -1), (0, 0, 0, 1), physicsClientId=env.client)
-    changed = np.argwhere(env.get_obs()[K.DEPTH] != background)
+    changed = np.argwhere(env.get_obs()[rk.DEPTH] != background)
     assert len(changed) > 20
     assert changed.min() > 2 and changed.max() < 61
     env.close()
@@ -460,14 +460,14 @@ def test_render_views_and_viewpoints():
         assert abs(view.yaw - 90) <= 20 and abs(view.pitch + 28) <= 6 and abs(view.distance - 1.62) <= 0.05
         assert np.all(np.abs(view.target) <= 0.05)
     depth = env.render_views([DEFAULT_VIEWPOINT, *views])
-    rgb = env.render_views(views, key=K.RGB)
+    rgb = env.render_views(views, key=rk.RGB)
     assert depth.shape == (4, 32, 32) and depth.dtype == np.uint8
     assert rgb.shape == (3, 32, 32, 3) and rgb.dtype == np.uint8
-    np.testing.assert_array_equal(depth[0], obs[K.DEPTH])
+    np.testing.assert_array_equal(depth[0], obs[rk.DEPTH])
     assert not np.array_equal(depth[1], depth[0])
     assert env.render().shape == (32, 32, 3)
     with pytest.raises(ValueError, match="key"):
-        env.render_views(views, key=K.GRIP_STATE)
+        env.render_views(views, key=rk.GRIP_STATE)
     env.close()
 
 
@@ -481,8 +481,8 @@ def test_random_viewpoint_is_drawn_from_the_reset_seed():
     obs, _ = env.reset(seed=11)
     assert env.viewpoint == first != DEFAULT_VIEWPOINT
     plain_obs, _ = plain.reset(seed=11)
-    np.testing.assert_array_equal(obs[K.TOOL_POSITION], plain_obs[K.TOOL_POSITION])  # same scene
-    assert not np.array_equal(obs[K.DEPTH], plain_obs[K.DEPTH])
+    np.testing.assert_array_equal(obs[rk.TOOL_POSITION], plain_obs[rk.TOOL_POSITION])  # same scene
+    assert not np.array_equal(obs[rk.DEPTH], plain_obs[rk.DEPTH])
     env.close()
     plain.close()
 

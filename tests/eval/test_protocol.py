@@ -5,7 +5,7 @@ import json
 import pytest
 
 from rrlfd.cli import main
-from rrlfd.eval.protocol import EvalConfig, evaluate, read_per_seed_success
+from rrlfd.eval.protocol import EvalConfig, evaluate_policy, read_per_seed_success
 from rrlfd.experts import make_expert
 
 STATE_ONLY = {"image_size": None}  # no camera: the protocol, not rendering, is under test
@@ -13,18 +13,18 @@ STATE_ONLY = {"image_size": None}  # no camera: the protocol, not rendering, is 
 
 def test_same_seeds_same_results_any_number_of_workers():
     factory = functools.partial(make_expert, "pick")
-    one = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=1))
-    two = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=2))
+    one = evaluate_policy("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=1))
+    two = evaluate_policy("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=5000, workers=2))
     assert [e.seed for e in one.episodes] == [5000, 5001, 5002, 5003]
     assert [(e.seed, e.success, e.length) for e in one.episodes] == [
         (e.seed, e.success, e.length) for e in two.episodes
     ]
-    other = evaluate("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=6000, workers=1))
+    other = evaluate_policy("pick", STATE_ONLY, factory, EvalConfig(episodes=4, seed=6000, workers=1))
     assert [e.length for e in other.episodes] != [e.length for e in one.episodes]
 
 
 def test_summary_and_csv(tmp_path):
-    result = evaluate(
+    result = evaluate_policy(
         "pick", STATE_ONLY, functools.partial(make_expert, "pick"), EvalConfig(episodes=3, workers=1)
     )
     summary = result.summary()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import make_env, run_episode
 from rrlfd.errors import DataError, MissingFileError
 from rrlfd.experts import make_expert
@@ -126,7 +126,7 @@ def test_synthetic_pickle_loads_without_mjrl(tmp_path):
         x = torch.tanh(x @ w0.T + b0)
         x = torch.tanh(x @ w1.T + b1)
         expected = ((x @ w2.T + b2) * net.out_scale + net.out_shift).detach().numpy()
-        action = policy.act({K.FULL_STATE: obs})
+        action = policy.act({rk.FULL_STATE: obs})
         assert action.dtype == np.float32 and action.shape == (28,)
         np.testing.assert_allclose(action, np.clip(expected, -1, 1), atol=1e-5)
     assert np.abs(expected).max() > 1  # the clip was exercised

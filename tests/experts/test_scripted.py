@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import make_env, run_episode
 from rrlfd.errors import ConfigError
 from rrlfd.experts import make_expert
@@ -61,8 +61,8 @@ def test_expert_trajectory_is_a_function_of_the_seed():
     assert len(first) == len(again) > 50
     for (obs_a, act_a), (obs_b, act_b) in zip(first, again, strict=True):
         np.testing.assert_array_equal(act_a, act_b)
-        np.testing.assert_array_equal(obs_a[K.DEPTH], obs_b[K.DEPTH])
-        np.testing.assert_array_equal(obs_a[K.TOOL_POSITION], obs_b[K.TOOL_POSITION])
+        np.testing.assert_array_equal(obs_a[rk.DEPTH], obs_b[rk.DEPTH])
+        np.testing.assert_array_equal(obs_a[rk.TOOL_POSITION], obs_b[rk.TOOL_POSITION])
     env.close()
 
 
@@ -78,7 +78,7 @@ def test_script_end_holds_still_and_bowl_keeps_the_cube_in_the_bowl():
         grips.append(action[0])
         obs, _, terminated, truncated, info = env.step(action)
         assert not terminated and not truncated
-    assert info[K.INFO_SUCCESS] and not info[K.INFO_GRASPED]  # released, resting in the bowl
+    assert info[rk.INFO_SUCCESS] and not info[rk.INFO_GRASPED]  # released, resting in the bowl
     assert -2.0 in grips and grips[-2] == 2.0  # closed once, opened at the end of the script
     assert grips[-1] == 0.0  # the first action after the script: hold
     np.testing.assert_array_equal(expert.act(obs), np.zeros(4))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs import make_env
 from rrlfd.errors import DataError, MissingFileError
 from rrlfd.experts import make_expert
@@ -58,12 +58,12 @@ def test_save_load_round_trip(tmp_path):
     assert weights == tmp_path / "door_policy.safetensors" and weights.is_file()
     meta = json.loads((tmp_path / "door_policy.json").read_text())
     assert meta["format"] == STATE_POLICY_FORMAT and meta["version"] == 1 and meta["task"] == "door"
-    assert meta["obs_key"] == K.FULL_STATE and meta["layer_sizes"] == [39, 32, 16, 16, 28]
+    assert meta["obs_key"] == rk.FULL_STATE and meta["layer_sizes"] == [39, 32, 16, 16, 28]
     assert meta["activations"] == ["tanh", "elu", "elu", "none"] and meta["layer_norm_first"] is True
     assert len(meta["obs_mean"]) == 39 and meta["action_scale"] is None
     original = StatePolicy(network)
     rng = np.random.default_rng(0)
-    observations = [{K.FULL_STATE: rng.normal(size=39).astype(np.float32)} for _ in range(8)]
+    observations = [{rk.FULL_STATE: rng.normal(size=39).astype(np.float32)} for _ in range(8)]
     for path in ("door_policy", "door_policy.safetensors", "door_policy.json"):
         loaded = load_state_expert(tmp_path / path, "door")
         for obs in observations:
@@ -130,4 +130,4 @@ def test_network_argument_errors():
         StateMLP([39, 28], ["none"], obs_mean=np.zeros(39), obs_std=np.ones(3))
     policy = StatePolicy(StateMLP([39, 28], ["none"]))
     with pytest.raises(ValueError, match=r"observation 'full_state': expected shape \[39\], got \[46\]"):
-        policy.act({K.FULL_STATE: np.zeros(46, dtype=np.float32)})
+        policy.act({rk.FULL_STATE: np.zeros(46, dtype=np.float32)})

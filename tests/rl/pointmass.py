@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.errors import ConfigError
 
 _DEFAULT_GOAL = (0.6, 0.6)
@@ -74,7 +74,7 @@ class PointMassEnv(gym.Env[np.ndarray, np.ndarray]):
             ).astype(np.float32)
             if not self._at_goal():
                 break
-        return self._position.copy(), {K.INFO_SUCCESS: False}
+        return self._position.copy(), {rk.INFO_SUCCESS: False}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Move by ``max_step · clip(action, -1, 1)``; reward 1 and terminate at the goal."""
@@ -83,4 +83,4 @@ class PointMassEnv(gym.Env[np.ndarray, np.ndarray]):
         self._steps += 1
         success = self._at_goal()
         truncated = not success and self._steps >= self.max_episode_steps
-        return self._position.copy(), float(success), success, truncated, {K.INFO_SUCCESS: success}
+        return self._position.copy(), float(success), success, truncated, {rk.INFO_SUCCESS: success}

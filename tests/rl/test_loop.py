@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo import DMPO_PRESETS
-from rrlfd.rl.loop import ActionScaler, evaluate, train_dmpo
-from rrlfd.rl.pointmass import PointMassEnv
+from rrlfd.rl.loop import ActionScaler, run_greedy_episodes, train_dmpo
+from tests.rl.pointmass import PointMassEnv
 
 EVAL_SEEDS = range(1000, 1020)
 SUCCESS_THRESHOLD = 0.9
@@ -38,11 +38,11 @@ LEARNING_STEPS = 2000
 def test_point_mass_dynamics_reward_and_limits():
     env = PointMassEnv(goal=(0.6, 0.6), goal_radius=0.15, max_step=0.1, max_episode_steps=5)
     obs, info = env.reset(seed=0)
-    assert obs.shape == (2,) and obs.dtype == np.float32 and info[K.INFO_SUCCESS] is False
+    assert obs.shape == (2,) and obs.dtype == np.float32 and info[rk.INFO_SUCCESS] is False
     assert np.abs(obs).max() <= 0.5 and np.linalg.norm(obs - env.goal) > 0.15
     next_obs, reward, terminated, truncated, info = env.step(np.array([5.0, -0.5]))  # clipped to [1, -0.5]
     np.testing.assert_allclose(next_obs, obs + np.array([0.1, -0.05]), atol=1e-6)
-    assert (reward, terminated, truncated, info[K.INFO_SUCCESS]) == (0.0, False, False, False)
+    assert (reward, terminated, truncated, info[rk.INFO_SUCCESS]) == (0.0, False, False, False)
     for _ in range(3):
         *_, truncated, _ = env.step(np.zeros(2))
     assert not truncated
@@ -51,7 +51,7 @@ def test_point_mass_dynamics_reward_and_limits():
     env.reset(seed=1)
     env._position = np.array([0.5, 0.5], np.float32)
     _, reward, terminated, truncated, info = env.step(np.array([0.5, 0.5]))
-    assert (reward, terminated, truncated, info[K.INFO_SUCCESS]) == (1.0, True, False, True)
+    assert (reward, terminated, truncated, info[rk.INFO_SUCCESS]) == (1.0, True, False, True)
     with pytest.raises(ConfigError, match="`goal` must be a non-empty point"):
         PointMassEnv(goal=(2.0, 0.0))
     with pytest.raises(ConfigError, match="`goal_radius` must be > 0, got 0"):
@@ -100,12 +100,12 @@ def test_dmpo_learns_the_sparse_point_mass_task_that_random_actions_fail():
         while not done:
             *_, terminated, truncated, info = env.step(rng.uniform(-1.0, 1.0, 2))
             done = terminated or truncated
-        random_successes.append(info[K.INFO_SUCCESS])
+        random_successes.append(info[rk.INFO_SUCCESS])
     assert np.mean(random_successes) < SUCCESS_THRESHOLD / 2  # uniform random actions: about 5%
 
     result = train_dmpo(PointMassEnv, LEARNING_CFG, LEARNING_STEPS, seed=0)
     assert result.num_learner_steps == LEARNING_STEPS - LEARNING_CFG.min_replay_size + 1
-    episodes = evaluate(env, result.actor, EVAL_SEEDS)
+    episodes = run_greedy_episodes(env, result.actor, EVAL_SEEDS)
     success_rate = np.mean([e.success for e in episodes])
     assert success_rate >= SUCCESS_THRESHOLD, f"greedy success rate {success_rate:.2f}"
     assert np.mean([e.length for e in episodes]) < 15  # the goal is at most ~11 diagonal steps away

@@ -8,6 +8,7 @@ import torch
 from rrlfd.base_policy import BaseOutput
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError
+from rrlfd.experiments.pipeline import make_evaluator
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.rl.residual import (
@@ -42,7 +43,7 @@ def test_composition_is_centered_with_a_raw_gripper():
     np.testing.assert_allclose(
         _map().compose(base_env, np.array([-9.0, 9.0, 0, 0])), [-2.0, 0.075, -0.02, 0.0]
     )
-    # the base's discrete gripper choice flips only when |r_grip| > 2 (spec pitfall 16)
+    # the base's discrete gripper choice flips only when |r_grip| > 2 (docs/original.md, pitfall 16)
     assert (
         _map().compose(base_env, np.array([-1.9, 0, 0, 0]))[0]
         > 0
@@ -54,7 +55,7 @@ def test_critic_bounds_cancel_any_base_action():
     low, high = _map().critic_bounds()
     np.testing.assert_allclose(
         high, [4.0, 0.15 / 0.03, 0.15 / 0.02, 0.15 / 0.05], rtol=1e-6
-    )  # spec 5.3 for Pick
+    )  # docs/original.md §5.3 for Pick
     np.testing.assert_allclose(low, -high)
 
 
@@ -137,9 +138,8 @@ def _trainer(run_dir, frames, **overrides):
     settings = dict(eval_every=120, eval_episodes=1, eval_workers=1, checkpoint_every=60, log_every=40)
     cfg = replace(preset.residual, frames=frames, **{**settings, **overrides})
     factory = functools.partial(ScriptedBase, "pick")
-    return ResidualTrainer(
-        run_dir, factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
-    )
+    evaluate = make_evaluator("pick", {"image_size": None}, cfg)
+    return ResidualTrainer(run_dir, factory, "pick", {"image_size": None}, cfg, preset.dmpo, evaluate)
 
 
 def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
@@ -149,7 +149,7 @@ def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
     history = __import__("json").loads((tmp_path / "run" / "evaluations.json").read_text())["evaluations"]
     assert [e["frames"] for e in history] == evals
     assert history[0]["success_rate"] == 1.0  # the scripted base solves seed 5000; the residual starts at ~0
-    policy = load_residual_policy(tmp_path / "run", base_factory=functools.partial(ScriptedBase, "pick"))
+    policy = load_residual_policy(tmp_path / "run", functools.partial(ScriptedBase, "pick"))
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=0)
     policy.reset(env)
@@ -197,3 +197,48 @@ def test_a_different_run_in_the_same_directory_is_refused(tmp_path):
     _trainer(tmp_path / "run", 60).train(progress=False)
     with pytest.raises(ConfigError, match="different run"):
         _trainer(tmp_path / "run", 80)
+
+
+def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tmp_path):
+    # Runs written before this layout: no `preset` in config.yaml, evaluations as eval/residual_<frames>.csv
+    # and records without `eval_dir`.
+    import json
+    import shutil
+
+    import yaml
+
+    from rrlfd.experiments.quickstart import final_residual_success
+
+    run = tmp_path / "old"
+    first = _trainer(run, 480)
+    calls = {"n": 0}
+    original_step = first.actor.step
+
+    def failing_step():
+        calls["n"] += 1
+        if calls["n"] > 430:
+            raise KeyboardInterrupt
+        return original_step()
+
+    first.actor.step = failing_step
+    with pytest.raises(KeyboardInterrupt):
+        first.train(progress=False)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    del config["preset"]
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    for folder in sorted((run / "eval").iterdir()):
+        shutil.move(folder / "episodes.csv", folder.with_suffix(".csv"))
+        shutil.rmtree(folder)
+
+    resumed = _trainer(run, 480)
+    assert resumed.resuming and resumed.frames == 400
+    resumed.evaluations = [{k: v for k, v in e.items() if k != "eval_dir"} for e in resumed.evaluations]
+    summary = resumed.train(progress=False)
+    assert summary["frames"] == 480
+    history = json.loads((run / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in history] == [0, 120, 240, 360, 480]
+    # The old CSV of an evaluation reads back as the new directory does.
+    old = {k: v for k, v in history[1].items() if k != "eval_dir"}
+    (run / "evaluations.json").write_text(json.dumps({"evaluations": [old]}))
+    record, per_seed, _ = final_residual_success(run)
+    assert record["frames"] == 120 and set(per_seed) == {5000}

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.bc import load_bc_checkpoint
 from rrlfd.data.stats import ArrayStats
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError, DataError
+from rrlfd.experiments.pipeline import make_evaluator
 from rrlfd.rl.residual import (
     RESIDUAL_PRESETS,
     ResidualConfig,
@@ -34,7 +35,7 @@ def test_robot_leaves_the_base_as_it_is():
 
 
 @pytest.mark.parametrize(
-    ("task", "keys"), [("pick", (K.CUBE_POSITION,)), ("push", (K.CUBE_POSITION, K.GOAL_POSITION))]
+    ("task", "keys"), [("pick", (rk.CUBE_POSITION,)), ("push", (rk.CUBE_POSITION, rk.GOAL_POSITION))]
 )
 def test_full_appends_the_object_positions_after_the_proprioception(task, keys):
     env = make_env(task, image_size=None)
@@ -55,17 +56,17 @@ def test_full_appends_the_object_positions_after_the_proprioception(task, keys):
 def test_positions_use_the_tool_position_statistics_of_a_bc_base():
     tool = ArrayStats((0.5, 0.0, 0.1), (0.1, 0.2, 0.05), (True, True, True))
     inner = ScriptedBase("pick")
-    inner.stats = SimpleNamespace(proprio={K.TOOL_POSITION: tool})  # what a BCPolicy carries
+    inner.stats = SimpleNamespace(proprio={rk.TOOL_POSITION: tool})  # what a BCPolicy carries
     base = with_residual_inputs(inner, "pick", "full")
     assert isinstance(base, ResidualInputsBase)
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=4)
     base.reset(env)
     out = base.base_outputs(_batch(obs))
-    cube = np.asarray(obs[K.CUBE_POSITION], np.float32)
+    cube = np.asarray(obs[rk.CUBE_POSITION], np.float32)
     np.testing.assert_allclose(out.proprio[0, -3:].numpy(), (cube - tool.mean) / tool.std, rtol=1e-5)
     with pytest.raises(DataError, match="cube_position"):
-        base.base_outputs({k: v for k, v in _batch(obs).items() if k != K.CUBE_POSITION})
+        base.base_outputs({k: v for k, v in _batch(obs).items() if k != rk.CUBE_POSITION})
     env.close()
 
 
@@ -73,8 +74,8 @@ def test_positions_use_the_tool_position_statistics_of_a_bc_base():
 def test_without_base_features_the_residual_sees_the_base_action_and_the_state_only(visible_state):
     bc = load_bc_checkpoint(ARTIFACT / "policy", task="pick", image_size=ARTIFACT_SIZE)
     inputs = dict(np.load(ARTIFACT / "inputs.npz"))
-    batch = len(inputs[K.TOOL_POSITION])
-    inputs[K.CUBE_POSITION] = np.random.default_rng(0).normal(size=(batch, 3)).astype(np.float32)
+    batch = len(inputs[rk.TOOL_POSITION])
+    inputs[rk.CUBE_POSITION] = np.random.default_rng(0).normal(size=(batch, 3)).astype(np.float32)
     with_features = with_residual_inputs(bc, "pick", visible_state).base_outputs(inputs)
     base = with_residual_inputs(bc, "pick", visible_state, base_features=False)
     out = base.base_outputs(inputs)
@@ -101,14 +102,15 @@ def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path, 
         checkpoint_every=60, log_every=30, visible_state="full", base_features=base_features,
     )  # fmt: skip
     factory = functools.partial(ScriptedBase, "pick")
+    evaluate = make_evaluator("pick", {"image_size": None}, cfg)
     trainer = ResidualTrainer(
-        tmp_path / "run", factory(), "pick", {"image_size": None}, cfg, preset.dmpo, base_factory=factory
+        tmp_path / "run", factory, "pick", {"image_size": None}, cfg, preset.dmpo, evaluate
     )
     trainer.train(progress=False)
     meta = json.loads((tmp_path / "run" / "checkpoints" / "final.json").read_text())
     assert meta["visible_state"] == "full" and meta["policy"]["obs_dim"] == 4 + 8 + 3
     assert meta["base_features"] is base_features
-    policy = load_residual_policy(tmp_path / "run", base_factory=factory)
+    policy = load_residual_policy(tmp_path / "run", factory)
     assert isinstance(policy.base, ResidualInputsBase) and policy.base.base_features is base_features
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=0)

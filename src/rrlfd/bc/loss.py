@@ -1,4 +1,6 @@
-"""The BC loss: MSE on the continuous action components plus cross-entropy on the binary gripper (spec 4.5).
+"""The BC loss: MSE on the continuous action components plus cross-entropy on the binary gripper.
+
+docs/original.md §4.5.
 
 With a binary gripper, summed over the K offset blocks:
 

@@ -41,8 +41,8 @@ def run(args: Args) -> dict[str, Any]:
     from tqdm import tqdm
 
     from rrlfd.errors import ConfigError
-    from rrlfd.eval.policies import resolve_policy
-    from rrlfd.eval.protocol import EvalConfig, evaluate
+    from rrlfd.eval.protocol import EvalConfig, evaluate_policy
+    from rrlfd.policies import resolve_policy
 
     if args.episodes < 1:
         raise ConfigError(f"`--episodes` must be at least 1; got {args.episodes}.")
@@ -65,9 +65,11 @@ def run(args: Args) -> dict[str, Any]:
             bar.update(1)
             bar.set_postfix(success=result.success)
 
-        result = evaluate(task, env_kwargs, factory, cfg, progress=progress)
-    summary = {"policy": args.policy, **result.summary(), "videos": [str(v) for v in result.videos]}
-    if out is not None:
-        summary["episodes_csv"] = str(result.write_csv(out / "episodes.csv"))
-    print_json_line(summary, out / "summary.json" if out is not None else None)
+        result = evaluate_policy(task, env_kwargs, factory, cfg, progress=progress)
+    if out is None:
+        summary = {**result.summary(), "videos": [str(v) for v in result.videos]}
+    else:
+        summary = {key: value for key, value in result.save(out).items() if key != "per_seed_success"}
+    summary = {"policy": args.policy, **summary}
+    print_json_line(summary)
     return summary

@@ -40,8 +40,8 @@ def run(args: Args) -> dict[str, Any]:
 
     from rrlfd.envs import make_env, run_episode
     from rrlfd.errors import ConfigError
-    from rrlfd.eval.policies import resolve_policy
     from rrlfd.eval.video import write_video
+    from rrlfd.policies import resolve_policy
 
     if args.episodes < 1:
         raise ConfigError(f"`--episodes` must be at least 1; got {args.episodes}.")

@@ -5,23 +5,34 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import tyro
 
 from rrlfd.bc.config import BC_PRESETS, DEFAULT_PRESET, BCConfig, PresetName
 from rrlfd.utils import print_json_line
 
-_DEFAULT = BC_PRESETS[DEFAULT_PRESET]
+ALIASES = {
+    "--epochs": "--bc.epochs",
+    "--max-demos": "--bc.data.max-episodes",
+    "--seed": "--bc.seed",
+    "--image-size": "--bc.image-size",
+    "--bf16": "--bc.bf16",
+    "--no-bf16": "--bc.no-bf16",
+    "--bf16-simulated": "--bc.bf16-simulated",
+}
+"""Short forms of the flags users type most."""
 
 
 @dataclass(frozen=True)
 class Args:
     """Train the BC policy (0.9·MSE + 0.1·CE, Adam) on an HDF5 dataset into a run directory.
 
-    The preset gives the defaults (`paper`: the original, `cpu`: this 2-core machine, `tiny`: tests); explicit
-    flags override them. The resolved config goes to `OUT/config.yaml`, the final JSON line to
-    `OUT/summary.json`; `rrlfd eval --policy OUT` evaluates the `best` checkpoint.
+    The preset gives the defaults (`paper`: the original, `cpu`: a 2-core machine, `tiny`: tests); `--config
+    RUN/config.yaml` starts from a run's settings instead; explicit flags override either. The resolved config
+    goes to `OUT/config.yaml`, the final JSON line to `OUT/summary.json`; `rrlfd eval --policy OUT` evaluates
+    the `best` checkpoint. Short forms: `--epochs`, `--max-demos`, `--seed`, `--image-size`, `--bf16` (for
+    `--bc.epochs`, `--bc.data.max-episodes`, `--bc.seed`, `--bc.image-size`, `--bc.bf16`).
     """
 
     data: Path
@@ -29,23 +40,12 @@ class Args:
     out: Path
     """The run directory (e.g. `runs/pick_bc`); an existing one must hold this same run."""
     preset: PresetName = DEFAULT_PRESET
-    """Defaults for every other flag: `paper`, `cpu` or `tiny`."""
+    """Defaults of the BC settings: `paper`, `cpu` or `tiny`."""
+    config: Path | None = None
+    """A BC run's config.yaml whose settings (dataset, task, BC config) are the defaults instead."""
     task: str | None = None
     """The task the dataset must hold (default: the dataset's)."""
-    epochs: int = _DEFAULT.epochs
-    """Training epochs."""
-    image_size: int | Literal["original"] | None = _DEFAULT.image_size
-    """Frame size the dataset must have: a size, `original` (240 px UR5, 128 px Adroit) or None (any)."""
-    max_demos: int | None = _DEFAULT.data.max_episodes
-    """Use only the first this many episodes of the dataset (None: all)."""
-    bf16: bool = _DEFAULT.bf16
-    """Train under bf16 autocast, the loss in fp32 (faster on GPUs and CPUs with AMX or AVX512-BF16;
-    emulated and several times slower on AVX2-only CPUs; the `cpu` preset's default follows this CPU)."""
-    bf16_simulated: bool = False
-    """Train with bf16 autocast's roundings on fp32 kernels (not with `--bf16`): what bf16 does to the
-    result, at about fp32 speed on a CPU where real bf16 is slow."""
-    seed: int = _DEFAULT.seed
-    """Seed of the initialization, sample order and augmentations."""
+    bc: BCConfig = BC_PRESETS[DEFAULT_PRESET]
     workers: int = 0
     """DataLoader worker processes (0: load in the main process); the result does not depend on it."""
     resume: bool = True
@@ -55,41 +55,32 @@ class Args:
     progress: bool = True
     """Show a progress bar per epoch on stderr."""
 
-    def config(self) -> BCConfig:
-        """The preset's config with this command's overrides."""
-        base = BC_PRESETS[self.preset]
-        return dataclasses.replace(
-            base,
-            data=dataclasses.replace(base.data, max_episodes=self.max_demos),
-            image_size=self.image_size,
-            epochs=self.epochs,
-            bf16=self.bf16,
-            bf16_simulated=self.bf16_simulated,
-            seed=self.seed,
-        )
-
     @classmethod
     def from_preset(cls, preset: PresetName, data: Path, out: Path, **overrides: Any) -> Args:
-        """The arguments of ``--preset PRESET`` with ``overrides`` (what the CLI builds from its flags)."""
-        return dataclasses.replace(PRESETS[preset], data=data, out=out, **overrides)
+        """The arguments of ``--preset PRESET`` with ``BCConfig`` ``overrides`` (what the CLI builds)."""
+        return dataclasses.replace(
+            default_args(preset, None),
+            data=data,
+            out=out,
+            bc=dataclasses.replace(BC_PRESETS[preset], **overrides),
+        )
 
 
-def _preset_args(name: PresetName) -> Args:
-    cfg = BC_PRESETS[name]
+def default_args(preset: str, config: Path | None) -> Args:
+    """The defaults of ``--preset`` or, with ``--config``, of the run the file describes."""
+    from rrlfd import runs
+
+    if config is None:
+        return Args(data=tyro.MISSING, out=tyro.MISSING, preset=preset, bc=BC_PRESETS[preset])  # type: ignore[arg-type]
+    stored = runs.read_yaml(config)
     return Args(
-        data=tyro.MISSING,  # type: ignore[arg-type]  # required flags
+        data=Path(stored["data"]["path"]),
         out=tyro.MISSING,  # type: ignore[arg-type]
-        preset=name,
-        epochs=cfg.epochs,
-        image_size=cfg.image_size,
-        max_demos=cfg.data.max_episodes,
-        bf16=cfg.bf16,
-        seed=cfg.seed,
+        preset=stored.get("preset", preset),
+        config=config,
+        task=stored["task"],
+        bc=BCConfig.from_dict(stored["config"]),
     )
-
-
-PRESETS: dict[str, Args] = {name: _preset_args(name) for name in BC_PRESETS}  # type: ignore[arg-type]
-"""The defaults of each `--preset` (``rrlfd.cli`` applies them before the explicit flags)."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -97,7 +88,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.bc.trainer import train_bc
 
     summary = train_bc(
-        args.config(),
+        args.bc,
         args.data,
         args.out,
         task=args.task,

@@ -10,9 +10,14 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 
 Observation = dict[str, np.ndarray]
+
+HELD_OUT_SEED = 5000
+"""The first of the held-out initial states every evaluation uses (the original's test seeds 5000+)."""
+HELD_OUT_EPISODES = 100
+"""How many held-out states an evaluation runs by default (seeds 5000-5099)."""
 
 
 class Policy(Protocol):
@@ -94,7 +99,7 @@ def run_episode(
             frames.append(env.render())
     return EpisodeResult(
         seed=seed,
-        success=bool(info.get(K.INFO_SUCCESS, False)),
+        success=bool(info.get(rk.INFO_SUCCESS, False)),
         length=length,
         total_reward=total_reward,
         seconds=time.perf_counter() - start,

@@ -12,17 +12,19 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rrlfd.envs import EpisodeResult, Policy, make_env, run_episode
+from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.eval.stats import wilson_interval
+from rrlfd.runs import write_json
 
-DEFAULT_EVAL_SEED = 5000
-DEFAULT_EVAL_EPISODES = 100
+DEFAULT_EVAL_SEED = HELD_OUT_SEED
+DEFAULT_EVAL_EPISODES = HELD_OUT_EPISODES
 
 PolicyFactory = Callable[[], Policy]
 """A picklable callable that builds the policy (called once in each worker process)."""
@@ -55,10 +57,22 @@ class EvalConfig:
             raise ValueError(f"`num_videos` must be >= 0; got {self.num_videos}.")
 
 
-def read_per_seed_success(csv_path: Path) -> dict[int, bool]:
-    """Seed -> success from an evaluation's per-episode CSV (``EvalResult.write_csv``); {} if it is absent."""
-    path = Path(csv_path)
-    if not path.is_file():
+EPISODES_FILE = "episodes.csv"
+SUMMARY_FILE = "summary.json"
+
+
+def read_per_seed_success(eval_dir: Path) -> dict[int, bool]:
+    """Seed -> success from an evaluation directory (``EvalResult.save``); {} if it holds none.
+
+    Also reads the per-episode CSV itself, and ``eval_dir.csv`` beside it (residual runs before the
+    one-directory layout wrote ``eval/residual_<frames>.csv``).
+    """
+    eval_dir = Path(eval_dir)
+    candidates = (
+        [eval_dir / EPISODES_FILE, eval_dir.with_suffix(".csv")] if eval_dir.suffix != ".csv" else [eval_dir]
+    )
+    path = next((c for c in candidates if c.is_file()), None)
+    if path is None:
         return {}
     with path.open(newline="") as f:
         return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}
@@ -119,6 +133,23 @@ class EvalResult:
             "seconds": round(self.seconds, 2),
             "steps_per_s": round(total_steps / self.seconds, 1) if self.seconds > 0 else None,
         }
+
+    def save(self, out_dir: Path) -> dict[str, Any]:
+        """Write ``episodes.csv`` and ``summary.json`` into ``out_dir``; returns the summary written.
+
+        The one layout of every evaluation: ``rrlfd eval``, the quickstart and the residual trainer's
+        periodic evaluations all write it (``read_per_seed_success`` reads it back).
+        """
+        out_dir = Path(out_dir)
+        episodes_csv = self.write_csv(out_dir / EPISODES_FILE)
+        summary = {
+            **self.summary(),
+            "episodes_csv": str(episodes_csv),
+            "videos": [str(v) for v in self.videos],
+            "per_seed_success": {str(e.seed): e.success for e in self.episodes},
+        }
+        write_json(out_dir / SUMMARY_FILE, summary)
+        return summary
 
     def write_csv(self, path: Path) -> Path:
         """Write one row per episode (seed, success, length, return, seconds, failure)."""
@@ -223,7 +254,7 @@ def iter_episodes(
         pool.join()
 
 
-def evaluate(
+def evaluate_policy(
     task: str,
     env_kwargs: dict[str, Any],
     policy_factory: PolicyFactory,
@@ -254,8 +285,12 @@ def evaluate(
     return EvalResult(task=task, episodes=results, seconds=time.perf_counter() - start, videos=sorted(videos))
 
 
-def eval_config_dict(cfg: EvalConfig) -> dict[str, Any]:
-    """The config as a JSON-able dict."""
-    out = asdict(cfg)
-    out["video_dir"] = str(cfg.video_dir) if cfg.video_dir else None
-    return out
+def evaluate_to_dir(
+    task: str, env_kwargs: dict[str, Any], cfg: EvalConfig, policy_factory: PolicyFactory, out_dir: Path
+) -> dict[str, Any]:
+    """Evaluate a policy and save the result into ``out_dir``; returns the saved summary.
+
+    Bound to a task and its settings with ``functools.partial``, it is the evaluation callable the trainers
+    take (``rrlfd.rl.residual.Evaluator``).
+    """
+    return evaluate_policy(task, env_kwargs, policy_factory, cfg).save(out_dir)

@@ -1,4 +1,6 @@
-"""Scripted experts of the UR5 tasks, after Mime's ``ScriptAgent`` and ``Script`` (spec 3.1.5-3.1.7).
+"""Scripted experts of the UR5 tasks, after Mime's ``ScriptAgent`` and ``Script``.
+
+docs/original.md §3.1.5-3.1.7.
 
 A script is a sequence of primitives, each a generator of partial action updates:
 
@@ -42,12 +44,12 @@ _ACCEL_TIME = 1.0
 _GRIP_CLOSE_TIME = 2.0
 _GRIP_OPEN_TIME = 5.0
 
-# Pick (spec 3.1.5): heights above the cube centre.
+# Pick (docs/original.md §3.1.5): heights above the cube centre.
 _PICK_APPROACH = 0.1
 _PICK_GRASP = 0.01
 _PICK_LIFT = 0.12
 
-# Bowl (spec 3.1.6).
+# Bowl (docs/original.md §3.1.6).
 _BOWL_ABOVE = 0.08
 """Height above an object's AABB height to go to before grasping or releasing."""
 _BOWL_REACHABLE_Z = 0.1
@@ -132,7 +134,7 @@ def grip_open(env: UR5Env) -> Iterator[Update]:
 
 
 def pick_script(env: PickEnv) -> Iterator[Update]:
-    """Pick (spec 3.1.5): above the cube, down to 1 cm above its centre, close, up to 12 cm."""
+    """Pick (docs/original.md §3.1.5): above the cube, down to 1 cm above its centre, close, up to 12 cm."""
     cube = env.cube_position
     yield from tool_move(env, cube + (0.0, 0.0, _PICK_APPROACH))
     yield from tool_move(env, cube + (0.0, 0.0, _PICK_GRASP))
@@ -177,7 +179,7 @@ def _bowl_lift(env: BowlEnv) -> Iterator[Update]:
 
 
 def bowl_script(env: BowlEnv) -> Iterator[Update]:
-    """Bowl (spec 3.1.6): skills 3 (go to cube), 0 (down and grasp), 1 (go up), 2 (go to bowl and open)."""
+    """Bowl: skills 3 (go to cube), 0 (down and grasp), 1 (go up), 2 (go to bowl and open); §3.1.6."""
     yield from _bowl_go_above(env, env.cube)
     yield from _bowl_grasp(env)
     yield from _bowl_lift(env)

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.checkpoint import load_weights, save_weights
 from rrlfd.envs import Policy, get_task
 from rrlfd.errors import DataError, MissingFileError
@@ -161,7 +161,7 @@ class StatePolicy:
         obs_key: the observation key it reads (``full_state``).
     """
 
-    def __init__(self, network: StateMLP, obs_key: str = K.FULL_STATE) -> None:
+    def __init__(self, network: StateMLP, obs_key: str = rk.FULL_STATE) -> None:
         self.network = network.eval()
         self.obs_key = obs_key
 
@@ -182,7 +182,7 @@ class StatePolicy:
 
 
 def save_state_policy(
-    path: Path, network: StateMLP, *, task: str, obs_key: str = K.FULL_STATE, source: str = ""
+    path: Path, network: StateMLP, *, task: str, obs_key: str = rk.FULL_STATE, source: str = ""
 ) -> Path:
     """Write ``network`` as an rrlfd state-policy checkpoint (``NAME.safetensors`` + ``NAME.json``).
 
@@ -292,7 +292,7 @@ def load_state_expert(path: Path, task: str) -> Policy:
         from rrlfd.experts.dapg import read_dapg_network
 
         network = read_dapg_network(path)
-        _check_sizes(network.layer_sizes, get_task(task).name, K.FULL_STATE, path)
+        _check_sizes(network.layer_sizes, get_task(task).name, rk.FULL_STATE, path)
         return StatePolicy(network)
     if path.suffix in CHECKPOINT_SUFFIXES or path.with_suffix(".json").is_file():
         return load_state_policy(path, task)
@@ -308,16 +308,16 @@ def _check_sizes(layer_sizes: Sequence[int], task: str, obs_key: str, path: Path
     from rrlfd.envs.adroit.tasks import FULL_STATE_DIMS
 
     spec = get_task(task)
-    if obs_key != K.FULL_STATE or task not in FULL_STATE_DIMS:
+    if obs_key != rk.FULL_STATE or task not in FULL_STATE_DIMS:
         raise DataError(
-            f"{path}: state policies read `{K.FULL_STATE}` of an Adroit task; got obs_key {obs_key!r} for "
+            f"{path}: state policies read `{rk.FULL_STATE}` of an Adroit task; got obs_key {obs_key!r} for "
             f"task {task!r}."
         )
     want_in, want_out = FULL_STATE_DIMS[task], spec.action_dim
     if layer_sizes[0] != want_in or layer_sizes[-1] != want_out:
         raise DataError(
             f"{path}: the policy maps {layer_sizes[0]} inputs to {layer_sizes[-1]} actions, but {task} has a "
-            f"{want_in}-d {K.FULL_STATE} and {want_out}-d actions; is it a policy for another task?"
+            f"{want_in}-d {rk.FULL_STATE} and {want_out}-d actions; is it a policy for another task?"
         )
 
 

@@ -19,15 +19,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs.rollout import EpisodeResult, run_episode
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.learner import DMPOLearner
-from rrlfd.rl.dmpo.networks import GaussianPolicy, make_dmpo_networks
+from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
 from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
-from rrlfd.rl.schedule import UpdateSchedule
-from rrlfd.utils import check_shape, seed_everything
+from rrlfd.utils import check_shape
 
 LogFn = Callable[[int, dict[str, float]], None]
 
@@ -141,7 +141,7 @@ def _obs_dim(space: gym.Space[Any]) -> int:
     return int(space.shape[0])
 
 
-def evaluate(env: gym.Env, actor: DMPOActor, seeds: Sequence[int]) -> list[EpisodeResult]:
+def run_greedy_episodes(env: gym.Env, actor: DMPOActor, seeds: Sequence[int]) -> list[EpisodeResult]:
     """Run one episode per seed with the actor's mean action.
 
     Args:
@@ -177,6 +177,20 @@ class TrainResult:
     episode_successes: list[bool] = field(default_factory=list)
     num_learner_steps: int = 0
     last_metrics: dict[str, float] = field(default_factory=dict)
+
+
+class _UpdateLog:
+    """Counts learner steps into a ``TrainResult`` and calls ``log_fn`` every ``every`` of them."""
+
+    def __init__(self, result: TrainResult, log_fn: LogFn | None, every: int) -> None:
+        self.result, self.log_fn, self.every = result, log_fn, every
+        self.last: dict[str, torch.Tensor] = {}
+
+    def __call__(self, metrics: dict[str, torch.Tensor]) -> None:
+        self.result.num_learner_steps += 1
+        self.last = metrics
+        if self.log_fn is not None and self.result.num_learner_steps % self.every == 0:
+            self.log_fn(self.result.num_learner_steps, {k: v.item() for k, v in metrics.items()})
 
 
 def train_dmpo(
@@ -217,45 +231,31 @@ def train_dmpo(
     scaler = ActionScaler.from_space(env.action_space)
     action_dim = scaler.low.shape[0]
 
-    seed_everything(seed)
-    networks = make_dmpo_networks(obs_dim, action_dim, cfg)
-    learner = DMPOLearner(cfg, networks, device=device, seed=seed)
-    replay = ReplayBuffer(obs_dim, action_dim, capacity=min(cfg.max_replay_size, num_steps), seed=seed + 2)
-    adder = NStepTransitionAdder(replay, cfg.n_step, cfg.discount)
-    actor = DMPOActor(learner.policy, adder, seed=seed + 1)
-    schedule = UpdateSchedule.from_rates(cfg.batch_size, cfg.min_replay_size, cfg.samples_per_insert)
-    result = TrainResult(actor=actor, learner=learner, replay=replay)
+    stack = LearningStack.build(cfg, obs_dim, action_dim, frames=num_steps, seed=seed, device=device)
+    actor = DMPOActor(stack.learner.policy, stack.adder, seed=seed + ACTOR_SEED_OFFSET)
+    result = TrainResult(actor=actor, learner=stack.learner, replay=stack.replay)
+    update_log = _UpdateLog(result, log_fn, log_every)
 
     env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    obs = _flat(obs)
+    obs = _flat(env.reset(seed=seed)[0])
     actor.observe_first(obs)
     episode_return = 0.0
-    metrics: dict[str, torch.Tensor] = {}
     for num_observations in range(1, num_steps + 1):
         action = actor.select_action(obs)
         next_obs, reward, terminated, truncated, info = env.step(scaler.to_env(action))
         next_obs = _flat(next_obs)
         actor.observe(action, float(reward), next_obs, terminated, truncated)
         episode_return += float(reward)
-
-        num_updates = schedule.num_learner_steps(num_observations)
-        for _ in range(num_updates):
-            metrics = learner.update(replay.sample(cfg.batch_size, learner.device))
-            result.num_learner_steps += 1
-            if log_fn is not None and result.num_learner_steps % log_every == 0:
-                log_fn(result.num_learner_steps, {k: v.item() for k, v in metrics.items()})
-        if num_updates:
-            actor.update_weights(learner.policy_state())
-
+        if stack.learn(num_observations, on_update=update_log):
+            actor.update_weights(stack.learner.policy_state())
         if terminated or truncated:
             result.episode_returns.append(episode_return)
-            result.episode_successes.append(bool(info.get(K.INFO_SUCCESS, False)))
+            result.episode_successes.append(bool(info.get(rk.INFO_SUCCESS, False)))
             episode_return = 0.0
             obs = _flat(env.reset()[0])
             actor.observe_first(obs)
         else:
             obs = next_obs
     env.close()
-    result.last_metrics = {k: v.item() for k, v in metrics.items()}
+    result.last_metrics = {k: v.item() for k, v in update_log.last.items()}
     return result

@@ -2,10 +2,10 @@
 
 Shapes: B batch, F observation features, D action dims.
 
-Transitions are (o_tm1, a_tm1, r_t, discount_t, o_t), as in Acme's ``NStepTransitionAdder`` (spec 6.6), with
-one difference in bookkeeping: ``discount_t`` here is the **full bootstrap factor** γ^m·Π d (m ≤ n the steps
-actually summed), so a learner uses it as it is. Acme stores γ^(m−1)·Π d and its learner multiplies by γ
-again; the product is the same.
+Transitions are (o_tm1, a_tm1, r_t, discount_t, o_t), as in Acme's ``NStepTransitionAdder`` (docs/original.md
+§6.6), with one difference in bookkeeping: ``discount_t`` here is the **full bootstrap factor** γ^m·Π d (m ≤ n
+the steps actually summed), so a learner uses it as it is. Acme stores γ^(m−1)·Π d and its learner multiplies
+by γ again; the product is the same.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""When to run learner steps while acting: Acme's rule from ``acme/agents/agent.py`` (spec 6.1).
+"""When to run learner steps while acting: Acme's rule from ``acme/agents/agent.py`` (docs/original.md §6.1).
 
 With n = observations − min_observations: no step while n < 0; if observations_per_step > 1, one step when
 n is a multiple of int(observations_per_step); otherwise int(1 / observations_per_step) steps per observation.

@@ -1,7 +1,7 @@
 """The shared Adroit env: a Gymnasium-Robotics ``AdroitHand*-v1`` simulation behind rrlfd's observation dict.
 
 :class:`AdroitEnv` owns one v1 env (built directly, without its 200-step time limit or its reward) and adds
-what RRLfD's ``visual-{task}-v0`` envs had (reference/rrlfd_spec.md §3.3, §3.4):
+what RRLfD's ``visual-{task}-v0`` envs had (docs/original.md §3.3, §3.4):
 
 * observations ``rgb`` uint8 [S, S, 3] from a fast offscreen renderer (:mod:`.rendering`), the ROBOT features
   ``qpos``, ``qvel``, ``palm_pos``, ``tactile`` as the task subclass lays them out, and ``full_state``, the v1
@@ -39,7 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs.adroit.rendering import FastRenderer
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.utils import check_shape
@@ -142,7 +142,7 @@ class DapgSuccessCounter:
 
 @dataclass(frozen=True)
 class ProprioLayout:
-    """How a task cuts its ROBOT features out of the simulator (reference/rrlfd_spec.md §3.3 table).
+    """How a task cuts its ROBOT features out of the simulator (docs/original.md §3.3 table).
 
     Args:
         num_object_dofs: trailing qpos/qvel entries that belong to the object, not the robot.
@@ -397,14 +397,14 @@ class AdroitEnv(gym.Env[Observation, np.ndarray]):
         boxes: dict[str, spaces.Space] = {}
         if self.config.image_size is not None:
             size = self.config.image_size
-            boxes[K.RGB] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
-        boxes[K.QPOS] = _float_box(nq)
+            boxes[rk.RGB] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
+        boxes[rk.QPOS] = _float_box(nq)
         if layout.has_qvel:
-            boxes[K.QVEL] = _float_box(self.model.nv - layout.num_object_dofs, layout.qvel_clip)
-        boxes[K.PALM_POS] = _float_box(3)
+            boxes[rk.QVEL] = _float_box(self.model.nv - layout.num_object_dofs, layout.qvel_clip)
+        boxes[rk.PALM_POS] = _float_box(3)
         num_tactile = len(range(self.model.nsensordata)[layout.tactile])
-        boxes[K.TACTILE] = _float_box(num_tactile, layout.tactile_clip)
-        boxes[K.FULL_STATE] = _float_box(self.full_state_dim)
+        boxes[rk.TACTILE] = _float_box(num_tactile, layout.tactile_clip)
+        boxes[rk.FULL_STATE] = _float_box(self.full_state_dim)
         return spaces.Dict(boxes)
 
     def _observe(self) -> Observation:
@@ -414,21 +414,21 @@ class AdroitEnv(gym.Env[Observation, np.ndarray]):
         obs: Observation = {}
         if self._camera_renderer is not None:
             self._last_frame = self._camera_renderer.render(data)
-            obs[K.RGB] = self._last_frame.copy()
-        obs[K.QPOS] = data.qpos[robot_q].astype(np.float32)
+            obs[rk.RGB] = self._last_frame.copy()
+        obs[rk.QPOS] = data.qpos[robot_q].astype(np.float32)
         if layout.has_qvel:
             qvel = data.qvel[: self.model.nv - layout.num_object_dofs]
-            obs[K.QVEL] = _clip(qvel, layout.qvel_clip).astype(np.float32)
-        obs[K.PALM_POS] = data.site_xpos[self._grasp_site].astype(np.float32)
-        obs[K.TACTILE] = _clip(data.sensordata[layout.tactile], layout.tactile_clip).astype(np.float32)
-        obs[K.FULL_STATE] = self._sim._get_obs().astype(np.float32)
+            obs[rk.QVEL] = _clip(qvel, layout.qvel_clip).astype(np.float32)
+        obs[rk.PALM_POS] = data.site_xpos[self._grasp_site].astype(np.float32)
+        obs[rk.TACTILE] = _clip(data.sensordata[layout.tactile], layout.tactile_clip).astype(np.float32)
+        obs[rk.FULL_STATE] = self._sim._get_obs().astype(np.float32)
         return obs
 
     def _info(self, goal_achieved: bool) -> dict[str, bool]:
         return {
-            K.INFO_SUCCESS: self._success.success,
-            K.INFO_SUCCESS_ANY: self._success.success_any,
-            K.INFO_GOAL_ACHIEVED: bool(goal_achieved),
+            rk.INFO_SUCCESS: self._success.success,
+            rk.INFO_SUCCESS_ANY: self._success.success_any,
+            rk.INFO_GOAL_ACHIEVED: bool(goal_achieved),
         }
 
     def _read_scene(self) -> np.ndarray:

@@ -4,10 +4,10 @@ Each ``reset`` rebuilds the scene with ``resetSimulation`` (table, robot, cage, 
 random quantity from ``self.np_random``, so an episode is a pure function of the reset seed, whatever ran
 before in the same instance. Each env owns its PyBullet client (``p.DIRECT``), closed by ``close``.
 
-Step (spec 3.1.2): the action ``[grip_velocity, vx, vy, vz]`` is clipped to the action space, then integrated
-over 24 physics substeps at 240 Hz (10 Hz control). Termination: success (if ``end_on_success``) or Mime's
-failure "joint error too large" (any |joint target - joint| > 0.1 rad), whose message is ``info["failure"]``.
-The horizon (truncation) is the registry's ``TimeLimit``.
+Step (docs/original.md §3.1.2): the action ``[grip_velocity, vx, vy, vz]`` is clipped to the action space,
+then integrated over 24 physics substeps at 240 Hz (10 Hz control). Termination: success (if
+``end_on_success``) or Mime's failure "joint error too large" (any |joint target - joint| > 0.1 rad), whose
+message is ``info["failure"]``. The horizon (truncation) is the registry's ``TimeLimit``.
 
 Observation (a Dict, float32 vectors): ``depth`` uint8 [S, S] (and ``rgb`` uint8 [S, S, 3] with ``rgb=True``)
 unless ``image_size=None``; ``grip_state`` [1], ``grip_velocity`` [1], ``linear_velocity`` [3],
@@ -32,7 +32,7 @@ import numpy as np
 import pybullet as p
 from gymnasium import spaces
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs.ur5 import robot as R
 from rrlfd.envs.ur5.model import NUM_ARM_JOINTS, NUM_FINGERS, ur5_urdf
 from rrlfd.envs.ur5.rewards import DenseRewardType
@@ -89,7 +89,8 @@ class UR5EnvConfig:
             +-0.05 m, yaw +-20 deg, pitch +-6 deg).
         ik_substeps: physics substeps per IK solve, a divisor of 24 (24: once per control step).
         render_size: frame size of ``render()``; ``None``: ``image_size`` (240 for a state-only env).
-        camera: the fixed camera: ``"mime"`` (spec 3.1.4: look-at origin, 1.62 m, yaw 90, pitch -28) or
+        camera: the fixed camera: ``"mime"`` (docs/original.md §3.1.4: look-at origin, 1.62 m, yaw 90, pitch
+        -28) or
             ``"workspace"`` (closer, framing the workspace; for low resolutions, see ``WORKSPACE_VIEWPOINT``).
     """
 
@@ -283,14 +284,14 @@ class UR5Env(gym.Env):
         obs: dict[str, np.ndarray] = {}
         if self._camera is not None:
             rgb, depth = self._camera.render(self.viewpoint)
-            obs[K.DEPTH] = depth
+            obs[rk.DEPTH] = depth
             if self.config.rgb:
-                obs[K.RGB] = rgb
-        obs[K.GRIP_STATE] = np.array([gripper.grip_state()], dtype=np.float32)
-        obs[K.GRIP_VELOCITY] = np.array([gripper.observed_velocity], dtype=np.float32)
+                obs[rk.RGB] = rgb
+        obs[rk.GRIP_STATE] = np.array([gripper.grip_state()], dtype=np.float32)
+        obs[rk.GRIP_VELOCITY] = np.array([gripper.observed_velocity], dtype=np.float32)
         position, velocity = self._tool_state()
-        obs[K.LINEAR_VELOCITY] = velocity.astype(np.float32)
-        obs[K.TOOL_POSITION] = position.astype(np.float32)
+        obs[rk.LINEAR_VELOCITY] = velocity.astype(np.float32)
+        obs[rk.TOOL_POSITION] = position.astype(np.float32)
         for key, value in self._task_observation().items():
             obs[key] = np.asarray(value, dtype=np.float32)
         return obs
@@ -304,12 +305,12 @@ class UR5Env(gym.Env):
         """Draw ``n`` random perturbations of the default camera within the spec's ranges."""
         return sample_viewpoints(rng, n, self.default_viewpoint)
 
-    def render_views(self, viewpoints: Sequence[Viewpoint], key: str = K.DEPTH) -> np.ndarray:
+    def render_views(self, viewpoints: Sequence[Viewpoint], key: str = rk.DEPTH) -> np.ndarray:
         """Render the current state from several cameras, in the format of observation ``key``.
 
         Args:
             viewpoints: the V cameras.
-            key: ``K.DEPTH`` for uint8 [V, S, S] depth or ``K.RGB`` for uint8 [V, S, S, 3] colour (pass the
+            key: ``rk.DEPTH`` for uint8 [V, S, S] depth or ``rk.RGB`` for uint8 [V, S, S, 3] colour (pass the
                 task's ``TaskSpec.image_key``).
 
         Returns:
@@ -322,11 +323,11 @@ class UR5Env(gym.Env):
             raise ValueError(
                 "this env was built with `image_size=None` and has no camera; pass an `image_size`."
             )
-        if key not in (K.DEPTH, K.RGB):
-            raise ValueError(f"`key` must be {K.DEPTH!r} or {K.RGB!r}; got {key!r}.")
-        index = 1 if key == K.DEPTH else 0
+        if key not in (rk.DEPTH, rk.RGB):
+            raise ValueError(f"`key` must be {rk.DEPTH!r} or {rk.RGB!r}; got {key!r}.")
+        index = 1 if key == rk.DEPTH else 0
         images = [self._camera.render(view)[index] for view in viewpoints]
-        shape = (0, self._camera.size, self._camera.size) + ((3,) if key == K.RGB else ())
+        shape = (0, self._camera.size, self._camera.size) + ((3,) if key == rk.RGB else ())
         return np.stack(images) if images else np.zeros(shape, dtype=np.uint8)
 
     def get_sim_state(self) -> np.ndarray:
@@ -471,15 +472,15 @@ class UR5Env(gym.Env):
         out: dict[str, spaces.Space] = {}
         if self.config.image_size is not None:
             size = self.config.image_size
-            out[K.DEPTH] = spaces.Box(0, 255, shape=(size, size), dtype=np.uint8)
+            out[rk.DEPTH] = spaces.Box(0, 255, shape=(size, size), dtype=np.uint8)
             if self.config.rgb:
-                out[K.RGB] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
-        out[K.GRIP_STATE] = spaces.Box(0.0, R.GRIP_STATE_CLOSED, shape=(1,), dtype=np.float32)
-        out[K.GRIP_VELOCITY] = spaces.Box(
+                out[rk.RGB] = spaces.Box(0, 255, shape=(size, size, 3), dtype=np.uint8)
+        out[rk.GRIP_STATE] = spaces.Box(0.0, R.GRIP_STATE_CLOSED, shape=(1,), dtype=np.float32)
+        out[rk.GRIP_VELOCITY] = spaces.Box(
             -R.MAX_GRIP_VELOCITY, R.MAX_GRIP_VELOCITY, shape=(1,), dtype=np.float32
         )
-        out[K.LINEAR_VELOCITY] = spaces.Box(shape=(3,), **vector)
-        out[K.TOOL_POSITION] = spaces.Box(shape=(3,), **vector)
+        out[rk.LINEAR_VELOCITY] = spaces.Box(shape=(3,), **vector)
+        out[rk.TOOL_POSITION] = spaces.Box(shape=(3,), **vector)
         for key in self.full_state_keys:
             out[key] = spaces.Box(shape=(3,), **vector)
         return out
@@ -510,7 +511,7 @@ class UR5Env(gym.Env):
 
     def _info(self, success: bool, failure: str) -> dict[str, Any]:
         grasped = self._require_scene()[1].grasped
-        return {K.INFO_SUCCESS: bool(success), K.INFO_GRASPED: grasped, K.INFO_FAILURE: failure}
+        return {rk.INFO_SUCCESS: bool(success), rk.INFO_GRASPED: grasped, rk.INFO_FAILURE: failure}
 
     def _sim_state_sizes(self) -> list[int]:
         """Sizes of the parts of ``get_sim_state``, in order."""

@@ -1,12 +1,12 @@
 """The robot in a PyBullet scene: loading it, tool-velocity control of the arm, the gripper's kinematic grasp.
 
-Control follows Mime's ``ArmPositionController`` (spec 3.1.2): the commanded tool linear velocity is
-integrated into a tool target at 240 Hz, the target is tracked by inverse kinematics with the tool orientation
-fixed, and targets outside the workspace box, IK failures and joint jumps above 0.2 rad are rejected (the
-robot holds). We solve IK once per ``ik_substeps`` physics substeps (default: once per 10 Hz control step) and
-drive the joints at the constant velocities that reach the IK solution at the end of those substeps (Mime sets
-a position target at every substep); ``benchmarks/ur5_env_speed.md`` measures the tracking error against IK at
-every substep.
+Control follows Mime's ``ArmPositionController`` (docs/original.md §3.1.2): the commanded tool linear velocity
+is integrated into a tool target at 240 Hz, the target is tracked by inverse kinematics with the tool
+orientation fixed, and targets outside the workspace box, IK failures and joint jumps above 0.2 rad are
+rejected (the robot holds). We solve IK once per ``ik_substeps`` physics substeps (default: once per 10 Hz
+control step) and drive the joints at the constant velocities that reach the IK solution at the end of those
+substeps (Mime sets a position target at every substep); ``benchmarks/ur5_env_speed.md`` measures the tracking
+error against IK at every substep.
 
 The gripper follows Mime's ``RobotiqGripperController``: a positive command opens, a negative one closes, 0
 changes nothing; closing advances each finger until it touches something or reaches its limit; when closing
@@ -107,7 +107,9 @@ def load_robot(urdf_path: str, client: int) -> RobotIds:
 
 
 class ArmController:
-    """Tool-velocity control of the arm through IK, as Mime's ``ArmPositionController`` (spec 3.1.2).
+    """Tool-velocity control of the arm through IK, as Mime's ``ArmPositionController``.
+
+    docs/original.md §3.1.2.
 
     Every ``ik_substeps`` physics substeps (a chunk) the tool target advances by ``velocity * dt`` per substep
     (stopping at the workspace boundary), IK gives the joints of the new target, and each joint motor is

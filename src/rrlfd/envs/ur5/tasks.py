@@ -1,4 +1,6 @@
-"""The three UR5 tasks: Pick and Bowl (MIME20, spec 3.1.5-3.1.6) and Push (reconstructed, spec 3.1.8).
+"""The three UR5 tasks: Pick and Bowl (MIME20) and Push (reconstructed).
+
+docs/original.md §3.1.5-3.1.6 (Pick, Bowl) and §3.1.8 (Push).
 
 Pick: lift a cube (edge U[0.03, 0.08] m, mass 0.1 kg) above 8 cm. The tool starts uniformly in the workspace
 shrunk by 5 cm in x and y (z in [0.02, 0.3]); the cube is placed uniformly in the same xy box. Mime places the
@@ -35,7 +37,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pybullet as p
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.envs.ur5.env import UR5Env
 from rrlfd.envs.ur5.model import gripper_aabb
 from rrlfd.envs.ur5.rewards import bowl_dense_reward, pick_dense_reward, push_dense_reward
@@ -93,7 +95,7 @@ class PickEnv(_CubeTask):
 
     workspace = _WORKSPACE
     max_linear_velocity = 0.075
-    full_state_keys = (K.CUBE_POSITION,)
+    full_state_keys = (rk.CUBE_POSITION,)
     cube_size_range = (0.03, 0.08)
     cube_mass = 0.1
     success_height = 0.08
@@ -113,7 +115,7 @@ class PickEnv(_CubeTask):
         return bool(self.cube_position[2] > self.success_height)
 
     def _task_observation(self) -> dict[str, np.ndarray]:
-        return {K.CUBE_POSITION: self.cube_position}
+        return {rk.CUBE_POSITION: self.cube_position}
 
     def _dense_reward(self) -> float:
         return pick_dense_reward(
@@ -131,7 +133,7 @@ class BowlEnv(_CubeTask):
 
     workspace = np.array([[0.25, -0.3, 0.03], [0.8, 0.3, 0.3]])
     max_linear_velocity = 0.1
-    full_state_keys = (K.BOWL_POSITION, K.CUBE_POSITION)
+    full_state_keys = (rk.BOWL_POSITION, rk.CUBE_POSITION)
     cube_size_range = (0.04, 0.065)
     cube_mass = 0.2
     bowl_scale_range = (0.2, 0.26)
@@ -182,7 +184,7 @@ class BowlEnv(_CubeTask):
         return bool(high_enough and inside)
 
     def _task_observation(self) -> dict[str, np.ndarray]:
-        return {K.BOWL_POSITION: self.bowl_position, K.CUBE_POSITION: self.cube_position}
+        return {rk.BOWL_POSITION: self.bowl_position, rk.CUBE_POSITION: self.cube_position}
 
     def _dense_reward(self) -> float:
         return bowl_dense_reward(
@@ -206,7 +208,7 @@ class PushEnv(_CubeTask):
 
     workspace = _WORKSPACE
     max_linear_velocity = 0.1
-    full_state_keys = (K.CUBE_POSITION, K.GOAL_POSITION)
+    full_state_keys = (rk.CUBE_POSITION, rk.GOAL_POSITION)
     cube_size_range = (0.04, 0.06)
     cube_mass = 0.1
     cube_start_box = np.array([[0.425, -0.20], [0.625, -0.05]])
@@ -246,7 +248,7 @@ class PushEnv(_CubeTask):
         return bool(np.all(cube >= self.goal_workspace[0]) and np.all(cube <= self.goal_workspace[1]))
 
     def _task_observation(self) -> dict[str, np.ndarray]:
-        return {K.CUBE_POSITION: self.cube_position, K.GOAL_POSITION: self.goal_position}
+        return {rk.CUBE_POSITION: self.cube_position, rk.GOAL_POSITION: self.goal_position}
 
     def _dense_reward(self) -> float:
         return push_dense_reward(self.cube_position, self.tool_position, self.goal_position)

@@ -1,13 +1,20 @@
-"""The residual agent of RRLfD: DMPO on the frozen BC policy's features, base action and proprioception."""
+"""The residual agent of RRLfD: DMPO on the frozen base policy's features, base action and proprioception."""
 
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualActor, ResidualPolicy, residual_observation
 from rrlfd.rl.residual.base import ScriptedBase
-from rrlfd.rl.residual.checkpoint import load_residual_policy, save_residual_checkpoint
-from rrlfd.rl.residual.config import RESIDUAL_PRESETS, ResidualConfig, ResidualPreset
-from rrlfd.rl.residual.trainer import ResidualTrainer, train_residual
+from rrlfd.rl.residual.checkpoint import (
+    load_residual_policy,
+    read_residual_metadata,
+    save_residual_checkpoint,
+)
+from rrlfd.rl.residual.config import RESIDUAL_PRESETS, ResidualConfig, ResidualPreset, describe_inputs
+from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, BaseFactory, Evaluator, ResidualTrainer
 
 __all__ = [
+    "EVAL_HISTORY_FILE",
     "RESIDUAL_PRESETS",
+    "BaseFactory",
+    "Evaluator",
     "ResidualActionMap",
     "ResidualActor",
     "ResidualConfig",
@@ -15,8 +22,9 @@ __all__ = [
     "ResidualPreset",
     "ResidualTrainer",
     "ScriptedBase",
+    "describe_inputs",
     "load_residual_policy",
+    "read_residual_metadata",
     "residual_observation",
     "save_residual_checkpoint",
-    "train_residual",
 ]

@@ -2,7 +2,7 @@
 
 Shapes: B batch, D action dims, F base features, P proprioception dims, O = D + F + P residual observation.
 
-Spec 5.2–5.3 and pitfalls 16–18, 23:
+docs/original.md §5.2–5.3 and pitfalls 16–18, 23:
 
 - The residual observation is [base_action (normalized), features, proprioception (normalized)]: the
   original's dm-tree sorted-key concatenation of ``{base_action, feats, visible_state}``. With
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.replay import NStepTransitionAdder
@@ -204,7 +204,7 @@ class ResidualActor:
         ep = self.episode
         ep.length += 1
         ep.total_reward += float(reward)
-        ep.success = bool(info.get(K.INFO_SUCCESS, False))
+        ep.success = bool(info.get(rk.INFO_SUCCESS, False))
         ep.residual_abs.append(float(np.abs(self.action_map.to_env(residual)).mean()))
         result = StepResult(float(reward), bool(terminated), bool(truncated), dict(info), residual)
         if result.episode_done:

@@ -2,8 +2,8 @@
 
 A residual run directory holds ``checkpoints/{final,latest,residual_<frames>}.safetensors`` with the policy
 network, and its JSON the network sizes, the residual action map (σ, gripper column, scale c, env bounds), the
-task and the base run. ``rrlfd eval --policy RUN`` rebuilds the frozen base from the base run and adds the
-policy's mean residual.
+task and the base's id (``base_run``: a BC run directory, ``scripted``, ``python:module:factory``). Loading
+takes a factory of the frozen base; ``rrlfd.policies`` builds it from that id.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def save_residual_checkpoint(
     dmpo: DMPOConfig,
     action_map: ResidualActionMap,
     task: str,
-    base_run: Path | None,
+    base_run: str | Path | None,
     frames: int,
     visible_state: str = "robot",
     base_features: bool = True,
@@ -80,42 +80,42 @@ def _checkpoint_stem(run_dir: Path, checkpoint: str | None) -> Path:
     )
 
 
+def read_residual_metadata(run_dir: Path, checkpoint: str | None = None) -> dict[str, Any]:
+    """The JSON description of a residual checkpoint (``final``, else ``latest``, by default).
+
+    Raises:
+        MissingFileError: no such checkpoint.
+        DataError: the checkpoint is not a residual policy of this format.
+    """
+    return _load_checked(run_dir, checkpoint)[1]
+
+
+def _load_checked(run_dir: Path, checkpoint: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    state, meta = ckpt.load_weights(_checkpoint_stem(Path(run_dir), checkpoint))
+    if meta.get("kind") != RESIDUAL_KIND or meta.get("residual_format_version") != RESIDUAL_FORMAT_VERSION:
+        raise DataError(f"{run_dir}: the checkpoint is not an rrlfd residual policy (format version 1).")
+    return state, meta
+
+
 def load_residual_policy(
-    run_dir: Path,
-    device: str = "cpu",
-    checkpoint: str | None = None,
-    base_factory: Callable[[], BasePolicy] | None = None,
+    run_dir: Path, base_factory: Callable[[], BasePolicy], checkpoint: str | None = None
 ) -> ResidualPolicy:
     """Load a residual run as a deterministic policy (base + mean residual).
 
     Args:
         run_dir: a run directory of ``rrlfd train-residual``.
-        device: where the base runs (the residual policy runs on the CPU).
+        base_factory: builds the frozen base the residual was trained on (``rrlfd.policies`` builds it from
+            the run's ``base_run``).
         checkpoint: the checkpoint name (default: ``final``, else ``latest``).
-        base_factory: builds the base instead of loading the run's base run (a black-box base in tests).
 
     Raises:
-        MissingFileError: no checkpoint, or the base run is gone.
+        MissingFileError: no checkpoint.
         DataError: the checkpoint is not a residual policy or does not fit its base.
     """
     import torch
 
-    state, meta = ckpt.load_weights(_checkpoint_stem(Path(run_dir), checkpoint))
-    if meta.get("kind") != RESIDUAL_KIND or meta.get("residual_format_version") != RESIDUAL_FORMAT_VERSION:
-        raise DataError(f"{run_dir}: the checkpoint is not an rrlfd residual policy (format version 1).")
-    if base_factory is not None:
-        base = base_factory()
-    else:
-        from rrlfd.bc.policy import load_bc_policy
-
-        if meta["base_run"] is None:
-            raise DataError(f"{run_dir} was trained on a base that is not a run; pass `base_factory`.")
-        base_run = Path(meta["base_run"])
-        if not base_run.is_dir():
-            raise MissingFileError(
-                f"the base run {base_run} of {run_dir} does not exist any more; the residual needs its base."
-            )
-        base = load_bc_policy(base_run, device=device)
+    state, meta = _load_checked(run_dir, checkpoint)
+    base = base_factory()
     # Checkpoints written before the options existed saw the robot only, and the features.
     base = with_residual_inputs(
         base, meta["task"], meta.get("visible_state", "robot"), bool(meta.get("base_features", True))
@@ -141,8 +141,3 @@ def load_residual_policy(
             f"trained with ({action_map.action_std.tolist()}); the base run changed after that."
         )
     return ResidualPolicy(base, policy, action_map)
-
-
-def read_residual_metadata(run_dir: Path, checkpoint: str | None = None) -> dict[str, Any]:
-    """The JSON description of a residual checkpoint."""
-    return ckpt.load_weights(_checkpoint_stem(Path(run_dir), checkpoint))[1]

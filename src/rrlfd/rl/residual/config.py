@@ -1,18 +1,18 @@
 """Settings of residual training (on top of the DMPO settings) and the named presets.
 
-``paper`` is the original's run.sh (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on 100
-held-out states); ``cpu`` is the same learner on what this project's 2-core machine runs in about an hour;
-``fast`` trades the paper's critic width for twice the learner steps per env step, which learns about twice as
-fast per frame at the same cost per frame on a CPU, and discounts less (γ = 0.999), so that its critic values
-success more than speed (benchmarks/residual_tuning.md); ``tiny`` is for tests.
+``paper`` is the original's ``rrlfd/run.sh`` (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on
+100 held-out states); ``cpu`` is the same learner at a budget a 2-core machine runs in about an hour; ``fast``
+is a cheaper critic stepped twice as often with γ = 0.999, for short budgets; ``tiny`` is for tests. Why each
+preset is what it is: benchmarks/residual_tuning.md.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Literal
 
+from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.errors import ConfigError
-from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES, DEFAULT_EVAL_SEED
 from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
 from rrlfd.rl.residual.visible_state import check_visible_state
 
@@ -29,7 +29,7 @@ class ResidualConfig:
     """c: env action = base + [r_grip, c·σ·r_continuous] (the original: 1, `residual_action_norm_scale`)."""
 
     # Observation.
-    visible_state: str = "robot"
+    visible_state: Literal["robot", "full"] = "robot"
     """What state the residual sees beside the base action (and features): ``robot`` (proprioception, the
     paper) or ``full`` (also the object positions; UR5 only; the original's `residual_visible_state`)."""
     base_features: bool = True
@@ -54,9 +54,9 @@ class ResidualConfig:
     """Evaluate at frame 0 and every this many frames (and at the end)."""
     eval_at_start: bool = True
     """Evaluate at frame 0, before any learning (off when the caller evaluated the base itself)."""
-    eval_episodes: int = DEFAULT_EVAL_EPISODES
+    eval_episodes: int = HELD_OUT_EPISODES
     """Episodes per evaluation (seeds eval_seed ... eval_seed + eval_episodes − 1)."""
-    eval_seed: int = DEFAULT_EVAL_SEED
+    eval_seed: int = HELD_OUT_SEED
     """Seed of the first evaluation episode."""
     eval_workers: int = 0
     """Worker processes per evaluation (0: one per core)."""
@@ -83,6 +83,22 @@ class ResidualConfig:
             raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
 
 
+def describe_inputs(cfg: ResidualConfig, feature_dim: int | None = None) -> str:
+    """What the residual policy sees, in words (for summaries and reports).
+
+    Args:
+        cfg: the residual settings.
+        feature_dim: F of the base (0: a black box without features; ``None``: not known here).
+    """
+    parts = ["base action"]
+    if cfg.base_features and feature_dim != 0:
+        parts.append("base features" + (f" ({feature_dim}-d)" if feature_dim else ""))
+    parts.append("robot state")
+    if cfg.visible_state == "full":
+        parts.append("object positions (privileged)")
+    return " + ".join(parts)
+
+
 @dataclass(frozen=True)
 class ResidualPreset:
     """A named pair of settings."""
@@ -101,22 +117,18 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
         ResidualConfig(frames=100_000, eval_every=25_000, checkpoint_every=10_000),
         _PAPER_DMPO,
     ),
-    # Short budgets on a CPU (the quickstart): a 3x256 critic (about 3x cheaper than 3x512, and measured to
-    # learn as fast per frame) and one learner step per 4 env steps instead of 8, so the critic, which is what
-    # holds the residual back early on, fits the sparse returns in half the frames. And γ = 0.999 instead of
-    # 0.99, so that the critic's values are close to success probabilities: at 0.99 a success 15 steps sooner
-    # is worth 14 % more, as much as a seventh more successes; at 0.999, 1.5 %. On six Pick bases 0.999 did
-    # 8 points better on average and never fell clearly below the base; 0.99 did so on three of them
-    # (benchmarks/residual_tuning.md). It bootstraps at the time limit as the paper does: ending the task
-    # there instead (bootstrap_time_limit=False) brings the critic's values to the success rate (with
-    # bootstrapping they averaged 0.76 against 36 % success on one base) but did not make the residual better.
+    # Short budgets on a CPU (the quickstart): a 3x256 critic, one learner step per 4 env steps instead of 8,
+    # and γ = 0.999 so that the critic's values stay close to success probabilities
+    # (benchmarks/residual_tuning.md).
     "fast": ResidualPreset(
         ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
         replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0, discount=0.999),
     ),
-    # Tests: a few hundred frames, small networks, 2-episode evaluations.
+    # Tests: a few hundred frames, small networks, 2-episode evaluations in the training process.
     "tiny": ResidualPreset(
-        ResidualConfig(frames=300, eval_every=150, eval_episodes=2, checkpoint_every=100, log_every=50),
+        ResidualConfig(
+            frames=300, eval_every=150, eval_episodes=2, eval_workers=1, checkpoint_every=100, log_every=50
+        ),
         replace(
             _PAPER_DMPO,
             policy_hidden_sizes=(32, 32),

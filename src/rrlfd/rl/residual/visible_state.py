@@ -1,10 +1,11 @@
 """What the residual sees beside the base action: the BC features or not, the robot alone or the objects too.
 
-The original's ``residual_visible_state`` (spec 1.5, 7): ``robot`` (the default, the paper's RRLfD) gives the
-residual the base's normalized proprioception; ``full`` adds the task's object positions (Pick: the cube;
-Bowl: the bowl and the cube; Push: the cube and the goal), which are privileged: the policy then needs them at
-test time too. The original's ``include_base_feats`` (our ``base_features``) says whether the residual also
-sees the frozen BC features (the paper: yes); its full-state residual (spec 7) is ``full`` without them.
+The original's ``residual_visible_state`` (docs/original.md §1.5, §7): ``robot`` (the default, the paper's
+RRLfD) gives the residual the base's normalized proprioception; ``full`` adds the task's object positions
+(Pick: the cube; Bowl: the bowl and the cube; Push: the cube and the goal), which are privileged: the policy
+then needs them at test time too. The original's ``include_base_feats`` (our ``base_features``) says whether
+the residual also sees the frozen BC features (the paper: yes); its full-state residual (docs/original.md §7)
+is ``full`` without them.
 
 Object positions are normalized with the base's statistics of the tool position (the same frame and units),
 so that ``object − tool`` in the residual's inputs is a distance in the same σ units for every object; a
@@ -22,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from rrlfd import keys as K
+from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.envs import get_task
 from rrlfd.errors import ConfigError, DataError
@@ -99,7 +100,7 @@ class ResidualInputsBase:
 def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
     """The base's (mean [3], std [3]) of the tool position, or (0, 1) for a base with raw proprioception."""
     stats = getattr(base, "stats", None)
-    tool = None if stats is None else stats.proprio.get(K.TOOL_POSITION)
+    tool = None if stats is None else stats.proprio.get(rk.TOOL_POSITION)
     if tool is None or not all(tool.normalized):
         return np.zeros(3, np.float32), np.ones(3, np.float32)
     std = np.asarray(tool.std, np.float32)

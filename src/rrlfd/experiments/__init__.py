@@ -1,0 +1,1 @@
+"""Experiments built from the library's pieces: a residual on any base, the quickstart pipeline."""

@@ -1,0 +1,72 @@
+"""Train a residual on any base: the base, the evaluation protocol and the trainer wired together.
+
+This is the layer that knows both the library's pieces and how they meet: it turns a base (an object, a
+``--base`` spec, a ``BaseSource``) into a factory, binds the shared evaluation protocol to the task, and hands
+both to ``ResidualTrainer`` as values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from rrlfd.base_policy import BasePolicy
+from rrlfd.eval.protocol import EvalConfig, evaluate_to_dir
+from rrlfd.policies import BaseSource, base_source
+from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.residual import RESIDUAL_PRESETS, Evaluator, ResidualConfig, ResidualTrainer
+
+
+def make_evaluator(task: str, env_kwargs: Mapping[str, Any], cfg: ResidualConfig) -> Evaluator:
+    """The evaluation protocol on ``cfg``'s held-out seeds, episodes and workers: the trainer's callable."""
+    eval_cfg = EvalConfig(episodes=cfg.eval_episodes, seed=cfg.eval_seed, workers=cfg.eval_workers)
+    return functools.partial(evaluate_to_dir, task, dict(env_kwargs), eval_cfg)
+
+
+def train_residual(
+    base: BasePolicy | str | BaseSource,
+    task: str | None = None,
+    out: Path | str = Path("runs/residual"),
+    *,
+    preset: str = "cpu",
+    residual: ResidualConfig | None = None,
+    dmpo: DMPOConfig | None = None,
+    progress: bool = True,
+    **overrides: Any,
+) -> dict[str, Any]:
+    """Train (or resume) a residual policy on a frozen base and return the run's summary.
+
+    Args:
+        base: a ``BasePolicy`` object, a base spec (``bc:RUN_DIR``, ``scripted[:NOISE]``,
+            ``python:module:factory``) or a ``BaseSource``.
+        task: the task (required for a base that is not a BC run; checked against a BC run's task).
+        out: the run directory (resumed if it holds the same run).
+        preset: the preset of ``rrlfd.rl.residual.RESIDUAL_PRESETS`` whose settings are the defaults.
+        residual: residual settings (default: the preset's, with ``overrides``).
+        dmpo: DMPO settings (default: the preset's).
+        progress: show a progress bar.
+        **overrides: ``ResidualConfig`` fields that replace the preset's (``frames=5000``, ``seed=1``).
+
+    Returns:
+        The summary: success at frame 0 and at the end, what the residual saw, the learner, frames, paths.
+    """
+    if preset not in RESIDUAL_PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of: {', '.join(RESIDUAL_PRESETS)}.")
+    settings = RESIDUAL_PRESETS[preset]
+    residual = dataclasses.replace(residual or settings.residual, **overrides)
+    source = base if isinstance(base, BaseSource) else base_source(base, task)
+    trainer = ResidualTrainer(
+        Path(out),
+        source.factory,
+        source.task,
+        source.env_kwargs,
+        residual,
+        dmpo or settings.dmpo,
+        make_evaluator(source.task, source.env_kwargs, residual),
+        base_id=source.base_id,
+        preset=preset,
+    )
+    return trainer.train(progress=progress)

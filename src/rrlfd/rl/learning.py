@@ -1,0 +1,125 @@
+"""The learner side every DMPO method shares: networks, learner, n-step replay and Acme's update schedule.
+
+Shapes: F observation features, D action dims.
+
+``LearningStack.build`` wires the pieces the same way for the state-based loop (``rrlfd.rl.loop``) and for
+the residual trainer, so a new method (fine-tuning, RL from scratch) gets them with one call. Actors meet the
+stack only through its adder (transitions in) and ``learner.policy_state()`` (weights out).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.dmpo.learner import DMPOLearner
+from rrlfd.rl.dmpo.networks import make_dmpo_networks
+from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.schedule import UpdateSchedule
+from rrlfd.utils import seed_everything
+
+ACTOR_SEED_OFFSET = 1
+"""The actor's sampler is seeded with ``seed + 1``."""
+_REPLAY_SEED_OFFSET = 2
+
+UpdateHook = Callable[[dict[str, torch.Tensor]], None]
+
+
+@dataclass
+class MetricsMean:
+    """Running sums of learner metrics (tensors, so nothing syncs until ``mean`` is read)."""
+
+    sums: dict[str, torch.Tensor] = field(default_factory=dict)
+    count: int = 0
+
+    def add(self, metrics: dict[str, torch.Tensor]) -> None:
+        """Add one update's metrics."""
+        for key, value in metrics.items():
+            self.sums[key] = self.sums[key] + value if key in self.sums else value.clone()
+        self.count += 1
+
+    def mean(self) -> dict[str, float]:
+        """The mean of each metric since the last ``reset`` (empty if no update ran)."""
+        return {key: (value / self.count).item() for key, value in self.sums.items()}
+
+    def reset(self) -> None:
+        """Start a new interval."""
+        self.sums, self.count = {}, 0
+
+
+@dataclass
+class LearningStack:
+    """A DMPO learner with its replay, n-step adder and update schedule.
+
+    Args:
+        cfg: the DMPO settings.
+        learner: the learner (networks, targets, duals, optimizers).
+        replay: the replay buffer the adder writes into.
+        adder: turns actor steps into n-step transitions.
+        schedule: how many learner steps each new observation allows.
+    """
+
+    cfg: DMPOConfig
+    learner: DMPOLearner
+    replay: ReplayBuffer
+    adder: NStepTransitionAdder
+    schedule: UpdateSchedule
+    metrics: MetricsMean = field(default_factory=MetricsMean)
+
+    @classmethod
+    def build(
+        cls,
+        cfg: DMPOConfig,
+        obs_dim: int,
+        action_dim: int,
+        *,
+        frames: int,
+        seed: int,
+        device: torch.device | str = "cpu",
+        action_low: float | np.ndarray = -1.0,
+        action_high: float | np.ndarray = 1.0,
+    ) -> LearningStack:
+        """Seed everything from ``seed`` and build the stack for ``frames`` env steps.
+
+        Args:
+            cfg: the DMPO settings.
+            obs_dim: F.
+            action_dim: D.
+            frames: env steps the run will take (the replay holds at most that many).
+            seed: seeds torch/NumPy (network init), the learner's sampler and the replay (``seed + 2``).
+            device: where the learner runs.
+            action_low: [D] (or a scalar) lower bounds of the actions the critic sees.
+            action_high: [D] upper bounds.
+        """
+        seed_everything(seed)
+        networks = make_dmpo_networks(
+            obs_dim, action_dim, cfg, action_low=action_low, action_high=action_high
+        )
+        learner = DMPOLearner(cfg, networks, device=device, seed=seed)
+        capacity = min(cfg.max_replay_size, frames)
+        replay = ReplayBuffer(obs_dim, action_dim, capacity=capacity, seed=seed + _REPLAY_SEED_OFFSET)
+        adder = NStepTransitionAdder(replay, cfg.n_step, cfg.discount)
+        schedule = UpdateSchedule.from_rates(cfg.batch_size, cfg.min_replay_size, cfg.samples_per_insert)
+        return cls(cfg, learner, replay, adder, schedule)
+
+    def learn(self, num_observations: int, on_update: UpdateHook | None = None) -> int:
+        """Run the learner steps the schedule allows after ``num_observations`` env steps.
+
+        Args:
+            num_observations: env steps so far.
+            on_update: called with each update's metrics (tensors), after they are added to ``metrics``.
+
+        Returns:
+            The number of learner steps run.
+        """
+        num_updates = self.schedule.num_learner_steps(num_observations)
+        for _ in range(num_updates):
+            update = self.learner.update(self.replay.sample(self.cfg.batch_size, self.learner.device))
+            self.metrics.add(update)
+            if on_update is not None:
+                on_update(update)
+        return num_updates
