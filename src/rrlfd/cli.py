@@ -43,7 +43,7 @@ _SUMMARIES = {
     "export": "export an HDF5 dataset to another format (Minari)",
     "train-bc": "train the BC base policy on a dataset",
     "eval": "evaluate a BC or residual run on the fixed held-out initial states",
-    "train-residual": "train a residual policy with DMPO on top of a frozen BC run",
+    "train-residual": "train a residual policy with DMPO on a frozen base (a BC run, a script, any base)",
     "quickstart": "run the whole pipeline (demos, BC, residual, report) at small scale",
 }
 
