@@ -142,6 +142,22 @@ def _trainer(run_dir, frames, **overrides):
     return ResidualTrainer(run_dir, factory, "pick", {"image_size": None}, cfg, preset.dmpo, evaluate)
 
 
+def _train_until_interrupted(trainer, after_steps):
+    """Train until Ctrl-C arrives after ``after_steps`` actor steps."""
+    calls = {"n": 0}
+    original_step = trainer.actor.step
+
+    def failing_step():
+        calls["n"] += 1
+        if calls["n"] > after_steps:
+            raise KeyboardInterrupt
+        return original_step()
+
+    trainer.actor.step = failing_step
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train(progress=False)
+
+
 def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
     summary = _trainer(tmp_path / "run", 240).train(progress=False)
     assert summary["frames"] == 240 and summary["learner_steps"] > 0
@@ -172,19 +188,7 @@ def test_resume_continues_to_the_same_weights(tmp_path):
     straight = _trainer(tmp_path / "a", 480)
     straight.train(progress=False)
 
-    interrupted = _trainer(tmp_path / "b", 480)
-    calls = {"n": 0}
-    original_step = interrupted.actor.step
-
-    def failing_step():
-        calls["n"] += 1
-        if calls["n"] > 430:
-            raise KeyboardInterrupt
-        return original_step()
-
-    interrupted.actor.step = failing_step
-    with pytest.raises(KeyboardInterrupt):
-        interrupted.train(progress=False)
+    _train_until_interrupted(_trainer(tmp_path / "b", 480), after_steps=430)
     resumed = _trainer(tmp_path / "b", 480, eval_workers=2)  # evaluating in more processes is the same run
     assert resumed.resuming and resumed.frames == 400
     resumed.train(progress=False)
@@ -210,19 +214,7 @@ def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tm
     from rrlfd.experiments.quickstart import final_residual_success
 
     run = tmp_path / "old"
-    first = _trainer(run, 480)
-    calls = {"n": 0}
-    original_step = first.actor.step
-
-    def failing_step():
-        calls["n"] += 1
-        if calls["n"] > 430:
-            raise KeyboardInterrupt
-        return original_step()
-
-    first.actor.step = failing_step
-    with pytest.raises(KeyboardInterrupt):
-        first.train(progress=False)
+    _train_until_interrupted(_trainer(run, 480), after_steps=430)
     config = yaml.safe_load((run / "config.yaml").read_text())
     del config["preset"]
     (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
