@@ -32,3 +32,15 @@ def test_an_unknown_name_is_an_attribute_error():
         assert "not_a_name" in str(err)
     else:
         raise AssertionError("expected AttributeError")
+
+
+def test_the_dataset_commands_start_without_torch():
+    # Their `--help` stays instant: the data layer loads its torch modules on first use.
+    code = (
+        "import sys\n"
+        "import rrlfd.commands.collect, rrlfd.commands.ingest_hand_dapg, rrlfd.commands.ingest_minari\n"
+        "assert 'torch' not in sys.modules\n"
+        "import rrlfd.data as data\n"
+        "assert data.BCDataConfig.__module__ == 'rrlfd.data.bc_dataset' and 'torch' in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,25 +1,11 @@
-"""Demonstration datasets (HDF5 format, reader, writer) and the BC data pipeline (split, stats, augment)."""
+"""Demonstration datasets (HDF5 format, reader, writer) and the BC data pipeline (split, stats, augment).
 
-from rrlfd.data.augment import (
-    AugmentParams,
-    augment_frames,
-    center_crop,
-    channels_per_frame,
-    crop_margin,
-    draw_augment_params,
-    fuse_frames,
-    preprocess_frames,
-    scale_to_unit,
-    stack_indices,
-)
-from rrlfd.data.bc_dataset import (
-    BCDataConfig,
-    BCDataset,
-    DemoArrays,
-    SeededSampler,
-    compute_bc_stats,
-    make_bc_dataloaders,
-)
+The pipeline's torch modules (``augment``, ``bc_dataset``, ``stats``) load on first use of one of their names
+(PEP 562), so that the dataset commands start without torch.
+"""
+
+from typing import Any
+
 from rrlfd.data.collect import CollectConfig, CollectionError, CollectSummary, EpisodeRecorder, collect_demos
 from rrlfd.data.export import ExportSummary, MinariExportConfig, export_minari
 from rrlfd.data.hdf5 import FORMAT_VERSION, DatasetInfo, DatasetReader, EpisodeData, open_dataset
@@ -34,7 +20,6 @@ from rrlfd.data.ingest import (
 )
 from rrlfd.data.ingest_minari import MinariIngestConfig, ingest_minari, load_minari_dataset
 from rrlfd.data.split import DataSplit, make_split
-from rrlfd.data.stats import ArrayStats, Normalizer, NormStats, compute_norm_stats
 from rrlfd.data.targets import (
     GRIP_CLOSE,
     GRIP_OPEN,
@@ -101,3 +86,41 @@ __all__ += [
     "load_minari_dataset",
     "recorded_goal_flags",
 ]
+
+
+_AUGMENT = (
+    "AugmentParams",
+    "augment_frames",
+    "center_crop",
+    "channels_per_frame",
+    "crop_margin",
+    "draw_augment_params",
+    "fuse_frames",
+    "preprocess_frames",
+    "scale_to_unit",
+    "stack_indices",
+)
+_BC_DATASET = (
+    "BCDataConfig",
+    "BCDataset",
+    "DemoArrays",
+    "SeededSampler",
+    "compute_bc_stats",
+    "make_bc_dataloaders",
+)
+_STATS = ("ArrayStats", "Normalizer", "NormStats", "compute_norm_stats")  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    """Import the torch-using pipeline modules on first use of one of their names."""
+    if name in _AUGMENT:
+        from rrlfd.data import augment as module
+    elif name in _BC_DATASET:
+        from rrlfd.data import bc_dataset as module
+    elif name in _STATS:
+        from rrlfd.data import stats as module
+    else:
+        raise AttributeError(f"module 'rrlfd.data' has no attribute {name!r}")
+    value = getattr(module, name)
+    globals()[name] = value
+    return value

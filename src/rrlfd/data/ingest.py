@@ -73,7 +73,7 @@ from rrlfd.data._replay import (
 )
 from rrlfd.envs import TaskSpec, get_task
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.experts.dapg import SafeUnpickler
+from rrlfd.safe_pickle import SafeUnpickler
 
 HUMAN_EXPERT = "human"
 """The ``expert`` root attribute of datasets ingested from the hand_dapg human demos."""

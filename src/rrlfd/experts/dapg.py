@@ -20,17 +20,17 @@ from __future__ import annotations
 
 import importlib
 import io
-import pickle
 from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import torch
 
-from rrlfd.errors import DataError, MissingFileError
+from rrlfd.errors import DataError
 from rrlfd.experts.state_policy import StateMLP, StatePolicy
+from rrlfd.safe_pickle import SafeUnpickler
 
 _SCALE_EPS = 1e-8  # mjrl FCNetwork.forward: (x - in_shift) / (in_scale + 1e-8)
 _NONLINEARITIES = ("tanh", "relu")  # names an mjrl FCNetwork may take from torch
@@ -121,45 +121,6 @@ _ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
         for name in ("_reconstruct", "scalar")
     },
 }
-
-
-_UNREADABLE = (pickle.UnpicklingError, EOFError, AttributeError, TypeError, ValueError)
-"""What unpickling a file that is not a readable pickle raises."""
-
-
-class SafeUnpickler(pickle.Unpickler):
-    """A ``pickle.Unpickler`` of files that may name only known globals, with one-line errors (``load_file``).
-
-    A subclass's ``find_class`` refuses every other global with a ``DataError`` (so ``load()`` raises it), and
-    its class attributes describe its files.
-    """
-
-    kind: ClassVar[str] = "restricted"
-    """What the files hold, for the message of an unreadable one (``DAPG policy``)."""
-    missing: ClassVar[str] = "no file at {path}; check the path."
-    """The message when there is no file (``{path}`` is replaced by the path)."""
-    read_errors: ClassVar[tuple[type[Exception], ...]] = ()
-    """Exception types that mean an unreadable file, besides the usual ones of ``pickle``."""
-
-    @classmethod
-    def load_file(cls, path: Path) -> Any:
-        """Unpickle the file ``path``.
-
-        Raises:
-            MissingFileError: there is no file at ``path``.
-            DataError: the file names a refused global, or it is not a readable pickle.
-        """
-        if not path.is_file():
-            raise MissingFileError(cls.missing.format(path=path))
-        try:
-            with path.open("rb") as file:
-                return cls(file).load()
-        except DataError as err:
-            raise DataError(f"{path}: {err}") from None
-        except (*_UNREADABLE, *cls.read_errors) as err:
-            raise DataError(
-                f"{path} is not a readable {cls.kind} pickle ({type(err).__name__}: {err})."
-            ) from err
 
 
 class RestrictedUnpickler(SafeUnpickler):
