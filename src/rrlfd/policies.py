@@ -119,6 +119,10 @@ def _python_source(spec: str, task: str) -> BaseSource:
     return BaseSource(spec, task, factory, dict(getattr(factory(), "env_kwargs", {})))
 
 
+def _names_a_script_or_factory(spec: str) -> bool:
+    return spec == SCRIPTED or spec.startswith((SCRIPTED + ":", PYTHON_PREFIX))
+
+
 def parse_base(spec: str, task: str | None = None) -> BaseSource:
     """Resolve a base spec (see the module docstring) for ``task``.
 
@@ -128,8 +132,8 @@ def parse_base(spec: str, task: str | None = None) -> BaseSource:
     """
     if spec.startswith(BC_PREFIX):
         return _bc_source(Path(spec[len(BC_PREFIX) :]), task)
-    is_scripted = spec == SCRIPTED or spec.startswith(SCRIPTED + ":")
-    if is_scripted or spec.startswith(PYTHON_PREFIX):
+    if _names_a_script_or_factory(spec):
+        is_scripted = not spec.startswith(PYTHON_PREFIX)
         if task is None:
             raise ConfigError(f"`--base {spec}` needs `--task`.")
         name = get_task(task).name
@@ -169,7 +173,7 @@ def residual_base_factory(run_dir: Path) -> Callable[[], BasePolicy]:
             f"{run_dir} was trained on a base built in Python; load it with "
             "`rrlfd.rl.residual.load_residual_policy(run_dir, base_factory)`."
         )
-    if not (base_id.startswith((SCRIPTED, PYTHON_PREFIX)) or Path(base_id).is_dir()):
+    if not (_names_a_script_or_factory(base_id) or Path(base_id).is_dir()):
         raise MissingFileError(
             f"the base run {base_id} of {run_dir} does not exist any more; the residual needs its base."
         )

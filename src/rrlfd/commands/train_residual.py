@@ -56,12 +56,17 @@ class Args:
 def default_args(preset: str, config: Path | None) -> Args:
     """The defaults of ``--preset`` or, with ``--config``, of the run the file describes."""
     from rrlfd import runs
+    from rrlfd.errors import ConfigError
 
     if config is None:
         settings = RESIDUAL_PRESETS[preset]
         return Args(base=tyro.MISSING, out=tyro.MISSING, preset=preset, residual=settings.residual,  # type: ignore[arg-type]
                     dmpo=settings.dmpo)  # fmt: skip
     stored = runs.read_yaml(config)
+    if stored.get("base_run") in (None, "None"):
+        raise ConfigError(
+            f"{config} is a run on a base built in Python, which `--config` cannot rebuild; pass `--base`."
+        )
     return Args(
         base=stored["base_run"],
         out=tyro.MISSING,  # type: ignore[arg-type]
