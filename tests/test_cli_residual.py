@@ -69,7 +69,9 @@ def test_a_scripted_base_trains_from_the_command_line_and_its_config_reproduces_
 
     # The run's policy evaluates from its directory: the scripted base is rebuilt from `base_run`.
     assert main(["eval", "--policy", str(second), "--episodes", "1", "--workers", "1", "--no-progress"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["episodes"] == 1
+    evaluated = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert evaluated["episodes"] == 1 and evaluated["kind"] == "residual" and evaluated["learner"] == "dmpo"
+    assert evaluated["residual_inputs"] == "base action + robot state"
 
 
 @pytest.mark.parametrize(

@@ -30,7 +30,13 @@ from rrlfd.bc.policy import load_bc_policy
 from rrlfd.envs import Policy, get_task
 from rrlfd.errors import ConfigError, DataError, MissingFileError
 from rrlfd.eval.protocol import PolicyFactory
-from rrlfd.rl.residual import ScriptedBase, load_residual_policy, read_residual_metadata
+from rrlfd.rl.residual import (
+    ResidualConfig,
+    ScriptedBase,
+    describe_inputs,
+    load_residual_policy,
+    read_residual_metadata,
+)
 
 BC_PREFIX = "bc:"
 SCRIPTED = "scripted"
@@ -178,6 +184,26 @@ def residual_base_factory(run_dir: Path) -> Callable[[], BasePolicy]:
             f"the base run {base_id} of {run_dir} does not exist any more; the residual needs its base."
         )
     return parse_base(base_id, meta["task"]).factory
+
+
+def describe_run(run_dir: Path) -> dict[str, Any]:
+    """What a run's policy is, for summaries: its kind and, for a residual, its inputs, learner and base."""
+    kind = read_run_info(run_dir)["kind"]
+    if kind == "bc":
+        return {"kind": kind}
+    meta = read_residual_metadata(run_dir)
+    inputs = meta.get("residual_inputs")
+    if inputs is None:  # checkpoints before the field was written
+        cfg = ResidualConfig(
+            visible_state=meta.get("visible_state", "robot"), base_features=meta.get("base_features", True)
+        )
+        inputs = describe_inputs(cfg)
+    return {
+        "kind": kind,
+        "residual_inputs": inputs,
+        "learner": meta.get("learner", "dmpo"),
+        "base_run": meta["base_run"],
+    }
 
 
 def load_run_policy(run_dir: Path) -> Policy:

@@ -42,7 +42,7 @@ def run(args: Args) -> dict[str, Any]:
 
     from rrlfd.errors import ConfigError
     from rrlfd.eval.protocol import EvalConfig, evaluate_policy
-    from rrlfd.policies import resolve_policy
+    from rrlfd.policies import describe_run, resolve_policy
 
     if args.episodes < 1:
         raise ConfigError(f"`--episodes` must be at least 1; got {args.episodes}.")
@@ -70,6 +70,7 @@ def run(args: Args) -> dict[str, Any]:
         summary = {**result.summary(), "videos": [str(v) for v in result.videos]}
     else:
         summary = {key: value for key, value in result.save(out).items() if key != "per_seed_success"}
-    summary = {"policy": args.policy, **summary}
+    described = {} if args.policy == "expert" else describe_run(Path(args.policy))
+    summary = {"policy": args.policy, **described, **summary}
     print_json_line(summary)
     return summary

@@ -39,6 +39,7 @@ def save_residual_checkpoint(
     frames: int,
     visible_state: str = "robot",
     base_features: bool = True,
+    residual_inputs: str | None = None,
 ) -> Path:
     """Write the residual policy's weights and what is needed to rebuild the agent around them."""
     metadata = {
@@ -49,6 +50,8 @@ def save_residual_checkpoint(
         "frames": frames,
         "visible_state": visible_state,
         "base_features": base_features,
+        "residual_inputs": residual_inputs,
+        "learner": "dmpo",  # the only residual learner so far
         "policy": {
             "obs_dim": policy.obs_dim,
             "action_dim": policy.action_dim,

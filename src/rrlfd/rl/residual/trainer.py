@@ -43,7 +43,6 @@ _STATE_VERSION = 1
 REPLAY_FILE = "replay.npz"
 EVAL_HISTORY_FILE = "evaluations.json"
 EVAL_DIR = "eval"
-LEARNER_NAME = "dmpo"
 _RECENT_EPISODES = 20  # training success rate in the progress bar is over this many episodes
 
 BaseFactory = Callable[[], BasePolicy]
@@ -224,6 +223,7 @@ class ResidualTrainer:
             frames=self.frames,
             visible_state=self.cfg.visible_state,
             base_features=self.cfg.base_features,
+            residual_inputs=describe_inputs(self.cfg, self._feature_dim),
         )
 
     # ------------------------------------------------------------------------------------ evaluation
@@ -350,7 +350,7 @@ class ResidualTrainer:
             "task": self.task,
             "method": "residual",
             "residual_inputs": describe_inputs(self.cfg, self._feature_dim),
-            "learner": LEARNER_NAME,
+            "learner": "dmpo",
             "preset": self.preset,
             "frames": self.frames,
             "episodes": self.episodes,
