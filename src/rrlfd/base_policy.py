@@ -41,6 +41,10 @@ class BasePolicy(Protocol):
         action_std: [D] σ of the action normalization (1 in the gripper column): the residual's ``centered``
             scale (an array or a tensor).
         feature_dim: F.
+
+    A base may also set ``stateless = True``: its ``reset`` only checks the env's spaces and its outputs
+    depend on the observations alone, so one instance serves a whole batch of envs (the BC policy). A base
+    without it (a scripted controller reading the live scene) gets one instance per env.
     """
 
     action_std: Any

@@ -17,6 +17,7 @@ Every factory returned here is picklable, so evaluation workers rebuild the same
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import importlib
 from collections.abc import Callable
@@ -59,6 +60,14 @@ class BaseSource:
     task: str
     factory: Callable[[], BasePolicy]
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def on_device(self, device: str) -> BaseSource:
+        """The same base run on ``device`` (a BC network; other bases have no device and stay as they are)."""
+        factory = self.factory
+        if isinstance(factory, functools.partial) and factory.func is load_bc_policy:
+            keywords = {**factory.keywords, "device": device}
+            factory = functools.partial(load_bc_policy, *factory.args, **keywords)
+        return dataclasses.replace(self, factory=factory)
 
 
 def read_run_info(run_dir: Path) -> dict[str, Any]:

@@ -7,6 +7,7 @@ import torch
 
 from rrlfd.base_policy import BaseOutput
 from rrlfd.envs import make_env
+from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import ConfigError
 from rrlfd.experiments.pipeline import make_evaluator
 from rrlfd.rl.dmpo.networks import GaussianPolicy
@@ -21,7 +22,7 @@ from rrlfd.rl.residual import (
     load_residual_policy,
     residual_observation,
 )
-from rrlfd.rl.residual.agent import ResidualActor
+from rrlfd.rl.residual.actor import BaseBatch, ResidualActor
 
 PICK_HIGH = np.array([2.0, 0.075, 0.075, 0.075], np.float32)
 SIGMA = np.array([1.0, 0.03, 0.02, 0.05], np.float32)
@@ -95,35 +96,37 @@ class _RecordingSink:
 
 
 def test_actor_stores_the_raw_residual_not_the_env_action():
-    env = make_env("pick", image_size=None)
+    pool = EnvPool(functools.partial(make_env, "pick", image_size=None), 1)
     sink = _RecordingSink()
     policy = GaussianPolicy(12, 4, (32,), init_std=3.0, min_std=1e-10)  # wide: residuals beyond the bounds
-    actor = ResidualActor(
-        env, ScriptedBase("pick"), policy, _map(), NStepTransitionAdder(sink, 1, 0.99), 0, 7
-    )
-    steps = [actor.step() for _ in range(20)]
+    bases = BaseBatch(functools.partial(ScriptedBase, "pick"), 1)
+    actor = ResidualActor(pool, bases, policy, _map(), [NStepTransitionAdder(sink, 1, 0.99)], 0, 7)
+    sampled = []
+    original = actor.sample_residual
+    actor.sample_residual = lambda obs: sampled.append(original(obs)) or sampled[-1]
+    for _ in range(20):
+        actor.step()
     stored = [a_tm1 for _, a_tm1, _, _, _ in sink.transitions]
-    assert actor.episode.seed == 7 and len(stored) == 20
-    np.testing.assert_array_equal(np.stack(stored), np.stack([s.residual for s in steps]))
+    assert actor.episodes[0].seed == 7 and len(stored) == 20
+    np.testing.assert_array_equal(np.stack(stored), np.concatenate(sampled))
     assert np.abs(np.stack(stored)).max() > 2.0  # unclipped
-    env.close()
+    pool.close()
 
 
 @pytest.mark.parametrize("bootstrap", [True, False])
 def test_time_limit_is_a_truncation_or_the_end_of_the_task(bootstrap):
-    env = make_env("pick", image_size=None, max_episode_steps=6)
+    pool = EnvPool(functools.partial(make_env, "pick", image_size=None, max_episode_steps=6), 1)
     sink = _RecordingSink()
     policy = GaussianPolicy(12, 4, (32,), init_std=0.1, min_std=1e-10)
     adder = NStepTransitionAdder(sink, 1, 0.9)
-    actor = ResidualActor(
-        env, ScriptedBase("pick"), policy, _map(), adder, 0, 7, bootstrap_time_limit=bootstrap
-    )
-    steps = [actor.step() for _ in range(6)]
+    bases = BaseBatch(functools.partial(ScriptedBase, "pick"), 1)
+    actor = ResidualActor(pool, bases, policy, _map(), [adder], 0, 7, bootstrap_time_limit=bootstrap)
+    ended = [actor.step() for _ in range(6)]
     discounts = [discount_t for _, _, _, discount_t, _ in sink.transitions]
-    assert steps[-1].truncated and not any(s.terminated for s in steps)  # no success within 6 steps
+    assert [len(e) for e in ended] == [0] * 5 + [1] and not ended[-1][0].success  # time limit, no success
     # 1-step transitions: γ on every step; the last one bootstraps (γ) or ends the task (0).
     np.testing.assert_allclose(discounts, [0.9] * 5 + [0.9 if bootstrap else 0.0], rtol=1e-6)
-    env.close()
+    pool.close()
 
 
 def test_config_validation():

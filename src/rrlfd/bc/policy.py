@@ -165,6 +165,9 @@ class BCPolicy:
         metadata: the checkpoint's JSON description (kept for reference).
     """
 
+    stateless = True
+    """One instance serves a batch of envs (``reset`` only checks the env's spaces)."""
+
     def __init__(
         self,
         network: BCNetwork,
@@ -300,6 +303,10 @@ class BCPolicy:
     def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Return the env action [D] (float32) for one ``FrameStack`` observation."""
         return self.base_outputs(obs).env_action[0].numpy().copy()
+
+    def act_batch(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Return the env actions [B, D] (float32) for a batch of observations, in one network call."""
+        return self.base_outputs(obs).env_action.numpy().copy()
 
 
 def save_bc_checkpoint(

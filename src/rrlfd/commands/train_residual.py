@@ -19,6 +19,10 @@ ALIASES = {
     "--frames": "--residual.frames",
     "--c": "--residual.residual-scale",
     "--seed": "--residual.seed",
+    "--num-envs": "--residual.num-envs",
+    "--backend": "--residual.backend",
+    "--actors": "--residual.actors",
+    "--device": "--residual.device",
 }
 """Short forms of the flags users type most."""
 
@@ -31,8 +35,9 @@ class Args:
     residual), logs curves to OUT/metrics.csv and TensorBoard, checkpoints, and resumes from OUT after an
     interruption. The preset gives the defaults (`paper`: the original's run.sh, `cpu`: about an hour on 2
     cores, `fast`: short budgets, `tiny`: tests); `--config RUN/config.yaml` starts from a run's settings
-    instead. Short forms: `--bc RUN` (`--base bc:RUN`), `--frames`, `--c`, `--seed` (`--residual.frames`,
-    `--residual.residual-scale`, `--residual.seed`).
+    instead. Short forms: `--bc RUN` (`--base bc:RUN`), `--frames`, `--c`, `--seed`, `--num-envs`,
+    `--backend`, `--actors`, `--device` (the `--residual.` flags of the same names; `--c` is
+    `--residual.residual-scale`).
     """
 
     base: str

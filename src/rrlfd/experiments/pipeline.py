@@ -58,6 +58,8 @@ def train_residual(
     settings = RESIDUAL_PRESETS[preset]
     residual = dataclasses.replace(residual or settings.residual, **overrides)
     source = base if isinstance(base, BaseSource) else base_source(base, task)
+    if residual.device != "cpu":  # the batched BC inference goes where the learner goes
+        source = source.on_device(residual.device)
     trainer = ResidualTrainer(
         Path(out),
         source.factory,

@@ -112,6 +112,24 @@ class NStepTransitionAdder:
                 self._emit_oldest()
             self._started = False
 
+    def truncate(self) -> None:
+        """End the running episode as a truncation: emit what is pending, bootstrapping from the last obs.
+
+        An episode cut by an interrupted run is cut by a time limit of the run's making.
+        """
+        while self._pending:
+            self._emit_oldest()
+        self._started = False
+
+    def state_dict(self) -> dict[str, Any]:
+        """The running episode's pending steps and last observation (to resume an interrupted run)."""
+        return {"pending": list(self._pending), "obs": self._obs, "started": self._started}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a ``state_dict()``."""
+        self._pending = deque(state["pending"])
+        self._obs, self._started = state["obs"], bool(state["started"])
+
     def _emit_oldest(self) -> None:
         n_step_return, bootstrap = 0.0, 1.0  # bootstrap: Π (γ·d) over the steps summed so far
         for _, _, reward, step_discount in self._pending:
@@ -120,6 +138,46 @@ class NStepTransitionAdder:
         o_tm1, a_tm1, _, _ = self._pending.popleft()
         assert self._obs is not None  # set by add_first/add before any emission
         self.sink.add(o_tm1, a_tm1, n_step_return, bootstrap, self._obs)
+
+
+class TransitionBuffer:
+    """A sink that keeps transitions until they are drained.
+
+    The actors' adders write here; the learner's side inserts the drained batch with
+    ``ReplayBuffer.add_batch`` (in another thread, or after shipping it from another process).
+    """
+
+    def __init__(self) -> None:
+        self._rows: list[tuple[np.ndarray, np.ndarray, float, float, np.ndarray]] = []
+        self._chunks: list[dict[str, np.ndarray]] = []
+
+    def add(
+        self, o_tm1: np.ndarray, a_tm1: np.ndarray, r_t: float, discount_t: float, o_t: np.ndarray
+    ) -> None:
+        """Keep one transition."""
+        self._rows.append((o_tm1, a_tm1, r_t, discount_t, o_t))
+
+    def add_batch(self, batch: dict[str, np.ndarray] | None) -> None:
+        """Keep M transitions drained from another buffer (``None``: none)."""
+        self._close_rows()
+        if batch is not None:
+            self._chunks.append(batch)
+
+    def _close_rows(self) -> None:
+        if self._rows:
+            columns = zip(*self._rows, strict=True)
+            self._chunks.append(
+                {k: np.asarray(np.stack(c), np.float32) for k, c in zip(_ARRAY_KEYS, columns, strict=True)}
+            )
+            self._rows = []
+
+    def drain(self) -> dict[str, np.ndarray] | None:
+        """The waiting transitions as arrays (``o_tm1`` [M, F], ...), oldest first; ``None`` if none."""
+        self._close_rows()
+        chunks, self._chunks = self._chunks, []
+        if not chunks:
+            return None
+        return {k: np.concatenate([c[k] for c in chunks]) for k in _ARRAY_KEYS}
 
 
 class ReplayBuffer:
@@ -196,6 +254,20 @@ class ReplayBuffer:
         self._next = (i + 1) % self.capacity
         self._size = min(self._size + 1, self.capacity)
         self._num_added += 1
+
+    def add_batch(self, batch: dict[str, np.ndarray]) -> None:
+        """Store M transitions in order (``TransitionBuffer.drain``'s arrays), as M calls of ``add`` would."""
+        count = len(batch["r_t"])
+        check_shape(batch["o_tm1"], (count, self.obs_dim), "replay o_tm1")
+        check_shape(batch["a_tm1"], (count, self.action_dim), "replay a_tm1")
+        check_shape(batch["o_t"], (count, self.obs_dim), "replay o_t")
+        skip = max(0, count - self.capacity)  # rows the batch itself would overwrite
+        idx = (self._next + np.arange(skip, count)) % self.capacity  # [M - skip]
+        for key in _ARRAY_KEYS:
+            getattr(self, key)[idx] = batch[key][skip:]
+        self._next = int((self._next + count) % self.capacity)
+        self._size = min(self._size + count, self.capacity)
+        self._num_added += count
 
     def sample(self, batch_size: int, device: torch.device | str = "cpu") -> Transition:
         """Draw ``batch_size`` transitions uniformly, with replacement.

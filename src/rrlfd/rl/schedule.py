@@ -70,3 +70,16 @@ class UpdateSchedule:
     def num_learner_steps(self, num_observations: int) -> int:
         """Learner steps to run after the ``num_observations``-th observation (see ``num_learner_steps``)."""
         return num_learner_steps(num_observations, self.min_observations, self.observations_per_step)
+
+    def total_learner_steps(self, num_observations: int) -> int:
+        """Learner steps the rule allows after ``num_observations`` observations in all.
+
+        The running sum of ``num_learner_steps`` over observations 1 ... ``num_observations``.
+        """
+        first = max(self.min_observations, 1)  # observations are counted from 1
+        if num_observations < first:
+            return 0
+        if self.observations_per_step > 1:
+            period, start = int(self.observations_per_step), self.min_observations
+            return (num_observations - start) // period - (first - 1 - start) // period
+        return (num_observations - first + 1) * int(1 / self.observations_per_step)

@@ -1,6 +1,7 @@
 """The residual agent of RRLfD: DMPO on the frozen base policy's features, base action and proprioception."""
 
-from rrlfd.rl.residual.agent import ResidualActionMap, ResidualActor, ResidualPolicy, residual_observation
+from rrlfd.rl.residual.actor import BaseBatch, ResidualActor
+from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy, residual_observation
 from rrlfd.rl.residual.base import ScriptedBase
 from rrlfd.rl.residual.checkpoint import (
     load_residual_policy,
@@ -13,6 +14,7 @@ from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE, BaseFactory, Evaluator,
 __all__ = [
     "EVAL_HISTORY_FILE",
     "RESIDUAL_PRESETS",
+    "BaseBatch",
     "BaseFactory",
     "Evaluator",
     "ResidualActionMap",

@@ -19,7 +19,7 @@ docs/original.md §5.2–5.3 and pitfalls 16–18, 23:
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -27,10 +27,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.rl.dmpo.networks import GaussianPolicy
-from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.utils import check_shape
 
 
@@ -84,134 +82,6 @@ def _batch_of_one(obs: Mapping[str, Any]) -> dict[str, np.ndarray]:
     return {k: np.asarray(v)[None] for k, v in obs.items()}
 
 
-@dataclass
-class StepResult:
-    """What one acting step produced.
-
-    Args:
-        reward: the env reward.
-        terminated: the episode ended by termination.
-        truncated: the episode ended by the time limit.
-        info: the env info.
-        episode_done: either of the two.
-        residual: [D] the raw residual sample.
-    """
-
-    reward: float
-    terminated: bool
-    truncated: bool
-    info: dict[str, Any]
-    residual: np.ndarray
-
-    @property
-    def episode_done(self) -> bool:
-        """Whether the episode ended."""
-        return self.terminated or self.truncated
-
-
-@dataclass
-class EpisodeStats:
-    """Running statistics of the actor's current episode."""
-
-    seed: int = 0
-    length: int = 0
-    total_reward: float = 0.0
-    success: bool = False
-    residual_abs: list[float] = field(default_factory=list)
-
-
-class ResidualActor:
-    """Acts in one env with the frozen base plus a sampled residual, and feeds n-step transitions to an adder.
-
-    It owns its env, base and a CPU copy of the residual policy; the learner reaches it only through
-    ``update_weights`` and the adder's sink, so actors can run in other processes or machines.
-
-    Args:
-        env: the training env (with frame stacking as the base needs).
-        base: the frozen base policy.
-        policy: the residual policy network (copied).
-        action_map: residual → env action.
-        adder: receives the transitions (``None``: act without recording).
-        seed: seed of the residual sampling generator.
-        episode_seed: seed of the first training episode; episode i uses ``episode_seed + i``.
-        bootstrap_time_limit: record a time-limit end as a truncation (bootstrap from the last observation);
-            False: as a termination (value 0 after it).
-    """
-
-    def __init__(
-        self,
-        env: gym.Env,
-        base: BasePolicy,
-        policy: GaussianPolicy,
-        action_map: ResidualActionMap,
-        adder: NStepTransitionAdder | None,
-        seed: int,
-        episode_seed: int,
-        bootstrap_time_limit: bool = True,
-    ) -> None:
-        import copy
-
-        self.env, self.base, self.action_map, self.adder = env, base, action_map, adder
-        self.bootstrap_time_limit = bootstrap_time_limit
-        self.policy = copy.deepcopy(policy).cpu().requires_grad_(False).eval()
-        self.generator = torch.Generator().manual_seed(seed)
-        self.next_episode_seed = episode_seed
-        self.episode = EpisodeStats()
-        self._obs: dict[str, np.ndarray] | None = None
-        self._base_out: BaseOutput | None = None
-        self._residual_obs: np.ndarray | None = None
-
-    def update_weights(self, state: dict[str, Tensor]) -> None:
-        """Load residual policy weights (``DMPOLearner.policy_state()``)."""
-        self.policy.load_state_dict(state)
-
-    def _observe(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        self._obs = obs
-        self._base_out = self.base.base_outputs(_batch_of_one(obs))
-        self._residual_obs = residual_observation(self._base_out)[0].numpy()
-        return self._residual_obs
-
-    def start_episode(self) -> None:
-        """Reset the env with the next training seed."""
-        seed = self.next_episode_seed
-        self.next_episode_seed += 1
-        obs, _ = self.env.reset(seed=seed)
-        self.base.reset(self.env)
-        residual_obs = self._observe(obs)
-        if self.adder is not None:
-            self.adder.add_first(residual_obs)
-        self.episode = EpisodeStats(seed=seed)
-
-    @torch.no_grad()
-    def sample_residual(self, residual_obs: np.ndarray) -> np.ndarray:
-        """[O] residual observation → [D] residual sampled from the policy."""
-        mean, std = self.policy(torch.as_tensor(residual_obs)[None])  # [1, D] each
-        noise = torch.randn(mean.shape, generator=self.generator)
-        return (mean + std * noise)[0].numpy()
-
-    def step(self) -> StepResult:
-        """Take one env step (starting an episode first if none is running)."""
-        if self._residual_obs is None:
-            self.start_episode()
-        assert self._residual_obs is not None and self._base_out is not None
-        residual = self.sample_residual(self._residual_obs)
-        action = self.action_map.compose(self._base_out.env_action[0].numpy(), residual)
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        next_residual_obs = self._observe(obs)
-        if self.adder is not None:
-            ends_task = terminated or (truncated and not self.bootstrap_time_limit)
-            self.adder.add(residual, float(reward), next_residual_obs, ends_task, truncated and not ends_task)
-        ep = self.episode
-        ep.length += 1
-        ep.total_reward += float(reward)
-        ep.success = bool(info.get(rk.INFO_SUCCESS, False))
-        ep.residual_abs.append(float(np.abs(self.action_map.to_env(residual)).mean()))
-        result = StepResult(float(reward), bool(terminated), bool(truncated), dict(info), residual)
-        if result.episode_done:
-            self._residual_obs = None
-        return result
-
-
 class ResidualPolicy:
     """The deterministic residual agent (base + mean residual) as an ``rrlfd.envs.Policy`` for evaluation.
 
@@ -225,15 +95,24 @@ class ResidualPolicy:
         self.base, self.action_map = base, action_map
         self.policy = policy.cpu().requires_grad_(False).eval()
 
+    @property
+    def stateless(self) -> bool:
+        """Whether one instance serves a batch of envs: its base's ``stateless`` (False if it has none)."""
+        return bool(getattr(self.base, "stateless", False))
+
     def reset(self, env: gym.Env) -> None:
         """Start an episode."""
         self.base.reset(env)
 
-    @torch.no_grad()
     def act(self, obs: Mapping[str, Any]) -> np.ndarray:
-        """Return the env action: base action plus the residual policy's mean."""
-        base_out = self.base.base_outputs(_batch_of_one(obs))
-        residual_obs = residual_observation(base_out)
-        check_shape(residual_obs, (1, self.policy.obs_dim), "residual observation")
-        mean, _ = self.policy(residual_obs)
-        return self.action_map.compose(base_out.env_action[0].numpy(), mean[0].numpy())
+        """Return the env action [D]: base action plus the residual policy's mean."""
+        return self.act_batch(_batch_of_one(obs))[0]
+
+    @torch.no_grad()
+    def act_batch(self, obs: Mapping[str, Any]) -> np.ndarray:
+        """Return the env actions [B, D] for a batch of observations: one base call, one residual call."""
+        base_out = self.base.base_outputs(obs)
+        residual_obs = residual_observation(base_out)  # [B, O]
+        check_shape(residual_obs, (base_out.env_action.shape[0], self.policy.obs_dim), "residual observation")
+        mean, _ = self.policy(residual_obs)  # [B, D]
+        return self.action_map.compose(base_out.env_action.numpy(), mean.numpy())

@@ -49,6 +49,28 @@ class ResidualConfig:
     transitions have value 0 and the critic estimates the chance of success within the horizon, which is
     what the evaluation counts."""
 
+    # Acting and learning (how fast frames come; benchmarks/residual_throughput.md).
+    num_envs: int = 1
+    """N: envs each actor steps together, with one batched call of the base and the residual per step (1:
+    the original's one-env loop). The run depends on the seed and N."""
+    env_runner: Literal["auto", "inline", "process"] = "auto"
+    """Where the N envs step: ``inline`` in the actor's process, ``process`` one worker process each, ``auto``
+    workers when N > 1 and the base is stateless (a BC policy; a scripted base reads the live env)."""
+    learner_thread: bool = False
+    """Run the learner in its own thread beside the actors, held to ``samples_per_insert`` by a rate
+    limiter. False: between acting steps, so that a run is a function of its seed."""
+    rate_error_steps: float = 8.0
+    """With ``learner_thread``: how many learner steps the actors may run ahead of the schedule."""
+    learner_threads: int = 0
+    """With ``learner_thread``: torch threads of the learner thread (0: torch's default)."""
+    weight_sync_every: int = 1
+    """The actors get new policy weights every this many learner steps (Acme's variable client period)."""
+    backend: Literal["local", "ray"] = "local"
+    """``local``: the actor runs in this process; ``ray``: ``actors`` Ray actors, each with ``num_envs`` envs
+    (``pip install 'rrlfd[ray]'``; ``ray.init()`` joins ``RAY_ADDRESS`` or starts a local cluster)."""
+    actors: int = 1
+    """With ``backend=ray``: K actor processes."""
+
     # Evaluation (the shared protocol: fixed held-out seeds, deterministic policy).
     eval_every: int = 100_000
     """Evaluate at frame 0 and every this many frames (and at the end)."""
@@ -75,10 +97,24 @@ class ResidualConfig:
         """Check every field; raises ``ConfigError`` naming the field and the value."""
         if self.residual_scale <= 0:
             raise ConfigError(f"`residual_scale` (`--c`) must be > 0; got {self.residual_scale}.")
-        for name in ("frames", "eval_every", "eval_episodes", "checkpoint_every", "log_every"):
+        counts = (
+            "frames",
+            "eval_every",
+            "eval_episodes",
+            "checkpoint_every",
+            "log_every",
+            "num_envs",
+            "actors",
+        )
+        for name in (*counts, "weight_sync_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"`{name}` must be at least 1; got {getattr(self, name)}.")
         check_visible_state(self.visible_state)
+        if self.rate_error_steps < 0 or self.learner_threads < 0:
+            raise ConfigError(
+                f"`rate_error_steps` and `learner_threads` must be >= 0; got {self.rate_error_steps} and "
+                f"{self.learner_threads}."
+            )
         if self.eval_workers < 0:
             raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
 

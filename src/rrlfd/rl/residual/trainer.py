@@ -29,17 +29,27 @@ import torch
 from rrlfd import checkpoint as ckpt
 from rrlfd import runs
 from rrlfd.base_policy import BasePolicy
-from rrlfd.envs import Policy, get_task, make_env
+from rrlfd.envs import Policy, get_task
+from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import DataError
 from rrlfd.metrics import MetricsLogger
 from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
-from rrlfd.rl.residual.agent import ResidualActionMap, ResidualActor, residual_observation
+from rrlfd.rl.replay import TransitionBuffer
+from rrlfd.rl.residual.actor import (
+    ActorSpec,
+    BaseBatch,
+    EpisodeStats,
+    ResidualActor,
+    make_pool,
+    residual_base,
+)
+from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
 from rrlfd.rl.residual.config import ResidualConfig, describe_inputs
-from rrlfd.rl.residual.visible_state import with_residual_inputs
 
-_STATE_VERSION = 1
+_STATE_VERSION = 2  # 2: the actor's state (sampler, seed, per-env adders) in one entry
 REPLAY_FILE = "replay.npz"
 EVAL_HISTORY_FILE = "evaluations.json"
 EVAL_DIR = "eval"
@@ -70,6 +80,17 @@ class _Interval:
             row["train/success_rate"] = float(np.mean(successes))
             row["train/residual_abs"] = float(np.mean(magnitudes))
         return row
+
+
+def _residual_obs_dim(bases: BaseBatch, pool: EnvPool, seed: int) -> int:
+    """O, from the base's outputs at a first observation."""
+    obs = pool.reset([0], [seed])
+    bases.reset(0, pool.env_view(0))
+    return int(residual_observation(bases.outputs(obs, [0])).shape[-1])
+
+
+def _episode_row(ep: EpisodeStats) -> tuple[float, int, bool, float]:
+    return ep.total_reward, ep.length, ep.success, float(np.mean(ep.residual_abs))
 
 
 def _every(frames: int, period: int) -> int:
@@ -112,13 +133,33 @@ class ResidualTrainer:
         self.env_kwargs, self.base_factory, self._evaluate = dict(env_kwargs), base_factory, evaluate
         self.base_id, self.preset = base_id, preset
         self.resuming = self._claim_run_dir()
-        # The base as the residual sees it (object positions added under visible_state "full", the features
-        # dropped under base_features=False).
-        base = base_factory()
-        self._feature_dim = int(base.feature_dim)
-        self.base = with_residual_inputs(base, self.task, cfg.visible_state, cfg.base_features)
-        self.env = make_env(self.task, **self._train_env_kwargs())
-        space = self.env.action_space
+        self.frames = self.episodes = 0
+        self.evaluations: list[dict[str, Any]] = []
+        self.train_seconds = 0.0  # acting and learning time of this call, evaluations excluded
+        self._build_actor()
+        self.runner = self._build_runner(self._load_state() if self.resuming else 0)
+        self.logger = MetricsLogger(
+            self.run.metrics,
+            self.run.tensorboard,
+            step_key="env_steps",
+            resume_after=self.frames if self.resuming else None,
+        )
+
+    def _build_actor(self) -> None:
+        """The envs, the base (as the residual sees it), the learning stack and the actor(s) feeding it."""
+        cfg = self.cfg
+        remote, env_kwargs = cfg.backend == "ray", self._train_env_kwargs()
+        make_base = functools.partial(
+            residual_base, self.base_factory, self.task, cfg.visible_state, cfg.base_features
+        )
+        # Local: the actor's own bases and envs; Ray: a one-env probe of the shapes, closed once known.
+        num_envs = 1 if remote else cfg.num_envs
+        bases = BaseBatch(make_base, num_envs)
+        pool = make_pool(self.task, env_kwargs, num_envs, cfg.env_runner, bases.stateless)
+        self.base = bases.first
+        # F of the base itself (the wrapper of ``with_residual_inputs`` reports 0 when it drops the features).
+        self._feature_dim = int(getattr(self.base, "base", self.base).feature_dim)
+        space = pool.action_space
         self.action_map = ResidualActionMap(
             action_std=np.asarray(torch.as_tensor(self.base.action_std).cpu(), np.float32),
             gripper_index=get_task(self.task).gripper_index,
@@ -128,24 +169,35 @@ class ResidualTrainer:
         )
         low, high = self.action_map.critic_bounds()
         self.stack = LearningStack.build(
-            dmpo, self._residual_obs_dim(), int(space.shape[0]), frames=cfg.frames, seed=cfg.seed,
-            device=cfg.device, action_low=low, action_high=high,
+            self.dmpo, _residual_obs_dim(bases, pool, cfg.train_seed), int(space.shape[0]), frames=cfg.frames,
+            seed=cfg.seed, device=cfg.device, action_low=low, action_high=high,
         )  # fmt: skip
         self.learner, self.replay = self.stack.learner, self.stack.replay
-        self.actor = ResidualActor(
-            self.env, self.base, self.learner.policy, self.action_map, self.stack.adder,
-            cfg.seed + ACTOR_SEED_OFFSET, cfg.train_seed, bootstrap_time_limit=cfg.bootstrap_time_limit,
+        self.buffer = TransitionBuffer()
+        spec = ActorSpec(
+            self.task, env_kwargs, self.base_factory, cfg.visible_state, cfg.base_features, cfg.num_envs,
+            cfg.env_runner, self.action_map, self.learner.policy, self.dmpo.n_step, self.dmpo.discount,
+            cfg.seed + ACTOR_SEED_OFFSET, cfg.train_seed, cfg.bootstrap_time_limit,
         )  # fmt: skip
-        self.frames = self.episodes = self.learner_steps = 0
-        self.evaluations: list[dict[str, Any]] = []
-        if self.resuming:
-            self._load_state()
-        self.logger = MetricsLogger(
-            self.run.metrics,
-            self.run.tensorboard,
-            step_key="env_steps",
-            resume_after=self.frames if self.resuming else None,
-        )
+        if remote:
+            from rrlfd.rl.residual.ray_actors import RayActors
+
+            pool.close()
+            self.actor: ResidualActor | RayActors = RayActors(spec, cfg.actors, self.buffer)
+        else:
+            self.actor = spec.build(self.buffer, bases, pool)
+
+    def _build_runner(self, learner_steps: int) -> InlineLearner:
+        cfg = self.cfg
+        args = (self.stack, self.buffer, self.actor.update_weights, cfg.weight_sync_every, learner_steps)
+        if cfg.learner_thread:
+            return ConcurrentLearner(*args, error_steps=cfg.rate_error_steps, threads=cfg.learner_threads)
+        return InlineLearner(*args)
+
+    @property
+    def learner_steps(self) -> int:
+        """Learner steps taken so far."""
+        return self.runner.steps
 
     def _claim_run_dir(self) -> bool:
         """Check that the run directory is new or holds this run, record the run; True if it resumes."""
@@ -157,8 +209,10 @@ class ResidualTrainer:
             "residual": asdict(self.cfg),
             "dmpo": asdict(self.dmpo),
         }
-        # How many processes evaluate changes the wall time, not the results: resuming may change it.
-        same_run = runs.check_same_run(self.run, identity, ignore=("residual.eval_workers",))
+        # Where envs step and how many threads work change the wall time, not the results: resuming may change
+        # them.
+        ignore = ("residual.eval_workers", "residual.env_runner", "residual.learner_threads")
+        same_run = runs.check_same_run(self.run, identity, ignore=ignore)
         runs.write_yaml(self.run.config, {**identity, "preset": self.preset})
         runs.write_run_info(self.run, RESIDUAL_KIND, self.task, self.env_kwargs)
         return same_run and self.run.train_state.is_file()
@@ -169,33 +223,28 @@ class ResidualTrainer:
             kwargs["end_on_success"] = self.cfg.end_on_success
         return kwargs
 
-    def _residual_obs_dim(self) -> int:
-        obs, _ = self.env.reset(seed=self.cfg.train_seed)
-        self.base.reset(self.env)
-        base_out = self.base.base_outputs({k: np.asarray(v)[None] for k, v in obs.items()})
-        return int(residual_observation(base_out).shape[-1])
-
     # ------------------------------------------------------------------------------------ state
 
     def _save_state(self) -> None:
-        self.replay.save(self.run.path / REPLAY_FILE)
-        ckpt.save_state(
-            self.run.train_state,
-            {
-                "version": _STATE_VERSION,
-                "frames": self.frames,
-                "episodes": self.episodes,
-                "learner_steps": self.learner_steps,
-                "next_episode_seed": self.actor.next_episode_seed,
-                "actor_generator": self.actor.generator.get_state(),
-                "learner": self.learner.state_dict(),
-                "torch_rng": torch.get_rng_state(),
-                "evaluations": self.evaluations,
-            },
-        )
-        self._save_policy("latest")
+        with self.runner.pause():
+            self.replay.save(self.run.path / REPLAY_FILE)
+            ckpt.save_state(
+                self.run.train_state,
+                {
+                    "version": _STATE_VERSION,
+                    "frames": self.frames,
+                    "episodes": self.episodes,
+                    "learner_steps": self.runner.steps,
+                    "actor": self.actor.state_dict(),
+                    "learner": self.learner.state_dict(),
+                    "torch_rng": torch.get_rng_state(),
+                    "evaluations": self.evaluations,
+                },
+            )
+            self._save_policy("latest")
 
-    def _load_state(self) -> None:
+    def _load_state(self) -> int:
+        """Restore the resumable state; returns the learner steps taken."""
         state = ckpt.load_state(self.run.train_state)
         if state.get("version") != _STATE_VERSION:
             raise DataError(
@@ -205,12 +254,11 @@ class ResidualTrainer:
         self.learner.load_state_dict(state["learner"])
         self.replay.load(self.run.path / REPLAY_FILE)
         self.frames, self.episodes = int(state["frames"]), int(state["episodes"])
-        self.learner_steps = int(state["learner_steps"])
-        self.actor.next_episode_seed = int(state["next_episode_seed"])
-        self.actor.generator.set_state(state["actor_generator"])
+        self.actor.load_state_dict(state["actor"])  # the interrupted episodes' transitions land in the buffer
         self.actor.update_weights(self.learner.policy_state())
         torch.set_rng_state(state["torch_rng"])
         self.evaluations = list(state["evaluations"])
+        return int(state["learner_steps"])
 
     def _save_policy(self, name: str) -> Path:
         return save_residual_checkpoint(
@@ -231,7 +279,8 @@ class ResidualTrainer:
     def evaluate_and_log(self, progress: Any = None) -> dict[str, Any]:
         """Evaluate the current policy (base + mean residual) with the given evaluator and log the result."""
         name = f"residual_{self.frames:09d}"
-        self._save_policy(name)
+        with self.runner.pause():
+            self._save_policy(name)
         factory = functools.partial(
             load_residual_policy, self.run.path, checkpoint=name, base_factory=self.base_factory
         )
@@ -278,12 +327,17 @@ class ResidualTrainer:
             if not self.evaluations and self.frames == 0 and self.cfg.eval_at_start:
                 self.evaluate_and_log(bar)
             self._run_frames(bar)
+        except BaseException:
+            self.actor.close()  # the env workers and Ray actors end with the run
+            raise
         finally:
             bar.close()
+            self.runner.close()
         self._finish()
         summary = self.summary()
         summary["seconds_this_call"] = round(time.perf_counter() - start, 1)
         summary["frames_this_call"] = self.frames - start_frames
+        summary["train_frames_per_s"] = round(summary["frames_this_call"] / max(self.train_seconds, 1e-9), 1)
         return summary
 
     def _run_frames(self, bar: Any) -> None:
@@ -294,45 +348,42 @@ class ResidualTrainer:
         recent: deque[bool] = deque(maxlen=_RECENT_EPISODES)
         interval = _Interval()
         while self.frames < cfg.frames:
-            done = self._act_and_learn()
-            interval.frames += 1
-            bar.update(1)
-            if done:
-                ep = self.actor.episode
+            started = time.perf_counter()
+            finished = self._act_and_learn()
+            self.train_seconds += time.perf_counter() - started
+            interval.frames += self.actor.num_envs
+            bar.update(self.actor.num_envs)
+            for ep in finished:
                 recent.append(ep.success)
-                interval.episodes.append(
-                    (ep.total_reward, ep.length, ep.success, float(np.mean(ep.residual_abs)))
-                )
+                interval.episodes.append(_episode_row(ep))
+            if finished:
                 bar.set_postfix(episodes=self.episodes, train_success=f"{np.mean(recent):.2f}")
             if self.frames >= next_log:
                 self._log(interval)
-                interval, next_log = _Interval(), next_log + cfg.log_every
+                interval, next_log = _Interval(), _every(self.frames, cfg.log_every)
             if self.frames >= next_eval:
                 self.evaluate_and_log(bar)
-                next_eval += cfg.eval_every
+                next_eval = _every(self.frames, cfg.eval_every)
                 interval.start = time.perf_counter()
-            if done and self.frames >= next_checkpoint:
+            # One env: at an episode end, so that resuming continues the same run; N envs: any step (the
+            # running episodes end as truncations on resume).
+            if self.frames >= next_checkpoint and (finished or self.actor.num_envs > 1):
                 self._save_state()
                 next_checkpoint = _every(self.frames, cfg.checkpoint_every)
 
-    def _act_and_learn(self) -> bool:
-        """One env step, then the learner steps the schedule allows; returns whether the episode ended."""
-        step = self.actor.step()
-        self.frames += 1
-        num_updates = self.stack.learn(self.frames)
-        self.learner_steps += num_updates
-        if num_updates:
-            self.actor.update_weights(self.learner.policy_state())
-        if step.episode_done:
-            self.episodes += 1
-        return step.episode_done
+    def _act_and_learn(self) -> list[EpisodeStats]:
+        """One step of every env, then the learner steps the schedule allows; returns the episodes ended."""
+        finished = self.actor.step()
+        self.frames += self.actor.num_envs
+        self.episodes += len(finished)
+        self.runner.observe(self.frames)
+        return finished
 
     def _log(self, interval: _Interval) -> None:
-        row = {**self.stack.metrics.mean(), **interval.row()}
+        row = {**self.runner.take_metrics(), **interval.row()}
         row["charts/episodes"] = self.episodes
         row["charts/learner_steps"] = self.learner_steps
         self.logger.write(self.frames, row)
-        self.stack.metrics.reset()
 
     def _finish(self) -> None:
         if not self.evaluations or self.evaluations[-1]["frames"] != self.frames:
@@ -340,7 +391,7 @@ class ResidualTrainer:
         self._save_policy("final")
         self._save_state()
         self.logger.close()
-        self.env.close()
+        self.actor.close()
 
     def summary(self) -> dict[str, Any]:
         """The run's key figures, and what the residual saw, the learner and the preset."""
@@ -352,6 +403,10 @@ class ResidualTrainer:
             "residual_inputs": describe_inputs(self.cfg, self._feature_dim),
             "learner": "dmpo",
             "preset": self.preset,
+            "backend": self.cfg.backend,
+            "actors": self.cfg.actors if self.cfg.backend == "ray" else 1,
+            "num_envs": self.cfg.num_envs,
+            "learner_thread": self.cfg.learner_thread,
             "frames": self.frames,
             "episodes": self.episodes,
             "learner_steps": self.learner_steps,

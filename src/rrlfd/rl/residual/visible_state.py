@@ -74,6 +74,11 @@ class ResidualInputsBase:
         return self.base.action_std
 
     @property
+    def stateless(self) -> bool:
+        """Whether the wrapped base serves a batch of envs with one instance."""
+        return bool(getattr(self.base, "stateless", False))
+
+    @property
     def feature_dim(self) -> int:
         """F, the base's feature size, or 0 when the residual does not see them."""
         return self.base.feature_dim if self.base_features else 0
