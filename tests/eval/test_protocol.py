@@ -43,6 +43,8 @@ def test_eval_config_rejects_bad_values():
         EvalConfig(episodes=0)
     with pytest.raises(ValueError, match="workers"):
         EvalConfig(workers=-1)
+    with pytest.raises(ValueError, match="num_envs"):
+        EvalConfig(num_envs=-1)
 
 
 def test_eval_command_on_expert(tmp_path, capsys):

@@ -26,6 +26,9 @@ class Args:
     """Seed of the first episode; episode e uses seed + e."""
     workers: int = 0
     """Worker processes (0: one per core)."""
+    num_envs: int = 0
+    """Envs each worker steps together, with one batched policy call per step (0: a batch for a BC policy or a
+    residual on one, one env for any other; 1: one episode at a time)."""
     video: Path | None = None
     """Directory for MP4s of the first `num-videos` episodes."""
     num_videos: int = 5
@@ -51,6 +54,7 @@ def run(args: Args) -> dict[str, Any]:
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
+        num_envs=args.num_envs,
         video_dir=args.video,
         num_videos=args.num_videos,
     )

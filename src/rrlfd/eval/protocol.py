@@ -2,15 +2,23 @@
 
 Episode ``e`` is reset with seed ``seed + e`` (5000–5099 by default, the original's held-out set), so every
 evaluation of every policy sees the same 100 configurations. Episodes run in worker processes when more than
-one core is available; results do not depend on the number of workers.
+one core is available, each process taking the next unstarted seed when it has an env free. A process runs
+its episodes one at a time (``num_envs`` = 1, ``rrlfd.envs.run_episode``) or as a batch of envs with one
+batched policy call per step (``rrlfd.eval.batch``). Each episode is a function of its seed, the policy and
+``num_envs``, not of the number of workers; ``num_envs`` matters only through the float rounding of batched
+network calls (see ``EvalConfig``).
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import multiprocessing as mp
 import os
+import pickle
+import queue
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +28,8 @@ import numpy as np
 
 from rrlfd.envs import EpisodeResult, Policy, make_env, run_episode
 from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
+from rrlfd.envs.vector import single_threaded_children
+from rrlfd.eval.batch import PolicyBatch, SeedSource, resolve_num_envs, run_batched_episodes
 from rrlfd.eval.stats import wilson_interval
 from rrlfd.runs import write_json
 
@@ -27,7 +37,11 @@ DEFAULT_EVAL_SEED = HELD_OUT_SEED
 DEFAULT_EVAL_EPISODES = HELD_OUT_EPISODES
 
 PolicyFactory = Callable[[], Policy]
-"""A picklable callable that builds the policy (called once in each worker process)."""
+"""A picklable callable that builds the policy (called once in each worker process, and once per env there
+for a policy that is not stateless)."""
+
+_POLL_SECONDS = 10.0
+"""How long the parent waits for a worker's next result before checking that the workers are alive."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +52,15 @@ class EvalConfig:
         episodes: number of episodes (seeds ``seed`` ... ``seed + episodes - 1``).
         seed: the first seed.
         workers: worker processes; 0 picks one per available core (at most one per episode), 1 runs inline.
+        num_envs: the batch: envs each evaluating process steps together, with one policy call per step
+            for all of them; 0 picks ``rrlfd.eval.batch.AUTO_NUM_ENVS`` for a stateless policy
+            (``stateless = True``: the BC policy, a residual on a BC base) and 1 for any other (scripted and
+            Adroit experts); 1 runs the episodes one at a time; never more than ``episodes``. A process builds
+            no more envs than its share of the episodes, but a stateless policy always acts on full batches
+            (padded), so the episodes depend on the seeds and the batch, not on ``workers``. A batched network
+            call rounds the last bits differently from a batch-1 call (other conv and matrix-multiply
+            kernels), and the contact dynamics can grow that into a different trajectory: a batched and a
+            one-at-a-time evaluation of a network policy agree in distribution, not always per episode.
         video_dir: write MP4s of the first ``num_videos`` episodes here (``None``: no videos).
         num_videos: how many episodes to film.
     """
@@ -45,6 +68,7 @@ class EvalConfig:
     episodes: int = DEFAULT_EVAL_EPISODES
     seed: int = DEFAULT_EVAL_SEED
     workers: int = 0
+    num_envs: int = 0
     video_dir: Path | None = None
     num_videos: int = 5
 
@@ -53,6 +77,8 @@ class EvalConfig:
             raise ValueError(f"`episodes` must be at least 1; got {self.episodes}.")
         if self.workers < 0:
             raise ValueError(f"`workers` must be >= 0 (0 = one per core); got {self.workers}.")
+        if self.num_envs < 0:
+            raise ValueError(f"`num_envs` must be >= 0 (0 = by the policy); got {self.num_envs}.")
         if self.num_videos < 0:
             raise ValueError(f"`num_videos` must be >= 0; got {self.num_videos}.")
 
@@ -169,44 +195,113 @@ class _WorkerSpec:
     task: str
     env_kwargs: dict[str, Any]
     policy_factory: PolicyFactory
+    seeds: tuple[int, ...]
+    num_envs: int
+    max_envs: int
     video_dir: Path | None
     video_seeds: frozenset[int]
 
 
-_worker: dict[str, Any] = {}
-
-
-def _init_worker(spec: _WorkerSpec, single_thread: bool) -> None:
-    if single_thread:
-        import torch
-
-        torch.set_num_threads(1)
-    env_kwargs = dict(spec.env_kwargs)
-    if spec.video_seeds:
-        env_kwargs.setdefault("render_mode", "rgb_array")
-    _worker["env"] = make_env(spec.task, **env_kwargs)
-    _worker["policy"] = spec.policy_factory()
-    _worker["spec"] = spec
-
-
-def _run_seed(seed: int) -> tuple[EpisodeResult, Path | None]:
-    spec: _WorkerSpec = _worker["spec"]
-    film = seed in spec.video_seeds
-    result = run_episode(_worker["env"], _worker["policy"], seed, record_frames=film)
+def _finish(result: EpisodeResult, spec: _WorkerSpec) -> tuple[EpisodeResult, Path | None]:
+    """Write the episode's video if it was filmed, and drop its frames (not shipped through a pipe)."""
     video = None
-    if film and spec.video_dir is not None:
+    if result.frames and spec.video_dir is not None:
         from rrlfd.eval.video import write_video
 
         tag = "success" if result.success else "failure"
-        video = write_video(spec.video_dir / f"seed{seed}_{tag}.mp4", result.frames)
-    result.frames = []  # do not ship frames back through the pipe
+        video = write_video(spec.video_dir / f"seed{result.seed}_{tag}.mp4", result.frames)
+    result.frames = []
     return result, video
 
 
-def _close_worker() -> None:
-    env = _worker.pop("env", None)
-    if env is not None:
-        env.close()
+def _episodes(spec: _WorkerSpec, next_seed: SeedSource) -> Iterator[tuple[EpisodeResult, Path | None]]:
+    """Run this process's episodes, taking seeds from ``next_seed`` until they run out.
+
+    One episode after the other (``run_episode``) when the batch is one env; else a batch of envs, as many as
+    the process's share of the episodes needs, acting in batches of the full size (``PolicyBatch``), so that
+    the episodes do not depend on the number of workers.
+    """
+    env_kwargs = dict(spec.env_kwargs)
+    if spec.video_seeds:
+        env_kwargs.setdefault("render_mode", "rgb_array")
+    policy = spec.policy_factory()
+    batch_size = resolve_num_envs(spec.num_envs, policy, len(spec.seeds))
+    envs = [make_env(spec.task, **env_kwargs) for _ in range(min(batch_size, spec.max_envs))]
+    try:
+        if batch_size == 1:
+            while (seed := next_seed()) is not None:
+                film = seed in spec.video_seeds
+                yield _finish(run_episode(envs[0], policy, seed, record_frames=film), spec)
+            return
+        policies = PolicyBatch(policy, spec.policy_factory, len(envs), batch_size)
+        for result in run_batched_episodes(envs, policies, next_seed, spec.video_seeds.__contains__):
+            yield _finish(result, spec)
+    finally:
+        for env in envs:
+            env.close()
+
+
+def _shared_seeds(seeds: tuple[int, ...], counter: Any) -> SeedSource:
+    """Return a source of the seeds no process has taken yet (``counter``: a shared ``mp.Value``)."""
+
+    def next_seed() -> int | None:
+        with counter.get_lock():
+            index = counter.value
+            counter.value = min(index + 1, len(seeds))
+        return seeds[index] if index < len(seeds) else None
+
+    return next_seed
+
+
+def _worker_main(spec: _WorkerSpec, counter: Any, results: Any) -> None:
+    """An evaluating process: run episodes while seeds are left, sending each result to ``results``."""
+    import torch
+
+    torch.set_num_threads(1)
+    try:
+        for item in _episodes(spec, _shared_seeds(spec.seeds, counter)):
+            results.put(("episode", item))
+        results.put(("done", None))
+    except BaseException as error:  # noqa: BLE001 - the parent re-raises it with the worker's traceback
+        try:
+            pickle.dumps(error)  # the queue would drop an error it cannot pickle
+        except Exception:  # noqa: BLE001
+            error = RuntimeError(str(error))
+        results.put(("error", (error, traceback.format_exc())))
+
+
+def _run_workers(spec: _WorkerSpec, workers: int) -> Iterator[tuple[EpisodeResult, Path | None]]:
+    """Run the episodes in ``workers`` spawned processes and yield them as they finish."""
+    # spawn, not fork: the parent may hold torch/OpenMP threads and a simulator connection.
+    ctx = mp.get_context("spawn")
+    counter, results = ctx.Value("i", 0), ctx.Queue()
+    with single_threaded_children():
+        args = (spec, counter, results)
+        procs = [ctx.Process(target=_worker_main, args=args, daemon=True) for _ in range(workers)]
+        for proc in procs:
+            proc.start()
+    done = 0
+    try:
+        while done < workers:
+            try:
+                kind, payload = results.get(timeout=_POLL_SECONDS)
+            except queue.Empty:
+                exits = [proc.exitcode for proc in procs]
+                if all(code is not None for code in exits) or any(code not in (None, 0) for code in exits):
+                    raise RuntimeError("an evaluation worker died; see its output above.") from None
+                continue
+            if kind == "error":
+                error, trace = payload
+                raise error from RuntimeError(f"in an evaluation worker:\n{trace}")
+            if kind == "done":
+                done += 1
+            else:
+                yield payload
+    finally:
+        for proc in procs:
+            if done < workers:  # a worker failed or the caller stopped early: stop the others
+                proc.terminate()
+            proc.join()
 
 
 def _num_workers(requested: int, episodes: int) -> int:
@@ -223,35 +318,17 @@ def iter_episodes(
     cfg: EvalConfig,
 ) -> Iterator[tuple[EpisodeResult, Path | None]]:
     """Run the evaluation episodes and yield ``(result, video_path)`` as they finish (in any order)."""
-    seeds = [cfg.seed + e for e in range(cfg.episodes)]
+    seeds = tuple(cfg.seed + e for e in range(cfg.episodes))
     video_seeds = frozenset(seeds[: cfg.num_videos]) if cfg.video_dir is not None else frozenset()
-    spec = _WorkerSpec(task, dict(env_kwargs), policy_factory, cfg.video_dir, video_seeds)
     workers = _num_workers(cfg.workers, cfg.episodes)
+    max_envs = -(-cfg.episodes // workers)  # no process builds more envs than its share of the episodes
+    spec = _WorkerSpec(
+        task, dict(env_kwargs), policy_factory, seeds, cfg.num_envs, max_envs, cfg.video_dir, video_seeds
+    )
     if workers == 1:
-        _init_worker(spec, single_thread=False)
-        try:
-            for seed in seeds:
-                yield _run_seed(seed)
-        finally:
-            _close_worker()
-        return
-    # spawn, not fork: the parent may hold torch/OpenMP threads and a simulator connection.
-    ctx = mp.get_context("spawn")
-    env_vars = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    saved = {k: os.environ.get(k) for k in env_vars}
-    os.environ.update(env_vars)  # inherited by the spawned workers only for the duration of the start
-    try:
-        pool = ctx.Pool(workers, initializer=_init_worker, initargs=(spec, True))
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-    with pool:
-        yield from pool.imap_unordered(_run_seed, seeds)
-        pool.close()
-        pool.join()
+        yield from _episodes(spec, functools.partial(next, iter(seeds), None))
+    else:
+        yield from _run_workers(spec, workers)
 
 
 def evaluate_policy(
