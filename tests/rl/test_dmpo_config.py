@@ -28,6 +28,7 @@ def test_acme_schedule_defaults():
     assert (cfg.n_step, cfg.discount, cfg.num_samples, cfg.target_update_period) == (5, 0.99, 20, 100)
     assert (cfg.policy_lr, cfg.critic_lr, cfg.dual_lr, cfg.max_grad_norm) == (1e-4, 1e-4, 1e-2, 40.0)
     assert DMPOConfig(batch_size=2048, samples_per_insert=32.0).min_observations == 2048
+    assert not cfg.use_bf16 and not cfg.compile  # both opt-in: bf16 needs native support, compile warms up
 
 
 @pytest.mark.parametrize(

@@ -217,3 +217,26 @@ def test_policy_loss_and_bootstrap_use_the_next_observation_and_the_critic_loss_
     ]:
         assert len(seen[name]) == 1, name
         torch.testing.assert_close(seen[name][0], expected, rtol=0, atol=0, msg=name)
+
+
+def _compile_works() -> bool:
+    """Whether torch.compile (inductor, with a C++ compiler on the CPU) can build a kernel here."""
+    try:
+        return bool(torch.compile(lambda x: x + 1.0, dynamic=False)(torch.zeros(2)).eq(1.0).all())
+    except Exception:  # no compiler, or a Python that dynamo does not support
+        return False
+
+
+@pytest.mark.slow  # compiling the three graphs and two backward graphs takes about a minute on 2 cores
+def test_compiled_update_matches_the_eager_one():
+    if not _compile_works():
+        pytest.skip("torch.compile is unavailable")
+    eager, compiled = make_learner(), make_learner(dataclasses.replace(CFG, compile=True))
+    for i in range(2):
+        expected, metrics = eager.update(make_batch(i)), compiled.update(make_batch(i))
+        assert metrics.keys() == expected.keys()
+        for name, value in metrics.items():
+            torch.testing.assert_close(value, expected[name], rtol=1e-4, atol=1e-6, msg=name)
+    for name in ("policy", "critic", "target_policy", "target_critic", "duals"):
+        params, expected = flat_params(getattr(compiled, name)), flat_params(getattr(eager, name))
+        torch.testing.assert_close(params, expected, rtol=1e-5, atol=1e-6, msg=name)

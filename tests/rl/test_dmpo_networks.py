@@ -7,6 +7,7 @@ import pytest
 import torch
 from torch import nn
 
+import rrlfd.rl.dmpo.networks as dmpo_networks
 from rrlfd.nets.init import fans, truncated_normal_, variance_scaling_
 from rrlfd.nets.mlp import MLP, LayerNormMLP
 from rrlfd.rl.dmpo import DMPO_PRESETS, CategoricalCritic, GaussianPolicy, make_dmpo_networks
@@ -102,6 +103,20 @@ def test_critic_forward_tiled_equals_forward_on_tiled_pairs():
     obs, actions = torch.randn(8, 10), 1.5 * torch.randn(5, 8, 3)  # [B, F], [N, B, D]
     tiled = critic(obs.expand(5, 8, 10).reshape(40, 10), actions.reshape(40, 3)).reshape(5, 8, 51)
     torch.testing.assert_close(critic.forward_tiled(obs, actions), tiled, atol=1e-5, rtol=1e-5)
+
+
+def test_critic_forward_tiled_in_chunks_equals_one_pass(monkeypatch):
+    torch.manual_seed(0)
+    critic = CategoricalCritic(10, 3, (32, 32), 51, 0.0, 1.0)
+    obs, actions = torch.randn(8, 10), 1.5 * torch.randn(5, 8, 3)  # [B, F], [N, B, D]
+    one_pass = critic.forward_tiled(obs, actions)
+    # 2 samples per chunk: chunks of 2, 2 and 1 samples.
+    monkeypatch.setattr(dmpo_networks, "TILED_CHUNK_ELEMENTS", 2 * 8 * 51)
+    obs.requires_grad_(True)
+    chunked = critic.forward_tiled(obs, actions)
+    torch.testing.assert_close(chunked, one_pass, atol=1e-6, rtol=1e-6)
+    chunked.sum().backward()  # gradients flow through the chunks
+    assert obs.grad is not None and critic.torso.input_layer.weight.grad is not None
 
 
 def test_network_outputs_stay_float32_under_bf16_autocast():

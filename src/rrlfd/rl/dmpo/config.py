@@ -94,7 +94,11 @@ class DMPOConfig:
     """Learner steps that fit only the critic, the policy and the duals held (the burn-in of Silver et al.
     2018's residual policy learning); 0: off, as in Acme and RRLfD."""
     use_bf16: bool = False
-    """Run the network passes of an update under bfloat16 autocast (losses and duals stay float32)."""
+    """Run the network passes of an update under bfloat16 autocast (losses and duals stay float32).
+    Only for a GPU or a CPU with AVX512-BF16/AMX: other CPUs emulate bf16, several times slower."""
+    compile: bool = False
+    """Compile the update's target pass and losses with torch.compile: the same maths up to float rounding.
+    Faster updates after a one-off warm-up of tens of seconds (inductor; on a CPU it needs a C++ compiler)."""
 
     # Replay and update schedule.
     discount: float = 0.99

@@ -83,6 +83,10 @@ class DMPOLearner:
     the start of step k when k % P == 0 (step 0 included). If the online weights are changed after
     construction but before the first update (e.g. loaded from a checkpoint), call ``sync_targets()``.
 
+    With ``cfg.compile`` the network part of step 1 and the forward passes of the two losses (with their
+    backward) run as ``torch.compile`` graphs, built at the first update; the noise is drawn from the same
+    generator outside them, and the optimizer steps, the clipping and the target sync stay eager.
+
     Args:
         cfg: the DMPO settings.
         networks: the online policy and critic (moved to ``device``).
@@ -106,6 +110,11 @@ class DMPOLearner:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.num_steps = 0
+        if cfg.compile:
+            # Instance attributes shadow the eager methods; the noise and the optimizer steps stay outside.
+            self._target_pass = torch.compile(self._target_pass, dynamic=False)
+            self._critic_loss = torch.compile(self._critic_loss, dynamic=False)
+            self._policy_loss = torch.compile(self._policy_loss, dynamic=False)
 
     # ------------------------------------------------------------------------------------------ update
 
@@ -132,33 +141,38 @@ class DMPOLearner:
 
     def _targets(self, o_t: Tensor) -> _Targets:
         """Step 1, under ``no_grad``: π′(·|o_t), N actions a_j ~ π′ and Z′(o_t, a_j)."""
-        num_samples, batch_size, action_dim = self.cfg.num_samples, o_t.shape[0], self.policy.action_dim
+        shape = (self.cfg.num_samples, o_t.shape[0], self.policy.action_dim)
+        noise = torch.randn(shape, generator=self.generator, device=self.device, dtype=o_t.dtype)  # [N, B, D]
         with torch.no_grad():
-            with self._autocast():
-                mean, std = self.target_policy(o_t)  # [B, D] each
-                noise = torch.randn(
-                    (num_samples, batch_size, action_dim),
-                    generator=self.generator,
-                    device=self.device,
-                    dtype=mean.dtype,
-                )
-                actions = mean + std * noise  # [N, B, D]
-                logits = self.target_critic.forward_tiled(o_t, actions)  # [N, B, K]
-            q_values = self.target_critic.mean(logits)  # [N, B]
+            return self._target_pass(o_t, noise)
+
+    def _target_pass(self, o_t: Tensor, noise: Tensor) -> _Targets:
+        """The network part of step 1 (compiled with ``cfg.compile``); ``noise`` is [N, B, D], N(0, 1)."""
+        with self._autocast():
+            mean, std = self.target_policy(o_t)  # [B, D] each
+            actions = mean + std * noise  # [N, B, D]
+            logits = self.target_critic.forward_tiled(o_t, actions)  # [N, B, K]
+        q_values = self.target_critic.mean(logits)  # [N, B]
         return _Targets(mean, std, actions, logits, q_values)
 
     def _critic_step(
         self, o_tm1: Tensor, a_tm1: Tensor, r_t: Tensor, discount_t: Tensor, targets: _Targets
     ) -> _CriticStep:
         """Step 2: the categorical TD loss against the projected mixture; one Adam step, clipped."""
-        with self._autocast():
-            logits_tm1 = self.critic(o_tm1, a_tm1)  # [B, K]
-        loss, stats = categorical_critic_loss(logits_tm1, r_t, discount_t, targets.logits, self.critic.atoms)
+        loss, stats = self._critic_loss(o_tm1, a_tm1, r_t, discount_t, targets.logits)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = self._clip_gradients(self.critic.parameters())
         self.critic_optimizer.step()
         return _CriticStep(loss.detach(), stats, grad_norm)
+
+    def _critic_loss(
+        self, o_tm1: Tensor, a_tm1: Tensor, r_t: Tensor, discount_t: Tensor, target_logits: Tensor
+    ) -> tuple[Tensor, CriticLossStats]:
+        """The forward part of step 2 (compiled with ``cfg.compile``)."""
+        with self._autocast():
+            logits_tm1 = self.critic(o_tm1, a_tm1)  # [B, K]
+        return categorical_critic_loss(logits_tm1, r_t, discount_t, target_logits, self.critic.atoms)
 
     def _policy_step(self, o_t: Tensor, targets: _Targets, train: bool) -> _PolicyStep:
         """Step 3: the MPO loss with the online policy at o_t; with ``train``, one Adam step, clipped.
@@ -167,11 +181,7 @@ class DMPOLearner:
         and the dual terms apart); ``_dual_step`` applies them. Without ``train`` (the critic burn-in) the
         loss only feeds the metrics and ``grad_norm`` is None.
         """
-        with self._autocast():
-            mean, std = self.policy(o_t)  # [B, D] each
-        loss, stats = mpo_policy_loss(
-            mean, std, targets.mean, targets.std, targets.actions, targets.q_values, self.duals(), self.cfg
-        )
+        loss, stats, mean, std = self._policy_loss(o_t, targets)
         grad_norm = None
         if train:
             self.policy_optimizer.zero_grad(set_to_none=True)
@@ -180,6 +190,15 @@ class DMPOLearner:
             grad_norm = self._clip_gradients(self.policy.parameters())
             self.policy_optimizer.step()
         return _PolicyStep(stats, mean.detach(), std.detach(), grad_norm)
+
+    def _policy_loss(self, o_t: Tensor, targets: _Targets) -> tuple[Tensor, PolicyLossStats, Tensor, Tensor]:
+        """The forward part of step 3 (compiled with ``cfg.compile``): the loss, its stats, μ and σ."""
+        with self._autocast():
+            mean, std = self.policy(o_t)  # [B, D] each
+        loss, stats = mpo_policy_loss(
+            mean, std, targets.mean, targets.std, targets.actions, targets.q_values, self.duals(), self.cfg
+        )
+        return loss, stats, mean, std
 
     def _dual_step(self) -> None:
         """Step 4: one Adam step of the temperatures and multipliers (not clipped), then their floor."""
@@ -223,9 +242,12 @@ class DMPOLearner:
 
     @torch.no_grad()
     def sync_targets(self) -> None:
-        """Copy the online policy and critic into the target networks."""
-        self.target_policy.load_state_dict(self.policy.state_dict())
-        self.target_critic.load_state_dict(self.critic.state_dict())
+        """Copy the online policy and critic (parameters and buffers) into the target networks."""
+        # One multi-tensor copy in place of load_state_dict's per-key checks and copies.
+        pairs = [(self.target_policy, self.policy), (self.target_critic, self.critic)]
+        targets = [t for target, _ in pairs for t in (*target.parameters(), *target.buffers())]
+        sources = [t for _, online in pairs for t in (*online.parameters(), *online.buffers())]
+        torch._foreach_copy_(targets, sources)
 
     def policy_state(self) -> dict[str, Tensor]:
         """The online policy's weights, copied to the CPU, for an actor's ``update_weights``."""

@@ -31,6 +31,8 @@ MIN_LOG_DUAL = -18.0
 """Floor of the dual variables in log space (Acme's ``_MIN_LOG_TEMPERATURE`` / ``_MIN_LOG_ALPHA``)."""
 DUAL_EPS = 1e-8
 """Added after the softplus so that no dual variable reaches zero (Acme's ``_MPO_FLOAT_EPSILON``)."""
+TILED_CHUNK_ELEMENTS = 1 << 18
+"""Activations (rows × widest layer) per chunk of ``CategoricalCritic.forward_tiled``: 1 MiB in float32."""
 _SOFTPLUS_ZERO = math.log(2.0)
 
 
@@ -124,6 +126,7 @@ class CategoricalCritic(nn.Module):
         self.register_buffer("action_low", low)
         self.register_buffer("action_high", high)
         self.obs_dim, self.action_dim = obs_dim, action_dim
+        self._widest_layer = max(*hidden_sizes, num_atoms)
 
     def _clip(self, action: Tensor) -> Tensor:
         return torch.clamp(action, self.action_low.to(action.dtype), self.action_high.to(action.dtype))
@@ -145,7 +148,10 @@ class CategoricalCritic(nn.Module):
         """Evaluate N actions per observation without tiling the observations.
 
         The first layer W·[o; a] + b is computed as (W_o·o + b) once per state plus W_a·a per sample, which
-        equals ``forward`` on the tiled pairs and saves most of that layer's work.
+        equals ``forward`` on the tiled pairs and saves most of that layer's work. The samples go through the
+        network a few at a time (``TILED_CHUNK_ELEMENTS``): each row is computed exactly as in one pass, but
+        the activations stay in the CPU caches and the allocator reuses their memory instead of page-faulting
+        fresh megabytes at every layer.
 
         Args:
             obs: [B, F] observations.
@@ -157,9 +163,13 @@ class CategoricalCritic(nn.Module):
         layer = self.torso.input_layer
         weight_obs, weight_action = layer.weight[:, : self.obs_dim], layer.weight[:, self.obs_dim :]
         h_obs = F.linear(obs, weight_obs, layer.bias)  # [B, H]
-        h_action = F.linear(self._clip(actions).to(obs.dtype), weight_action)  # [N, B, H]
-        h = self.torso.forward_from_input_layer(h_obs + h_action)  # [N, B, H_last]
-        return self.head(h).to(obs.dtype)
+        actions = self._clip(actions).to(obs.dtype)  # [N, B, D]
+        per_chunk = max(1, TILED_CHUNK_ELEMENTS // (obs.shape[0] * self._widest_layer))
+        chunks = []
+        for chunk in actions.split(per_chunk):  # [n, B, D] each
+            h = F.linear(chunk, weight_action).add_(h_obs)  # [n, B, H]
+            chunks.append(self.head(self.torso.forward_from_input_layer(h)))  # [n, B, K]
+        return torch.cat(chunks).to(obs.dtype)
 
     def mean(self, logits: Tensor) -> Tensor:
         """Expected value of the distributions.
