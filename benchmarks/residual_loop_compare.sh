@@ -13,5 +13,5 @@ mkdir -p "$OUT"
 [ -f "$OUT/old/summary.json" ] || PYTHONPATH="$OLD/src" .venv/bin/python -m rrlfd.cli train-residual \
   "${COMMON[@]}" --out "$OUT/old" > "$OUT/old.log" 2>&1
 [ -f "$OUT/new/summary.json" ] || .venv/bin/rrlfd train-residual "${COMMON[@]}" --num-envs 8 \
-  --residual.learner-thread --out "$OUT/new" > "$OUT/new.log" 2>&1
+  --out "$OUT/new" > "$OUT/new.log" 2>&1
 .venv/bin/python benchmarks/residual_loop_compare.py "$BC" "$OUT/old" "$OUT/new"

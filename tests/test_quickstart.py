@@ -90,14 +90,14 @@ def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
 @pytest.mark.parametrize(
     ("visible_state", "base_features", "suite", "expected"),
     [
-        (None, None, "ur5", ("full", False)),  # the original's full-state residual
-        (None, None, "adroit", ("robot", True)),  # the paper's inputs: Adroit has no object positions
-        ("robot", None, "ur5", ("robot", False)),
-        ("full", True, "ur5", ("full", True)),
+        (None, None, "ur5", ("robot", True)),  # the paper's inputs
+        (None, None, "adroit", ("robot", True)),
+        ("full", False, "ur5", ("full", False)),  # the original's full-state residual
+        ("full", None, "ur5", ("full", True)),
         (None, False, "adroit", ("robot", False)),
     ],
 )
-def test_the_cpu_preset_shows_the_residual_the_objects_where_the_task_has_them(
+def test_the_cpu_preset_shows_the_residual_the_papers_inputs_unless_told(
     visible_state, base_features, suite, expected
 ):
     assert residual_inputs(visible_state, base_features, QUICKSTART_PRESETS["cpu"], suite) == expected

@@ -183,7 +183,12 @@ _OFF = (False, 0, None)
 """Values that mean "this option is off" (a count of 0 included), for options older runs did not store."""
 
 
-def check_same_run(run: RunDir, identity: Mapping[str, Any], ignore: Collection[str] = ()) -> bool:
+def check_same_run(
+    run: RunDir,
+    identity: Mapping[str, Any],
+    ignore: Collection[str] = (),
+    defaults: Mapping[str, Any] | None = None,
+) -> bool:
     """Check whether ``run`` is new or already holds the run described by ``identity``.
 
     Args:
@@ -192,6 +197,8 @@ def check_same_run(run: RunDir, identity: Mapping[str, Any], ignore: Collection[
             other keys of the stored file are not compared.
         ignore: dotted keys (``"residual.eval_workers"``) that may differ: settings of how a run goes, not of
             what it computes.
+        defaults: the identity's default values (same nesting): an option an older run did not store matches
+            when it is at its default, which is what that run did.
 
     Returns:
         ``False`` if the directory is new (absent or empty), ``True`` if it holds this run.
@@ -213,11 +220,15 @@ def check_same_run(run: RunDir, identity: Mapping[str, Any], ignore: Collection[
     # Round-trip through YAML so that tuples, floats and paths compare as they are stored.
     current = yaml.safe_load(yaml.safe_dump(current, sort_keys=False))
     old, new = _flatten(to_jsonable(stored_identity)), _flatten(current)
-    # An option added to the config after the run was written, and off now (False, 0 or None), is what that
-    # older run did.
+    # An option added to the config after the run was written, and off now (False, 0 or None) or at its
+    # default, is what that older run did.
+    flat_defaults = _flatten(yaml.safe_load(yaml.safe_dump(to_jsonable(dict(defaults or {})))))
     old = {key: value for key, value in old.items() if key not in ignore}
     new = {
-        key: value for key, value in new.items() if key not in ignore and (key in old or value not in _OFF)
+        key: value
+        for key, value in new.items()
+        if key not in ignore
+        and (key in old or (value not in _OFF and (key not in flat_defaults or value != flat_defaults[key])))
     }
     diffs = describe_differences(old, new)
     if diffs:

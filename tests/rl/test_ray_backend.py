@@ -9,6 +9,7 @@ import pytest
 from rrlfd.errors import ConfigError
 from rrlfd.experiments.pipeline import make_evaluator
 from rrlfd.rl.residual import RESIDUAL_PRESETS, ResidualTrainer, ScriptedBase
+from tests.rl.interrupt import train_until_interrupted
 
 ray = pytest.importorskip("ray")
 
@@ -31,18 +32,9 @@ def _trainer(run_dir, actors, frames=200):
 
 
 def test_two_ray_actors_train_and_resume(cluster, tmp_path):
-    trainer = _trainer(tmp_path / "run", actors=2)
-    calls, original = {"n": 0}, trainer.actor.step
-
-    def interrupted_step():
-        calls["n"] += 1
-        if calls["n"] > 30:  # 4 envs per step: after the checkpoint at 80 frames
-            raise KeyboardInterrupt
-        return original()
-
-    trainer.actor.step = interrupted_step
-    with pytest.raises(KeyboardInterrupt):
-        trainer.train(progress=False)
+    train_until_interrupted(
+        _trainer(tmp_path / "run", actors=2), after_steps=30
+    )  # 4 envs a step: saved at 80
     resumed = _trainer(tmp_path / "run", actors=2)
     assert resumed.resuming and resumed.frames == 80
     summary = resumed.train(progress=False)

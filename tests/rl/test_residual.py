@@ -23,6 +23,7 @@ from rrlfd.rl.residual import (
     residual_observation,
 )
 from rrlfd.rl.residual.actor import BaseBatch, ResidualActor
+from tests.rl.interrupt import train_until_interrupted
 
 PICK_HIGH = np.array([2.0, 0.075, 0.075, 0.075], np.float32)
 SIGMA = np.array([1.0, 0.03, 0.02, 0.05], np.float32)
@@ -145,22 +146,6 @@ def _trainer(run_dir, frames, **overrides):
     return ResidualTrainer(run_dir, factory, "pick", {"image_size": None}, cfg, preset.dmpo, evaluate)
 
 
-def _train_until_interrupted(trainer, after_steps):
-    """Train until Ctrl-C arrives after ``after_steps`` actor steps."""
-    calls = {"n": 0}
-    original_step = trainer.actor.step
-
-    def failing_step():
-        calls["n"] += 1
-        if calls["n"] > after_steps:
-            raise KeyboardInterrupt
-        return original_step()
-
-    trainer.actor.step = failing_step
-    with pytest.raises(KeyboardInterrupt):
-        trainer.train(progress=False)
-
-
 def test_training_evaluates_at_frame_zero_and_checkpoints(tmp_path):
     summary = _trainer(tmp_path / "run", 240).train(progress=False)
     assert summary["frames"] == 240 and summary["learner_steps"] > 0
@@ -191,7 +176,7 @@ def test_resume_continues_to_the_same_weights(tmp_path):
     straight = _trainer(tmp_path / "a", 480)
     straight.train(progress=False)
 
-    _train_until_interrupted(_trainer(tmp_path / "b", 480), after_steps=430)
+    train_until_interrupted(_trainer(tmp_path / "b", 480), after_steps=430)
     resumed = _trainer(tmp_path / "b", 480, eval_workers=2)  # evaluating in more processes is the same run
     assert resumed.resuming and resumed.frames == 400
     resumed.train(progress=False)
@@ -217,7 +202,7 @@ def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tm
     from rrlfd.experiments.quickstart import final_residual_success
 
     run = tmp_path / "old"
-    _train_until_interrupted(_trainer(run, 480), after_steps=430)
+    train_until_interrupted(_trainer(run, 480), after_steps=430)
     config = yaml.safe_load((run / "config.yaml").read_text())
     del config["preset"]
     (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))

@@ -15,6 +15,7 @@ from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.rl.residual import RESIDUAL_PRESETS, ResidualActionMap, ResidualTrainer, ScriptedBase
 from rrlfd.rl.residual.actor import BaseBatch, ResidualActor
+from tests.rl.interrupt import train_until_interrupted
 
 HIGH = np.array([2.0, 0.075, 0.075, 0.075], np.float32)
 ACTION_MAP = ResidualActionMap(np.array([1.0, 0.03, 0.03, 0.03], np.float32), 0, 1.0, -HIGH, HIGH)
@@ -150,18 +151,8 @@ def test_the_same_seed_and_n_give_the_same_run(tmp_path):
 
 
 def test_resume_mid_run_with_several_envs(tmp_path):
-    trainer = _trainer(tmp_path / "run", num_envs=3)
-    calls, original = {"n": 0}, trainer.actor.step
-
-    def interrupted_step():
-        calls["n"] += 1
-        if calls["n"] > 45:  # after the checkpoint at 120 frames, mid-episode for every env
-            raise KeyboardInterrupt
-        return original()
-
-    trainer.actor.step = interrupted_step
-    with pytest.raises(KeyboardInterrupt):
-        trainer.train(progress=False)
+    # Interrupted after the checkpoint at 120 frames, mid-episode for every env.
+    train_until_interrupted(_trainer(tmp_path / "run", num_envs=3), after_steps=45)
     resumed = _trainer(tmp_path / "run", num_envs=3)
     assert resumed.resuming and resumed.frames == 120
     assert resumed.learner_steps == resumed.stack.schedule.total_learner_steps(120)
@@ -181,3 +172,26 @@ def test_a_run_with_the_learner_beside_the_actors_keeps_the_schedule(tmp_path):
     summary = trainer.train(progress=False)
     assert summary["learner_thread"] and summary["train_frames_per_s"] > 0
     assert trainer.learner_steps == trainer.stack.schedule.total_learner_steps(240)
+
+
+def test_a_run_of_the_one_env_loop_resumes(tmp_path):
+    """A run written before N envs (state version 1, no acting options in config.yaml) resumes."""
+    import yaml
+
+    from rrlfd import checkpoint as ckpt
+
+    run = tmp_path / "run"
+    train_until_interrupted(_trainer(run, frames=240), after_steps=110)  # saved at the episode end at 100
+    state = ckpt.load_state(run / "train_state.pt")
+    actor = state.pop("actor")
+    state.update(version=1, actor_generator=actor["generator"], next_episode_seed=actor["next_episode_seed"])
+    ckpt.save_state(run / "train_state.pt", state)
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    added = ("num_envs", "env_runner", "learner_thread", "rate_error_steps", "learner_threads")
+    for key in (*added, "weight_sync_every", "backend", "actors"):
+        config["residual"].pop(key)
+    config["dmpo"].pop("compile")
+    (run / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    resumed = _trainer(run, frames=240)
+    assert resumed.resuming and resumed.frames == state["frames"] > 0
+    assert resumed.train(progress=False)["frames"] == 240

@@ -6,8 +6,8 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 2. train the BC base policy (``OUT/bc``);
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
 4. train the residual policy with DMPO on the frozen BC policy for a fixed frame budget (``OUT/residual``;
-   on the UR5 tasks the ``cpu`` preset shows it the base action, the robot state and the objects' positions
-   instead of the BC features, ``--visible-state`` and ``--base-features``);
+   it sees the paper's inputs, the BC features and the robot state; ``--visible-state full
+   --base-features False`` gives the original's full-state residual, which reads the objects' positions);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """
@@ -59,8 +59,8 @@ class Args:
     """What state the residual sees beside the base action (and BC features): `robot` (the paper's RRLfD) or
     `full` (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
     base_features: bool | None = None
-    """Whether the residual sees the BC features (the paper: True). Default: the preset's on UR5 (`cpu`:
-    False, the original's full-state residual), True on Adroit."""
+    """Whether the residual sees the BC features (the paper: True; False with `--visible-state full`: the
+    original's full-state residual). Default: the preset's on UR5, True on Adroit."""
     seed: int = 0
     """Seed of the demo seeds, BC and the residual (a different seed is a different experiment)."""
     workers: int = 0

@@ -51,20 +51,21 @@ class QuickstartPreset:
     frames: int
     eval_every: int
     eval_episodes: int
+    num_envs: int
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
-    # The sizes, and why the UR5 residual sees the cube's position and not the BC features:
-    # docs/results.md and benchmarks/residual_tuning.md.
+    # The sizes, and why the residual sees the paper's inputs (BC features + robot state) on 8 envs:
+    # docs/results.md and benchmarks/residual_throughput.md.
     "cpu": QuickstartPreset(
         demos=100, image_size=64, camera="workspace", viewpoints=5, bc_preset="cpu", epochs=12,
-        residual_preset="fast", visible_state="full", base_features=False, frames=25_000, eval_every=12_500,
-        eval_episodes=200,
+        residual_preset="fast", visible_state="robot", base_features=True, frames=25_000, eval_every=12_500,
+        eval_episodes=200, num_envs=8,
     ),
     "tiny": QuickstartPreset(
         demos=2, image_size=32, camera="workspace", viewpoints=2, bc_preset="tiny", epochs=1,
         residual_preset="tiny", visible_state="robot", base_features=True, frames=200, eval_every=100,
-        eval_episodes=2,
+        eval_episodes=2, num_envs=1,
     ),
 }  # fmt: skip
 
@@ -200,6 +201,7 @@ def residual_stage(plan: QuickstartPlan, bc_dir: Path) -> tuple[dict[str, Any], 
         seed=plan.seed,
         visible_state=visible_state,
         base_features=base_features,
+        num_envs=sizes.num_envs,
     )
     done_before = (res_dir / runs.SUMMARY_FILE).is_file()
     summary = train_residual(

@@ -212,7 +212,8 @@ class ResidualTrainer:
         # Where envs step and how many threads work change the wall time, not the results: resuming may change
         # them.
         ignore = ("residual.eval_workers", "residual.env_runner", "residual.learner_threads")
-        same_run = runs.check_same_run(self.run, identity, ignore=ignore)
+        defaults = {"residual": asdict(ResidualConfig()), "dmpo": asdict(DMPOConfig())}
+        same_run = runs.check_same_run(self.run, identity, ignore=ignore, defaults=defaults)
         runs.write_yaml(self.run.config, {**identity, "preset": self.preset})
         runs.write_run_info(self.run, RESIDUAL_KIND, self.task, self.env_kwargs)
         return same_run and self.run.train_state.is_file()
@@ -246,6 +247,9 @@ class ResidualTrainer:
     def _load_state(self) -> int:
         """Restore the resumable state; returns the learner steps taken."""
         state = ckpt.load_state(self.run.train_state)
+        if state.get("version") == 1:  # before N envs: the one actor's sampler and next seed
+            actor = {"generator": state["actor_generator"], "next_episode_seed": state["next_episode_seed"]}
+            state = {**state, "version": _STATE_VERSION, "actor": {**actor, "adders": None}}
         if state.get("version") != _STATE_VERSION:
             raise DataError(
                 f"{self.run.train_state} has state version {state.get('version')!r}, expected "
