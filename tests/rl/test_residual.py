@@ -135,6 +135,10 @@ def test_config_validation():
         ResidualConfig(residual_scale=0.0)
     with pytest.raises(ConfigError, match="eval_every"):
         ResidualConfig(eval_every=0)
+    with pytest.raises(ConfigError, match="backend"):
+        ResidualConfig(backend="mpi")
+    with pytest.raises(ConfigError, match="num_envs"):
+        ResidualConfig(num_envs=0)
 
 
 def _trainer(run_dir, frames, **overrides):

@@ -110,6 +110,10 @@ class ResidualConfig:
             if getattr(self, name) < 1:
                 raise ConfigError(f"`{name}` must be at least 1; got {getattr(self, name)}.")
         check_visible_state(self.visible_state)
+        for name, allowed in (("env_runner", ("auto", "inline", "process")), ("backend", ("local", "ray"))):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ConfigError(f"`{name}` must be one of {', '.join(allowed)}; got {value!r}.")
         if self.rate_error_steps < 0 or self.learner_threads < 0:
             raise ConfigError(
                 f"`rate_error_steps` and `learner_threads` must be >= 0; got {self.rate_error_steps} and "

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The quickstart as a new user runs it, on three seeds: each in a fresh clone of this checkout's HEAD
+# (install included), one after the other, then one table of stage times and BC -> residual success.
+# Usage: benchmarks/quickstart_seeds.sh [OUT_ROOT] [SEEDS...]   (default /tmp/rrlfd_quickstart_seeds, 0 1 2)
+# A seed whose summary exists is not run again, so an interrupted series resumes where it stopped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REPO=$(pwd)
+ROOT=${1:-/tmp/rrlfd_quickstart_seeds}; shift || true
+SEEDS=("${@:-0 1 2}")
+mkdir -p "$ROOT"
+grep -m1 "model name" /proc/cpuinfo | tee "$ROOT/machine.txt"
+for seed in ${SEEDS[@]}; do
+  clone="$ROOT/seed$seed"
+  [ -f "$clone/runs/quickstart/summary.json" ] && continue
+  [ -d "$clone" ] || git clone -q "$REPO" "$clone"
+  (cd "$clone" && make install > "$ROOT/seed$seed.install.log" 2>&1 \
+    && .venv/bin/rrlfd quickstart --seed "$seed" --no-progress > "$ROOT/seed$seed.log" 2>&1)
+done
+"$REPO/.venv/bin/python" - "$ROOT" <<'PY'
+import json, sys
+from pathlib import Path
+root = Path(sys.argv[1])
+print("| seed | minutes (stages) | BC | residual | gained / lost, p |")
+print("|---|---|---|---|---|")
+for summary in sorted(root.glob("seed*/runs/quickstart/summary.json")):
+    s = json.loads(summary.read_text())
+    stages = json.loads((summary.parent / "stages.json").read_text())
+    minutes = sum(v["seconds"] for v in stages.values()) / 60
+    p = s.get("paired", {})
+    seed = summary.parents[2].name.removeprefix("seed")
+    print(f"| {seed} | {minutes:.1f} | {s['bc_success']:.3f} | {s['residual_success']:.3f} | "
+          f"{p.get('gained')} / {p.get('lost')}, p = {p.get('p_value')} |")
+PY
