@@ -36,6 +36,12 @@ def test_nested_flags_and_short_forms_override_the_preset():
     assert args.dmpo == replace(fast.dmpo, discount=0.995)
 
 
+def test_the_loop_flags_have_short_forms():
+    args = _parsed("--num-envs", "8", "--backend", "ray", "--actors", "3", "--device", "cuda")
+    assert (args.residual.num_envs, args.residual.backend, args.residual.actors) == (8, "ray", 3)
+    assert args.residual.device == "cuda"
+
+
 def test_bc_is_the_short_form_of_base():
     assert _expand_aliases(["--bc", "runs/x", "--frames=3"], train_residual.ALIASES) == [
         "--base", "runs/x", "--residual.frames=3",
