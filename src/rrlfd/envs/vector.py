@@ -16,10 +16,12 @@ import os
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import gymnasium as gym
 import numpy as np
+
+T = TypeVar("T")
 
 EnvFactory = Callable[[], gym.Env]
 """A picklable callable that builds one env (``functools.partial(make_env, task, **kwargs)``)."""
@@ -75,6 +77,29 @@ class SpacesView:
     def unwrapped(self) -> SpacesView:
         """Itself: the live env lives in the worker."""
         return self
+
+
+def is_stateless(policy: Any) -> bool:
+    """Whether one instance of a policy or base serves a batch of envs (its ``stateless`` attribute)."""
+    return bool(getattr(policy, "stateless", False))
+
+
+class PerEnv(Generic[T]):
+    """A policy or base for N envs: one instance for all when it is stateless (or N = 1), else one per env.
+
+    Args:
+        first: an instance already built (it decides which case this is).
+        make: builds the other instances.
+        num_envs: N.
+    """
+
+    def __init__(self, first: T, make: Callable[[], T], num_envs: int) -> None:
+        self.stateless = is_stateless(first) or num_envs == 1
+        self.instances = [first] if self.stateless else [first] + [make() for _ in range(num_envs - 1)]
+
+    def __getitem__(self, index: int) -> T:
+        """The instance of env ``index``."""
+        return self.instances[0 if self.stateless else index]
 
 
 def stack_observations(observations: Sequence[dict[str, Any]]) -> dict[str, np.ndarray]:

@@ -22,18 +22,13 @@ import numpy as np
 
 from rrlfd import keys as rk
 from rrlfd.envs import EpisodeResult, Policy
-from rrlfd.envs.vector import stack_observations
+from rrlfd.envs.vector import PerEnv, is_stateless, stack_observations
 
 AUTO_NUM_ENVS = 8
 """The envs per evaluating process that ``num_envs = 0`` picks for a stateless policy."""
 
 SeedSource = Callable[[], int | None]
 """Gives the next unstarted seed, or ``None`` once they have run out."""
-
-
-def is_stateless(policy: Policy) -> bool:
-    """Return whether one instance of ``policy`` can serve a batch of envs (its ``stateless`` attribute)."""
-    return bool(getattr(policy, "stateless", False))
 
 
 def resolve_num_envs(requested: int, policy: Policy, max_envs: int) -> int:
@@ -66,15 +61,15 @@ class PolicyBatch:
         self.batch_size = num_envs if batch_size is None else batch_size
         if self.batch_size < num_envs:
             raise ValueError(f"`batch_size` must be at least num_envs={num_envs}; got {self.batch_size}.")
-        self.stateless = is_stateless(first) or num_envs == 1
-        self.policies = [first] if self.stateless else [first] + [make_policy() for _ in range(num_envs - 1)]
+        self.policies = PerEnv(first, make_policy, num_envs)
+        self.stateless = self.policies.stateless
         self._act_batch: Callable[[dict[str, np.ndarray]], np.ndarray] | None = (
             getattr(first, "act_batch", None) if self.stateless else None
         )
 
     def reset(self, index: int, env: gym.Env) -> None:
         """Start an episode of env ``index``."""
-        self.policies[0 if self.stateless else index].reset(env)
+        self.policies[index].reset(env)
 
     def act(self, observations: Sequence[dict[str, Any]], indices: Sequence[int]) -> list[np.ndarray]:
         """Return the env actions ([D] each) for the M observations of envs ``indices``."""
@@ -84,7 +79,7 @@ class PolicyBatch:
             if pad > 0:
                 batch = {k: np.concatenate([v, np.repeat(v[:1], pad, axis=0)]) for k, v in batch.items()}
             return list(self._act_batch(batch)[: len(observations)])  # M rows of [batch_size, D]
-        chosen = [self.policies[0 if self.stateless else i] for i in indices]
+        chosen = [self.policies[i] for i in indices]
         return [policy.act(obs) for policy, obs in zip(chosen, observations, strict=True)]
 
 

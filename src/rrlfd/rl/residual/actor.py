@@ -24,7 +24,7 @@ from torch import Tensor
 from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.envs import make_env
-from rrlfd.envs.vector import EnvPool, SpacesView, StepBatch
+from rrlfd.envs.vector import EnvPool, PerEnv, SpacesView, StepBatch
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.replay import NStepTransitionAdder, TransitionSink
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
@@ -56,9 +56,8 @@ class BaseBatch:
     """
 
     def __init__(self, make_base: Callable[[], BasePolicy], num_envs: int) -> None:
-        first = make_base()
-        self.stateless = bool(getattr(first, "stateless", False)) or num_envs == 1
-        self.bases = [first] if self.stateless else [first] + [make_base() for _ in range(num_envs - 1)]
+        self.bases = PerEnv(make_base(), make_base, num_envs)
+        self.stateless = self.bases.stateless
 
     @property
     def first(self) -> BasePolicy:
@@ -67,7 +66,7 @@ class BaseBatch:
 
     def reset(self, index: int, env: gym.Env | SpacesView) -> None:
         """Start an episode of env ``index``."""
-        self.bases[0 if self.stateless else index].reset(env)
+        self.bases[index].reset(env)
 
     def outputs(self, obs: dict[str, np.ndarray], indices: Sequence[int]) -> BaseOutput:
         """The base's outputs for the M observations ``obs`` ([M, ...] per key) of envs ``indices``."""
