@@ -41,7 +41,8 @@ def test_two_ray_actors_train_and_resume(cluster, tmp_path):
     assert summary["backend"] == "ray" and summary["actors"] == 2 and summary["num_envs"] == 2
     assert summary["frames"] == 200
     assert resumed.learner_steps == resumed.stack.schedule.total_learner_steps(200)
-    assert 200 - 4 * (resumed.dmpo.n_step - 1) <= resumed.replay.num_added <= 200  # every actor's transitions
+    pending = 4 * (resumed.learner_cfg.n_step - 1)
+    assert 200 - pending <= resumed.replay.num_added <= 200  # every actor's transitions
     history = json.loads((tmp_path / "run" / "evaluations.json").read_text())["evaluations"]
     assert [e["frames"] for e in history] == [0, 200]
 

@@ -142,10 +142,25 @@ def test_replay_user_errors():
     with pytest.raises(ValueError, match=r"replay o_tm1: expected shape \[2\], got \[3\]"):
         replay.add(np.zeros(3), np.zeros(3), 0.0, 1.0, np.zeros(2))
     with pytest.raises(DataError, match="capacity 4"):
-        ReplayBuffer(2, 3, capacity=5).load_state_dict(replay.state_dict())
+        ReplayBuffer(2, 3, capacity=5).load_state_dict({**replay.state_dict(), "num_added": 9})  # wrapped
     with pytest.raises(DataError, match="array o_tm1 has shape"):
         ReplayBuffer(5, 3, capacity=4).load_state_dict(
             {**replay.state_dict(), "size": 0, "o_tm1": np.zeros((0, 2))}
         )
     with pytest.raises(MissingFileError, match="no replay state at"):
         replay.load(__import__("pathlib").Path("/nonexistent/replay.npz"))
+
+
+def test_a_larger_buffer_takes_the_state_of_a_smaller_one_that_never_wrapped():
+    small = ReplayBuffer(2, 1, capacity=4, seed=0)
+    for i in range(3):
+        small.add(np.full(2, i, np.float32), np.zeros(1, np.float32), float(i), 1.0, np.zeros(2, np.float32))
+    large = ReplayBuffer(2, 1, capacity=8, seed=0)
+    large.load_state_dict(small.state_dict())
+    assert len(large) == 3
+    large.add(np.full(2, 3, np.float32), np.zeros(1, np.float32), 3.0, 1.0, np.zeros(2, np.float32))
+    np.testing.assert_array_equal(large.state_dict()["r_t"], [0.0, 1.0, 2.0, 3.0])
+    for i in range(3, 5):  # the small buffer wraps: its oldest rows are gone, so it cannot grow
+        small.add(np.zeros(2, np.float32), np.zeros(1, np.float32), float(i), 1.0, np.zeros(2, np.float32))
+    with pytest.raises(DataError, match="capacity"):
+        large.load_state_dict(small.state_dict())

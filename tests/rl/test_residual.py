@@ -192,7 +192,7 @@ def test_resume_continues_to_the_same_weights(tmp_path):
 def test_a_different_run_in_the_same_directory_is_refused(tmp_path):
     _trainer(tmp_path / "run", 60).train(progress=False)
     with pytest.raises(ConfigError, match="different run"):
-        _trainer(tmp_path / "run", 80)
+        _trainer(tmp_path / "run", 60, seed=1)
 
 
 def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tmp_path):
@@ -226,3 +226,18 @@ def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tm
     (run / "evaluations.json").write_text(json.dumps({"evaluations": [old]}))
     record, per_seed, _ = final_residual_success(run)
     assert record["frames"] == 120 and set(per_seed) == {5000}
+
+
+def test_a_run_resumes_with_a_larger_budget_and_evaluates_at_given_frames(tmp_path):
+    run = tmp_path / "run"
+    first = _trainer(run, 130, eval_frames=(60, 200), eval_at_start=False)
+    first.train(progress=False)
+    resumed = _trainer(run, 260, eval_frames=(60, 200), eval_at_start=False)  # the budget grows
+    assert resumed.resuming and resumed.frames == 130 and resumed.replay.capacity == 260
+    added = resumed.replay.num_added
+    resumed.train(progress=False)
+    assert resumed.frames == 260 and resumed.replay.num_added > added
+    history = __import__("json").loads((run / "evaluations.json").read_text())["evaluations"]
+    assert [e["frames"] for e in history] == [60, 130, 200, 260]
+    with pytest.raises(ConfigError, match="eval_frames"):
+        ResidualConfig(eval_frames=(0,))

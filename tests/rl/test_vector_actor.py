@@ -163,7 +163,7 @@ def test_resume_mid_run_with_several_envs(tmp_path):
     summary = resumed.train(progress=False)
     assert summary["frames"] == 240 and summary["num_envs"] == 3
     assert resumed.learner_steps == resumed.stack.schedule.total_learner_steps(240)
-    pending = 3 * (resumed.dmpo.n_step - 1)  # at most, in the adders of the running episodes
+    pending = 3 * (resumed.learner_cfg.n_step - 1)  # at most, in the adders of the running episodes
     assert 240 - pending <= resumed.replay.num_added <= 240
 
 

@@ -18,6 +18,7 @@ from rrlfd.eval.protocol import EvalConfig, evaluate_to_dir
 from rrlfd.policies import BaseSource, base_source
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.residual import RESIDUAL_PRESETS, Evaluator, ResidualConfig, ResidualTrainer
+from rrlfd.rl.td3.config import TD3Config
 
 
 def make_evaluator(task: str, env_kwargs: Mapping[str, Any], cfg: ResidualConfig) -> Evaluator:
@@ -34,6 +35,7 @@ def train_residual(
     preset: str = "cpu",
     residual: ResidualConfig | None = None,
     dmpo: DMPOConfig | None = None,
+    td3: TD3Config | None = None,
     progress: bool = True,
     **overrides: Any,
 ) -> dict[str, Any]:
@@ -46,7 +48,8 @@ def train_residual(
         out: the run directory (resumed if it holds the same run).
         preset: the preset of ``rrlfd.rl.residual.RESIDUAL_PRESETS`` whose settings are the defaults.
         residual: residual settings (default: the preset's, with ``overrides``).
-        dmpo: DMPO settings (default: the preset's).
+        dmpo: DMPO settings (default: the preset's), when ``residual.learner`` is ``dmpo``.
+        td3: TD3 settings (default: the preset's), when it is ``td3``.
         progress: show a progress bar.
         **overrides: ``ResidualConfig`` fields that replace the preset's (``frames=5000``, ``seed=1``).
 
@@ -66,7 +69,7 @@ def train_residual(
         source.task,
         source.env_kwargs,
         residual,
-        dmpo or settings.dmpo,
+        (td3 or settings.td3) if residual.learner == "td3" else (dmpo or settings.dmpo),
         make_evaluator(source.task, source.env_kwargs, residual),
         base_id=source.base_id,
         preset=preset,

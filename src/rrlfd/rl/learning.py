@@ -1,4 +1,4 @@
-"""The learner side every DMPO method shares: networks, learner, n-step replay and Acme's update schedule.
+"""The learner side every method shares: a learner (DMPO or TD3), n-step replay and Acme's update schedule.
 
 Shapes: F observation features, D action dims.
 
@@ -15,11 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.learner import DMPOLearner
-from rrlfd.rl.dmpo.networks import make_dmpo_networks
-from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.learners import LearnerConfig, build_learner
+from rrlfd.rl.replay import MixedReplay, NStepTransitionAdder, ReplayBuffer
 from rrlfd.rl.schedule import UpdateSchedule
+from rrlfd.rl.td3.learner import TD3Learner
 from rrlfd.utils import seed_everything
 
 ACTOR_SEED_OFFSET = 1
@@ -53,19 +53,19 @@ class MetricsMean:
 
 @dataclass
 class LearningStack:
-    """A DMPO learner with its replay, n-step adder and update schedule.
+    """A learner with its replay, n-step adder and update schedule.
 
     Args:
-        cfg: the DMPO settings.
-        learner: the learner (networks, targets, duals, optimizers).
+        cfg: the learner's settings (``DMPOConfig`` or ``TD3Config``).
+        learner: the learner (networks, targets, optimizers).
         replay: the replay buffer the adder writes into.
         adder: turns actor steps into n-step transitions.
         schedule: how many learner steps each new observation allows.
     """
 
-    cfg: DMPOConfig
-    learner: DMPOLearner
-    replay: ReplayBuffer
+    cfg: LearnerConfig
+    learner: DMPOLearner | TD3Learner
+    replay: ReplayBuffer | MixedReplay
     adder: NStepTransitionAdder
     schedule: UpdateSchedule
     metrics: MetricsMean = field(default_factory=MetricsMean)
@@ -73,7 +73,7 @@ class LearningStack:
     @classmethod
     def build(
         cls,
-        cfg: DMPOConfig,
+        cfg: LearnerConfig,
         obs_dim: int,
         action_dim: int,
         *,
@@ -86,24 +86,23 @@ class LearningStack:
         """Seed everything from ``seed`` and build the stack for ``frames`` env steps.
 
         Args:
-            cfg: the DMPO settings.
+            cfg: the learner's settings; their type picks the learner.
             obs_dim: F.
             action_dim: D.
             frames: env steps the run will take (the replay holds at most that many).
             seed: seeds torch/NumPy (network init), the learner's sampler and the replay (``seed + 2``).
             device: where the learner runs.
-            action_low: [D] (or a scalar) lower bounds of the actions the critic sees.
+            action_low: [D] (or a scalar) lower bounds of the actions DMPO's critic sees.
             action_high: [D] upper bounds.
         """
         seed_everything(seed)
-        networks = make_dmpo_networks(
-            obs_dim, action_dim, cfg, action_low=action_low, action_high=action_high
+        learner = build_learner(
+            cfg, obs_dim, action_dim, device=device, seed=seed, action_low=action_low, action_high=action_high
         )
-        learner = DMPOLearner(cfg, networks, device=device, seed=seed)
         capacity = min(cfg.max_replay_size, frames)
         replay = ReplayBuffer(obs_dim, action_dim, capacity=capacity, seed=seed + _REPLAY_SEED_OFFSET)
         adder = NStepTransitionAdder(replay, cfg.n_step, cfg.discount)
-        schedule = UpdateSchedule.from_rates(cfg.batch_size, cfg.min_replay_size, cfg.samples_per_insert)
+        schedule = UpdateSchedule(cfg.min_observations, cfg.observations_per_step)
         return cls(cfg, learner, replay, adder, schedule)
 
     def learn(self, num_observations: int, on_update: UpdateHook | None = None) -> int:

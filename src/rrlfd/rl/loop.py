@@ -1,4 +1,4 @@
-"""Acting and learning for one state-based env: a DMPO actor, and ``train_dmpo`` wiring it to a learner.
+"""Acting and learning for one state-based env: an actor, and ``train_dmpo`` wiring it to a learner.
 
 Shapes: F observation features, D action dims.
 
@@ -22,11 +22,11 @@ import torch
 from rrlfd import keys as rk
 from rrlfd.envs.rollout import EpisodeResult, run_episode
 from rrlfd.errors import ConfigError
-from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.learner import DMPOLearner
-from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.learners import LearnerConfig, sample_actions
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
 from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.td3.learner import TD3Learner
 from rrlfd.utils import check_shape
 
 LogFn = Callable[[int, dict[str, float]], None]
@@ -42,7 +42,7 @@ class DMPOActor:
     """
 
     def __init__(
-        self, policy: GaussianPolicy, adder: NStepTransitionAdder | None = None, seed: int = 0
+        self, policy: torch.nn.Module, adder: NStepTransitionAdder | None = None, seed: int = 0
     ) -> None:
         self.policy = copy.deepcopy(policy).cpu().requires_grad_(False)
         self.adder = adder
@@ -60,11 +60,10 @@ class DMPOActor:
             [D] float32 action in the agent's (normalized, unclipped) units.
         """
         check_shape(obs, (self.policy.obs_dim,), "actor observation")
-        mean, std = self.policy(torch.as_tensor(obs, dtype=torch.float32)[None])  # [1, D] each
+        obs_batch = torch.as_tensor(obs, dtype=torch.float32)[None]  # [1, F]
         if deterministic:
-            return mean[0].numpy()
-        noise = torch.randn(mean.shape, generator=self.generator)  # [1, D]
-        return (mean + std * noise)[0].numpy()
+            return self.policy(obs_batch)[0][0].numpy()
+        return sample_actions(self.policy, obs_batch, self.generator)[0].numpy()
 
     def observe_first(self, obs: np.ndarray) -> None:
         """Start an episode at ``obs`` [F]."""
@@ -171,7 +170,7 @@ class TrainResult:
     """
 
     actor: DMPOActor
-    learner: DMPOLearner
+    learner: DMPOLearner | TD3Learner
     replay: ReplayBuffer
     episode_returns: list[float] = field(default_factory=list)
     episode_successes: list[bool] = field(default_factory=list)
@@ -195,7 +194,7 @@ class _UpdateLog:
 
 def train_dmpo(
     env_fn: Callable[[], gym.Env],
-    cfg: DMPOConfig,
+    cfg: LearnerConfig,
     num_steps: int,
     *,
     seed: int = 0,
@@ -203,15 +202,15 @@ def train_dmpo(
     log_fn: LogFn | None = None,
     log_every: int = 100,
 ) -> TrainResult:
-    """Train DMPO on one env with flat observations, with Acme's update schedule.
+    """Train DMPO (or TD3, given a ``TD3Config``) on one env with flat observations, on Acme's schedule.
 
     Everything is seeded from ``seed``: torch/NumPy (network init), the env (first reset, action space), the
     learner's and the actor's samplers and the replay's. The agent's actions are mapped to the env's bounds by
-    ``ActionScaler``; the replay stores them unscaled and unclipped, and the critic clips them to [-1, 1].
+    ``ActionScaler``; the replay stores them unscaled (DMPO: unclipped, its critic clips them to [-1, 1]).
 
     Args:
         env_fn: builds the env (flat Box observations, bounded Box actions).
-        cfg: the DMPO settings (networks, losses, optimizers, replay and schedule).
+        cfg: the learner's settings (networks, losses, optimizers, replay and schedule).
         num_steps: env steps to run.
         seed: the seed.
         device: where the learner runs.

@@ -42,6 +42,18 @@ class Transition(NamedTuple):
     """[B, F] observation m steps later (bootstrap state)."""
 
 
+def checked_batch(batch: Transition, device: torch.device, obs_dim: int, action_dim: int) -> Transition:
+    """``batch`` on ``device``, its shapes checked against F = ``obs_dim`` and D = ``action_dim``."""
+    batch = Transition(*(x.to(device, non_blocking=True) for x in batch))
+    batch_size = batch.o_tm1.shape[0]
+    check_shape(batch.o_tm1, (batch_size, obs_dim), "batch o_tm1")
+    check_shape(batch.a_tm1, (batch_size, action_dim), "batch a_tm1")
+    check_shape(batch.r_t, (batch_size,), "batch r_t")
+    check_shape(batch.discount_t, (batch_size,), "batch discount_t")
+    check_shape(batch.o_t, (batch_size, obs_dim), "batch o_t")
+    return batch
+
+
 class TransitionSink(Protocol):
     """Where an adder writes its transitions (a local ``ReplayBuffer``, or later a remote one)."""
 
@@ -303,16 +315,19 @@ class ReplayBuffer:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a ``state_dict()`` of a buffer with the same sizes and capacity.
 
+        A state of a smaller buffer that was never filled past loads too (a run whose frame budget grows).
+
         Raises:
             DataError: if the state does not fit this buffer.
         """
-        if int(state["version"]) != _STATE_VERSION or int(state["capacity"]) != self.capacity:
+        size, same_capacity = int(state["size"]), int(state["capacity"]) == self.capacity
+        grows = int(state["num_added"]) == size <= self.capacity  # nothing was overwritten yet
+        if int(state["version"]) != _STATE_VERSION or not (same_capacity or grows):
             raise DataError(
                 f"replay state (version {int(state['version'])}, capacity {int(state['capacity'])}) does "
                 f"not fit this buffer (version {_STATE_VERSION}, capacity {self.capacity}); build the buffer "
                 "with the capacity it was saved with."
             )
-        size = int(state["size"])
         for k in _ARRAY_KEYS:
             array = np.asarray(state[k])
             target = getattr(self, k)
@@ -322,7 +337,8 @@ class ReplayBuffer:
                     f"{[size, *target.shape[1:]]}; it was saved from a buffer of other sizes."
                 )
             target[:size] = array
-        self._size, self._next, self._num_added = size, int(state["next"]), int(state["num_added"])
+        self._next = int(state["next"]) if same_capacity else size % self.capacity
+        self._size, self._num_added = size, int(state["num_added"])
         self.rng.bit_generator.state = json.loads(str(state["rng_state"]))
 
     def save(self, path: Path) -> None:
@@ -349,3 +365,148 @@ class ReplayBuffer:
             )
         with np.load(path) as data:
             self.load_state_dict({k: data[k] for k in data.files})
+
+
+class MixedReplay:
+    """Replay whose every batch mixes a fixed share of demo transitions into the online ones.
+
+    RLPD (Ball et al. 2023, "Efficient Online Reinforcement Learning with Offline Data") draws each learner
+    batch half from the offline data and half from online replay ("symmetric sampling"). Here a batch of B
+    rows holds B − round(f·B) online rows first, then round(f·B) demo rows (Python's ``round``: halves go to
+    the even count), each part drawn uniformly with replacement by its own buffer's generator.
+
+    It stands in for the online ``ReplayBuffer``: writes, sizes and counts are the online buffer's. The demo
+    buffer is never written to; a run rebuilds it from the demo file when it resumes (the same transitions in
+    the same order), so ``state_dict()`` holds the online buffer's state plus the demo buffer's size (checked
+    on load) and its sampler's state, and ``save``/``load`` write and read all of it in one ``.npz`` file.
+
+    Args:
+        online: the buffer the actors write into.
+        demos: the demo transitions (``rrlfd.rl.residual.demos.demo_transitions``).
+        demo_fraction: f in [0, 1), the share of demo rows in a batch.
+
+    Raises:
+        ValueError: ``demo_fraction`` is outside [0, 1), the demo buffer is empty while f > 0, or the two
+            buffers' sizes F, D differ.
+    """
+
+    def __init__(self, online: ReplayBuffer, demos: ReplayBuffer, demo_fraction: float) -> None:
+        if isinstance(demo_fraction, bool) or not 0.0 <= demo_fraction < 1.0:
+            raise ValueError(
+                f"demo_fraction must be in [0, 1) (the share of demo rows in a batch); got {demo_fraction!r}."
+            )
+        if demo_fraction > 0 and len(demos) == 0:
+            raise ValueError(
+                "the demo buffer is empty; fill it with `demo_transitions`, or set demo_fraction to 0."
+            )
+        if (demos.obs_dim, demos.action_dim) != (online.obs_dim, online.action_dim):
+            raise ValueError(
+                f"demo transitions have obs_dim {demos.obs_dim} and action_dim {demos.action_dim}, but the "
+                f"online replay has {online.obs_dim} and {online.action_dim}; replay the demos through the "
+                "training base."
+            )
+        self.online, self.demos, self.demo_fraction = online, demos, float(demo_fraction)
+
+    @property
+    def obs_dim(self) -> int:
+        """F."""
+        return self.online.obs_dim
+
+    @property
+    def action_dim(self) -> int:
+        """D."""
+        return self.online.action_dim
+
+    @property
+    def capacity(self) -> int:
+        """The online buffer's capacity."""
+        return self.online.capacity
+
+    def __len__(self) -> int:
+        """Online transitions held (the demo ones are not counted)."""
+        return len(self.online)
+
+    @property
+    def num_added(self) -> int:
+        """Online transitions added since creation."""
+        return self.online.num_added
+
+    def add(
+        self, o_tm1: np.ndarray, a_tm1: np.ndarray, r_t: float, discount_t: float, o_t: np.ndarray
+    ) -> None:
+        """Store one online transition (``ReplayBuffer.add``)."""
+        self.online.add(o_tm1, a_tm1, r_t, discount_t, o_t)
+
+    def add_batch(self, batch: dict[str, np.ndarray]) -> None:
+        """Store M online transitions (``ReplayBuffer.add_batch``)."""
+        self.online.add_batch(batch)
+
+    def num_demo_rows(self, batch_size: int) -> int:
+        """round(f·B), the demo rows in a batch of ``batch_size``."""
+        return round(self.demo_fraction * batch_size)
+
+    def sample(self, batch_size: int, device: torch.device | str = "cpu") -> Transition:
+        """Draw B − round(f·B) online transitions, then round(f·B) demo ones, into one batch of B rows.
+
+        Args:
+            batch_size: B.
+            device: where the returned tensors live.
+
+        Returns:
+            The batch, online rows first.
+
+        Raises:
+            ValueError: if the online buffer is empty and the batch needs online rows.
+        """
+        num_demo = self.num_demo_rows(batch_size)
+        parts = []
+        if batch_size - num_demo > 0:
+            parts.append(self.online.sample(batch_size - num_demo, device))
+        if num_demo > 0:
+            parts.append(self.demos.sample(num_demo, device))
+        if len(parts) == 1:
+            return parts[0]
+        return Transition(*(torch.cat(columns) for columns in zip(*parts, strict=True)))  # [B, ...] each
+
+    def state_dict(self) -> dict[str, Any]:
+        """The online buffer's ``state_dict()`` plus ``demo_size`` and ``demo_rng_state``."""
+        return {
+            **self.online.state_dict(),
+            "demo_size": len(self.demos),
+            "demo_rng_state": json.dumps(self.demos.rng.bit_generator.state),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a ``state_dict()``, with the demo buffer rebuilt from the same demos.
+
+        Raises:
+            DataError: if the state has no demo sampler, or was saved with another number of demo transitions,
+                or does not fit the online buffer.
+        """
+        state = dict(state)
+        if "demo_rng_state" not in state or "demo_size" not in state:
+            raise DataError(
+                "replay state has no demo sampler state (it was saved by a plain ReplayBuffer); resume with "
+                "the demo settings it was saved with."
+            )
+        demo_size, rng_state = int(state.pop("demo_size")), str(state.pop("demo_rng_state"))
+        if demo_size != len(self.demos):
+            raise DataError(
+                f"replay state was saved with {demo_size} demo transitions, but the demo buffer holds "
+                f"{len(self.demos)}; resume with the same demo file and `max_episodes`."
+            )
+        self.online.load_state_dict(state)
+        self.demos.rng.bit_generator.state = json.loads(rng_state)
+
+    def save(self, path: Path) -> None:
+        """Write ``state_dict()`` to an ``.npz`` file, atomically (``ReplayBuffer.save`` with this state)."""
+        ReplayBuffer.save(self, path)  # type: ignore[arg-type]  # it only reads ``self.state_dict()``
+
+    def load(self, path: Path) -> None:
+        """Restore the state from a file written by ``save`` (``ReplayBuffer.load`` with this state).
+
+        Raises:
+            MissingFileError: if ``path`` does not exist.
+            DataError: if the file does not fit (see ``load_state_dict``).
+        """
+        ReplayBuffer.load(self, path)  # type: ignore[arg-type]  # it only calls ``self.load_state_dict``

@@ -83,3 +83,36 @@ class UpdateSchedule:
             period, start = int(self.observations_per_step), self.min_observations
             return (num_observations - start) // period - (first - 1 - start) // period
         return (num_observations - first + 1) * int(1 / self.observations_per_step)
+
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """The replay fields every learner's config shares; each config adds its own ``observations_per_step``."""
+
+    discount: float = 0.99
+    """γ: per-step discount."""
+    n_step: int = 5
+    """Length of the n-step returns stored in replay."""
+    batch_size: int = 256
+    """B: transitions per learner step."""
+    min_replay_size: int = 1000
+    """No learner step before this many env steps (and before ``batch_size`` of them)."""
+    max_replay_size: int = 1_000_000
+    """Capacity of the FIFO replay buffer."""
+
+    def check_replay(self) -> None:
+        """Check the replay fields; raises ``ConfigError`` naming the field and the value received."""
+        for name in ("n_step", "batch_size", "min_replay_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"`{name}` must be at least 1, got {getattr(self, name)}.")
+        if not 0 < self.discount <= 1:
+            raise ConfigError(f"`discount` must be in (0, 1], got {self.discount}.")
+        if self.max_replay_size < self.batch_size:
+            raise ConfigError(
+                f"`max_replay_size` must be >= `batch_size` ({self.batch_size}), got {self.max_replay_size}."
+            )
+
+    @property
+    def min_observations(self) -> int:
+        """Env steps before the first learner step: max(batch_size, min_replay_size), as in Acme."""
+        return max(self.batch_size, self.min_replay_size)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from rrlfd.errors import ConfigError
+from rrlfd.rl.schedule import ReplaySettings
 
 _POSITIVE_FIELDS = (
     "policy_init_std",
@@ -24,7 +25,7 @@ _POSITIVE_FIELDS = (
     "dual_lr",
     "samples_per_insert",
 )
-_COUNT_FIELDS = ("num_samples", "target_update_period", "n_step", "batch_size", "min_replay_size")
+_COUNT_FIELDS = ("num_samples", "target_update_period")
 
 
 def _require(ok: bool, message: str) -> None:
@@ -33,7 +34,7 @@ def _require(ok: bool, message: str) -> None:
 
 
 @dataclass(frozen=True)
-class DMPOConfig:
+class DMPOConfig(ReplaySettings):
     """Distributional MPO (Abdolmaleki et al. 2018; Acme's ``DistributionalMPO``) settings.
 
     Every field is documented below; the documentation doubles as the ``--help`` text.
@@ -100,17 +101,7 @@ class DMPOConfig:
     """Compile the update's target pass and losses with torch.compile: the same maths up to float rounding.
     Faster updates after a one-off warm-up of tens of seconds (inductor; on a CPU it needs a C++ compiler)."""
 
-    # Replay and update schedule.
-    discount: float = 0.99
-    """γ: per-step discount."""
-    n_step: int = 5
-    """Length of the n-step returns stored in replay."""
-    batch_size: int = 256
-    """B: transitions per learner step."""
-    min_replay_size: int = 1000
-    """No learner step before this many env steps (and before ``batch_size`` of them)."""
-    max_replay_size: int = 1_000_000
-    """Capacity of the FIFO replay buffer."""
+    # Update schedule (the replay fields: ``ReplaySettings``).
     samples_per_insert: float = 32.0
     """Samples replayed per transition inserted: a learner step per batch_size / samples_per_insert steps."""
 
@@ -133,21 +124,12 @@ class DMPOConfig:
             self.max_grad_norm is None or self.max_grad_norm > 0,
             f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
         )
-        _require(0 < self.discount <= 1, f"`discount` must be in (0, 1], got {self.discount}.")
-        _require(
-            self.max_replay_size >= self.batch_size,
-            f"`max_replay_size` must be >= `batch_size` ({self.batch_size}), got {self.max_replay_size}.",
-        )
+        self.check_replay()
 
     def _require_each(self, names: tuple[str, ...], ok: Callable[[Any], bool], requirement: str) -> None:
         for name in names:
             value = getattr(self, name)
             _require(ok(value), f"`{name}` must be {requirement}, got {value}.")
-
-    @property
-    def min_observations(self) -> int:
-        """Env steps before the first learner step: max(batch_size, min_replay_size), as in Acme."""
-        return max(self.batch_size, self.min_replay_size)
 
     @property
     def observations_per_step(self) -> float:

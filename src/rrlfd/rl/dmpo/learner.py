@@ -17,19 +17,10 @@ from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
-from rrlfd.rl.replay import Transition
-from rrlfd.utils import check_shape
+from rrlfd.rl.optim import adam, clip_gradients
+from rrlfd.rl.replay import Transition, checked_batch
 
 _STATE_VERSION = 1
-
-
-def _adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
-    """Adam with the fused kernel where torch has one for the device (CPU since torch 2.4), else foreach."""
-    parameters = list(parameters)
-    try:
-        return torch.optim.Adam(parameters, lr=lr, fused=True)
-    except RuntimeError:
-        return torch.optim.Adam(parameters, lr=lr, foreach=True)
 
 
 class _Targets(NamedTuple):
@@ -104,9 +95,9 @@ class DMPOLearner:
         self.target_policy: GaussianPolicy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic: CategoricalCritic = copy.deepcopy(self.critic).requires_grad_(False)
         self.duals = DualVariables(self.policy.action_dim, cfg).to(self.device)
-        self.policy_optimizer = _adam(self.policy.parameters(), cfg.policy_lr)
-        self.critic_optimizer = _adam(self.critic.parameters(), cfg.critic_lr)
-        self.dual_optimizer = _adam(self.duals.parameters(), cfg.dual_lr)
+        self.policy_optimizer = adam(self.policy.parameters(), cfg.policy_lr)
+        self.critic_optimizer = adam(self.critic.parameters(), cfg.critic_lr)
+        self.dual_optimizer = adam(self.duals.parameters(), cfg.dual_lr)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.num_steps = 0
@@ -215,15 +206,7 @@ class DMPOLearner:
             self.sync_targets()
 
     def _check_batch(self, batch: Transition) -> Transition:
-        batch = Transition(*(x.to(self.device, non_blocking=True) for x in batch))
-        batch_size = batch.o_tm1.shape[0]
-        obs_dim, action_dim = self.policy.obs_dim, self.policy.action_dim
-        check_shape(batch.o_tm1, (batch_size, obs_dim), "batch o_tm1")
-        check_shape(batch.a_tm1, (batch_size, action_dim), "batch a_tm1")
-        check_shape(batch.r_t, (batch_size,), "batch r_t")
-        check_shape(batch.discount_t, (batch_size,), "batch discount_t")
-        check_shape(batch.o_t, (batch_size, obs_dim), "batch o_t")
-        return batch
+        return checked_batch(batch, self.device, self.policy.obs_dim, self.policy.action_dim)
 
     def _autocast(self) -> contextlib.AbstractContextManager[Any]:
         if not self.cfg.use_bf16:
@@ -231,12 +214,7 @@ class DMPOLearner:
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
 
     def _clip_gradients(self, parameters: Iterable[nn.Parameter]) -> Tensor:
-        """Clip to ``max_grad_norm`` and return the global norm before clipping (no host sync)."""
-        grads = [p for p in parameters if p.grad is not None]
-        max_norm = self.cfg.max_grad_norm
-        if max_norm is None:
-            return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in grads]))
-        return torch.nn.utils.clip_grad_norm_(grads, max_norm)
+        return clip_gradients(parameters, self.cfg.max_grad_norm)
 
     # ------------------------------------------------------------------------------------------ state
 

@@ -51,6 +51,9 @@ class GaussianPolicy(nn.Module):
         min_std: σ_min.
     """
 
+    sample_bound: float | None = None
+    """Actors store the sample unclipped (the critic clips it to the action bounds; pitfall 17)."""
+
     def __init__(
         self, obs_dim: int, action_dim: int, hidden_sizes: Sequence[int], init_std: float, min_std: float
     ) -> None:

@@ -25,7 +25,7 @@ from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool, PerEnv, SpacesView, StepBatch
-from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.learners import sample_actions
 from rrlfd.rl.replay import NStepTransitionAdder, TransitionSink
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.visible_state import with_residual_inputs
@@ -45,6 +45,26 @@ class EpisodeStats:
     total_reward: float = 0.0
     success: bool = False
     residual_abs: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ResidualGate:
+    """Which steps apply the sampled residual; the others store and apply a zero residual (the base alone).
+
+    None in the first ``base_only_frames`` (a warm-up of base-only frames before learning, as ResFiT), then
+    each step with a probability rising linearly from 0 to 1 over ``ramp_frames`` (Policy Decorator's
+    progressive exploration), then every step. Both 0: every step, with no draw (the original's loop).
+    """
+
+    base_only_frames: int = 0
+    ramp_frames: int = 0
+
+    def probability(self, frames: int) -> float:
+        """The chance that a step at ``frames`` frames applies the sampled residual."""
+        after = frames - self.base_only_frames
+        if after < 0:
+            return 0.0
+        return 1.0 if after >= self.ramp_frames else after / self.ramp_frames
 
 
 class BaseBatch:
@@ -95,23 +115,25 @@ class ResidualActor:
         episode_seed: seed of the first training episode; the i-th episode started uses ``episode_seed + i``.
         bootstrap_time_limit: record a time-limit end as a truncation (bootstrap from the last observation);
             False: as a termination (value 0 after it).
+        gate: which steps apply the residual, by the frames this actor has taken.
     """
 
     def __init__(
         self,
         pool: EnvPool,
         bases: BaseBatch,
-        policy: GaussianPolicy,
+        policy: torch.nn.Module,
         action_map: ResidualActionMap,
         adders: Sequence[NStepTransitionAdder] | None,
         seed: int,
         episode_seed: int,
         bootstrap_time_limit: bool = True,
+        gate: ResidualGate = ResidualGate(),
     ) -> None:
         if adders is not None and len(adders) != pool.num_envs:
             raise ValueError(f"an actor of {pool.num_envs} envs needs as many adders; got {len(adders)}.")
         self.pool, self.bases, self.action_map, self.adders = pool, bases, action_map, adders
-        self.bootstrap_time_limit = bootstrap_time_limit
+        self.bootstrap_time_limit, self.gate, self.frames = bootstrap_time_limit, gate, 0
         self.policy = copy.deepcopy(policy).cpu().requires_grad_(False).eval()
         self.generator = torch.Generator().manual_seed(seed)
         self.next_episode_seed = episode_seed
@@ -128,7 +150,7 @@ class ResidualActor:
         return self.pool.num_envs
 
     def update_weights(self, state: dict[str, Tensor]) -> None:
-        """Load residual policy weights (``DMPOLearner.policy_state()``)."""
+        """Load residual policy weights (the learner's ``policy_state()``)."""
         self.policy.load_state_dict(state)
 
     def close(self) -> None:
@@ -157,12 +179,14 @@ class ResidualActor:
                 self.adders[i].add_first(residual_obs[m])
             self.episodes[i] = EpisodeStats(seed=seeds[m])
 
-    @torch.no_grad()
     def sample_residual(self, residual_obs: np.ndarray) -> np.ndarray:
-        """[M, O] residual observations → [M, D] residuals sampled from the policy."""
-        mean, std = self.policy(torch.as_tensor(residual_obs))  # [M, D] each
-        noise = torch.randn(mean.shape, generator=self.generator)
-        return (mean + std * noise).numpy()
+        """[M, O] residual observations → [M, D] residuals sampled from the policy (0 where gated off)."""
+        residual = sample_actions(self.policy, torch.as_tensor(residual_obs), self.generator)  # [M, D]
+        p = self.gate.probability(self.frames)
+        if p < 1.0:
+            shut = torch.rand(residual.shape[0], generator=self.generator) >= p  # [M]
+            residual[shut] = 0.0
+        return residual.numpy()
 
     def step(self) -> list[EpisodeStats]:
         """Step every env once (starting episodes where one ended); returns the episodes that ended."""
@@ -173,6 +197,7 @@ class ResidualActor:
         every = range(self.num_envs)
         residual = self.sample_residual(self._residual_obs)
         batch = self.pool.step(every, self.action_map.compose(self._env_action, residual))
+        self.frames += self.num_envs
         next_obs, next_action = self._observe(batch.obs, every)
         ended = batch.terminated | batch.truncated
         for i in every:
@@ -197,10 +222,11 @@ class ResidualActor:
         ep.residual_abs.append(float(np.abs(self.action_map.to_env(residual)).mean()))
 
     def state_dict(self) -> dict[str, Any]:
-        """What resuming needs: the sampler, the next seed and each adder's running episode."""
+        """What resuming needs: the sampler, the next seed, the frames and each adder's running episode."""
         return {
             "generator": self.generator.get_state(),
             "next_episode_seed": self.next_episode_seed,
+            "frames": self.frames,
             "adders": [a.state_dict() for a in self.adders] if self.adders is not None else None,
         }
 
@@ -212,6 +238,7 @@ class ResidualActor:
         """
         self.generator.set_state(state["generator"])
         self.next_episode_seed = int(state["next_episode_seed"])
+        self.frames = int(state.get("frames", 0))  # states before the gate did not count them
         if self.adders is not None and state.get("adders") is not None:
             for adder, adder_state in zip(self.adders, state["adders"], strict=True):
                 adder.load_state_dict(adder_state)
@@ -253,6 +280,7 @@ class ActorSpec:
         seed: seed of the residual sampler.
         episode_seed: seed of the first training episode.
         bootstrap_time_limit: ``ResidualConfig.bootstrap_time_limit``.
+        gate: which of this actor's steps apply the residual.
     """
 
     task: str
@@ -263,12 +291,13 @@ class ActorSpec:
     num_envs: int
     env_runner: str
     action_map: ResidualActionMap
-    policy: GaussianPolicy
+    policy: torch.nn.Module
     n_step: int
     discount: float
     seed: int
     episode_seed: int
     bootstrap_time_limit: bool
+    gate: ResidualGate = ResidualGate()
 
     def make_base(self) -> BasePolicy:
         """One base as the residual sees it."""
@@ -295,5 +324,5 @@ class ActorSpec:
         adders = [NStepTransitionAdder(sink, self.n_step, self.discount) for _ in range(self.num_envs)]
         return ResidualActor(
             pool, bases, self.policy, self.action_map, adders, self.seed, self.episode_seed,
-            bootstrap_time_limit=self.bootstrap_time_limit,
+            bootstrap_time_limit=self.bootstrap_time_limit, gate=self.gate,
         )  # fmt: skip

@@ -28,7 +28,6 @@ import torch
 from torch import Tensor
 
 from rrlfd.base_policy import BaseOutput, BasePolicy
-from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.utils import check_shape
 
 
@@ -87,11 +86,11 @@ class ResidualPolicy:
 
     Args:
         base: the frozen base.
-        policy: the residual policy network.
+        policy: the residual policy network (its ``forward`` gives (mean, std); the mean is taken).
         action_map: residual → env action.
     """
 
-    def __init__(self, base: BasePolicy, policy: GaussianPolicy, action_map: ResidualActionMap) -> None:
+    def __init__(self, base: BasePolicy, policy: torch.nn.Module, action_map: ResidualActionMap) -> None:
         self.base, self.action_map = base, action_map
         self.policy = policy.cpu().requires_grad_(False).eval()
 

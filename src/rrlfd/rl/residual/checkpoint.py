@@ -13,13 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from torch import nn
 
 from rrlfd import checkpoint as ckpt
 from rrlfd import runs
 from rrlfd.base_policy import BasePolicy
 from rrlfd.errors import DataError, MissingFileError
-from rrlfd.rl.dmpo.config import DMPOConfig
-from rrlfd.rl.dmpo.networks import GaussianPolicy
+from rrlfd.rl.learners import LearnerConfig, learner_name, policy_from_spec, policy_spec
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy
 from rrlfd.rl.residual.visible_state import with_residual_inputs
 
@@ -30,9 +30,9 @@ _DEFAULT_CHECKPOINTS = ("final", "latest")
 
 def save_residual_checkpoint(
     stem: Path,
-    policy: GaussianPolicy,
+    policy: nn.Module,
     *,
-    dmpo: DMPOConfig,
+    learner: LearnerConfig,
     action_map: ResidualActionMap,
     task: str,
     base_run: str | Path | None,
@@ -51,14 +51,8 @@ def save_residual_checkpoint(
         "visible_state": visible_state,
         "base_features": base_features,
         "residual_inputs": residual_inputs,
-        "learner": "dmpo",  # the only residual learner so far
-        "policy": {
-            "obs_dim": policy.obs_dim,
-            "action_dim": policy.action_dim,
-            "hidden_sizes": list(dmpo.policy_hidden_sizes),
-            "init_std": dmpo.policy_init_std,
-            "min_std": dmpo.policy_min_std,
-        },
+        "learner": learner_name(learner),
+        "policy": policy_spec(learner, policy),
         "action_map": {
             "action_std": action_map.action_std,
             "gripper_index": action_map.gripper_index,
@@ -123,8 +117,7 @@ def load_residual_policy(
     base = with_residual_inputs(
         base, meta["task"], meta.get("visible_state", "robot"), bool(meta.get("base_features", True))
     )
-    p = meta["policy"]
-    policy = GaussianPolicy(p["obs_dim"], p["action_dim"], p["hidden_sizes"], p["init_std"], p["min_std"])
+    policy = policy_from_spec(meta.get("learner", "dmpo"), meta["policy"])
     try:
         policy.load_state_dict(state)
     except RuntimeError as err:

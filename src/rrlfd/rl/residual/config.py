@@ -1,9 +1,10 @@
-"""Settings of residual training (on top of the DMPO settings) and the named presets.
+"""Settings of residual training (on top of the learner's settings) and the named presets.
 
 ``paper`` is the original's ``rrlfd/run.sh`` (Pick, 240 px, 300k+ frames, evaluation every 100k env steps on
 100 held-out states); ``cpu`` is the same learner at a budget a 2-core machine runs in about an hour; ``fast``
 is a cheaper critic stepped twice as often with γ = 0.999, for short budgets; ``tiny`` is for tests. Why each
-preset is what it is: benchmarks/residual_tuning.md.
+preset is what it is: benchmarks/residual_tuning.md. Each preset names DMPO settings (the paper's learner)
+and TD3 settings (``learner="td3"``; benchmarks/residual_learners.md).
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ from typing import Literal
 from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
+from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig
 from rrlfd.rl.residual.visible_state import check_visible_state
+from rrlfd.rl.td3.config import TD3_PRESETS, TD3Config
 
 RRLFD_LEARNING_RATE = 3.3e-4
 """Policy and critic learning rate of the original's run.sh."""
@@ -22,7 +25,11 @@ RRLFD_LEARNING_RATE = 3.3e-4
 
 @dataclass(frozen=True)
 class ResidualConfig:
-    """How the residual is trained and evaluated (the DMPO settings are separate: ``DMPOConfig``)."""
+    """How the residual is trained and evaluated (the learner's settings: ``DMPOConfig``, ``TD3Config``)."""
+
+    learner: Literal["dmpo", "td3"] = "dmpo"
+    """The residual's learner: ``dmpo`` (the paper's) or ``td3`` (TD3 with the newer residual methods'
+    options: critic ensemble, LayerNorm, update ratio, bounded output)."""
 
     # Action composition.
     residual_scale: float = 1.0
@@ -35,6 +42,23 @@ class ResidualConfig:
     base_features: bool = True
     """The residual sees the frozen BC features (the paper). False: the base action and ``visible_state``
     only; with ``full``, the original's full-state residual (`include_base_feats=False`)."""
+
+    # Exploration (any learner).
+    base_only_frames: int = 0
+    """A warm-up: the first this many frames apply and store a zero residual (the base alone), as ResFiT
+    fills its replay before learning; 0: off (the paper)."""
+    exploration_ramp_frames: int = 0
+    """Policy Decorator's progressive exploration: after the warm-up, each step applies the sampled residual
+    with a probability rising linearly from 0 to 1 over this many frames (else a zero residual); 0: off."""
+
+    demos: str | None = None
+    """RLPD's demo mixing: an HDF5 demo file (e.g. the base's BC demos) replayed through the base into
+    residual transitions (the residual that turns the base's action into the demo's, sparse success
+    rewards), a ``demo_fraction`` of every learner batch drawn from them; None: off (the paper)."""
+    demo_fraction: float = 0.5
+    """With ``demos``: the share of each learner batch drawn from them (RLPD's symmetric sampling: 0.5)."""
+    demo_episodes: int | None = None
+    """With ``demos``: replay only the file's first this many episodes (None: all)."""
 
     # Budget.
     frames: int = 300_000
@@ -74,6 +98,9 @@ class ResidualConfig:
     # Evaluation (the shared protocol: fixed held-out seeds, deterministic policy).
     eval_every: int = 100_000
     """Evaluate at frame 0 and every this many frames (and at the end)."""
+    eval_frames: tuple[int, ...] = ()
+    """Evaluate at these frame counts (and at the end) instead of every ``eval_every`` (the first step at or
+    after each)."""
     eval_at_start: bool = True
     """Evaluate at frame 0, before any learning (off when the caller evaluated the base itself)."""
     eval_episodes: int = HELD_OUT_EPISODES
@@ -106,11 +133,19 @@ class ResidualConfig:
             "num_envs",
             "actors",
         )
+        for name in ("base_only_frames", "exploration_ramp_frames"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"`{name}` must be >= 0; got {getattr(self, name)}.")
         for name in (*counts, "weight_sync_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"`{name}` must be at least 1; got {getattr(self, name)}.")
         check_visible_state(self.visible_state)
-        for name, allowed in (("env_runner", ("auto", "inline", "process")), ("backend", ("local", "ray"))):
+        choices = (
+            ("env_runner", ("auto", "inline", "process")),
+            ("backend", ("local", "ray")),
+            ("learner", tuple(LEARNER_CONFIGS)),
+        )
+        for name, allowed in choices:
             value = getattr(self, name)
             if value not in allowed:
                 raise ConfigError(f"`{name}` must be one of {', '.join(allowed)}; got {value!r}.")
@@ -119,6 +154,13 @@ class ResidualConfig:
                 f"`rate_error_steps` and `learner_threads` must be >= 0; got {self.rate_error_steps} and "
                 f"{self.learner_threads}."
             )
+        if not 0 <= self.demo_fraction < 1 or (self.demo_episodes is not None and self.demo_episodes < 1):
+            raise ConfigError(
+                f"`demo_fraction` must be in [0, 1) and `demo_episodes` at least 1; got {self.demo_fraction} "
+                f"and {self.demo_episodes}."
+            )
+        if any(f < 1 for f in self.eval_frames):
+            raise ConfigError(f"`eval_frames` must be positive frame counts; got {list(self.eval_frames)}.")
         if self.eval_workers < 0:
             raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
 
@@ -141,10 +183,15 @@ def describe_inputs(cfg: ResidualConfig, feature_dim: int | None = None) -> str:
 
 @dataclass(frozen=True)
 class ResidualPreset:
-    """A named pair of settings."""
+    """Named settings: the residual's and each learner's (``residual.learner`` picks one)."""
 
     residual: ResidualConfig
     dmpo: DMPOConfig
+    td3: TD3Config = TD3_PRESETS["td3"]
+
+    def learner_config(self, residual: ResidualConfig | None = None) -> LearnerConfig:
+        """The settings of the learner ``residual`` (default: this preset's) names."""
+        return self.td3 if (residual or self.residual).learner == "td3" else self.dmpo
 
 
 _PAPER_DMPO = replace(DMPO_PRESETS["paper"], policy_lr=RRLFD_LEARNING_RATE, critic_lr=RRLFD_LEARNING_RATE)
@@ -156,6 +203,7 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     "cpu": ResidualPreset(
         ResidualConfig(frames=100_000, eval_every=25_000, checkpoint_every=10_000),
         _PAPER_DMPO,
+        TD3_PRESETS["fast"],
     ),
     # Short budgets on a CPU (the quickstart): a 3x256 critic, one learner step per 4 env steps instead of 8,
     # and γ = 0.999 so that the critic's values stay close to success probabilities
@@ -163,6 +211,7 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
     "fast": ResidualPreset(
         ResidualConfig(frames=30_000, eval_every=10_000, checkpoint_every=10_000),
         replace(_PAPER_DMPO, critic_hidden_sizes=(256, 256, 256), samples_per_insert=64.0, discount=0.999),
+        TD3_PRESETS["fast"],
     ),
     # Tests: a few hundred frames, small networks, 2-episode evaluations in the training process.
     "tiny": ResidualPreset(
@@ -179,5 +228,6 @@ RESIDUAL_PRESETS: dict[str, ResidualPreset] = {
             samples_per_insert=4.0,
             target_update_period=10,
         ),
+        TD3_PRESETS["tiny"],
     ),
 }

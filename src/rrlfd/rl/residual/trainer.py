@@ -1,4 +1,4 @@
-"""Residual training: DMPO on the frozen base's features, evaluated by a callable it is given, resumable.
+"""Residual training: DMPO (or TD3) on the frozen base's features, evaluated by a callable given, resumable.
 
 The loop (the original's ``rrlfd/residual/environment_loop.py``, docs/original.md §5.6): one actor steps the
 env with base + sampled residual and feeds n-step transitions into the replay; the learner takes Acme's
@@ -31,28 +31,31 @@ from rrlfd import runs
 from rrlfd.base_policy import BasePolicy
 from rrlfd.envs import Policy, get_task
 from rrlfd.envs.vector import EnvPool
-from rrlfd.errors import DataError
+from rrlfd.errors import ConfigError, DataError
 from rrlfd.metrics import MetricsLogger
-from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner
+from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig, learner_name
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
-from rrlfd.rl.replay import TransitionBuffer
+from rrlfd.rl.replay import MixedReplay, TransitionBuffer
 from rrlfd.rl.residual.actor import (
     ActorSpec,
     BaseBatch,
     EpisodeStats,
     ResidualActor,
+    ResidualGate,
     make_pool,
     residual_base,
 )
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
 from rrlfd.rl.residual.config import ResidualConfig, describe_inputs
+from rrlfd.rl.residual.demos import demo_transitions
 
 _STATE_VERSION = 2  # 2: the actor's state (sampler, seed, per-env adders) in one entry
 REPLAY_FILE = "replay.npz"
 EVAL_HISTORY_FILE = "evaluations.json"
 EVAL_DIR = "eval"
+_DEMO_SEED_OFFSET = 3  # the demo buffer's sampler: seed + 3 (the replay's is seed + 2)
 _RECENT_EPISODES = 20  # training success rate in the progress bar is over this many episodes
 
 BaseFactory = Callable[[], BasePolicy]
@@ -108,7 +111,7 @@ class ResidualTrainer:
         task: the task name.
         env_kwargs: ``make_env`` keyword arguments the base needs (written to ``run.json``).
         cfg: residual settings.
-        dmpo: DMPO settings.
+        learner_cfg: the settings of the learner ``cfg.learner`` names (``DMPOConfig`` or ``TD3Config``).
         evaluate: evaluates a policy factory into a directory (see ``Evaluator``).
         base_id: how the base is named (a BC run directory, ``scripted``, ``python:module:factory``):
             recorded, and used by ``rrlfd eval`` to rebuild the base; ``None`` for a base built in Python.
@@ -122,20 +125,26 @@ class ResidualTrainer:
         task: str,
         env_kwargs: Mapping[str, Any],
         cfg: ResidualConfig,
-        dmpo: DMPOConfig,
+        learner_cfg: LearnerConfig,
         evaluate: Evaluator,
         *,
         base_id: str | None = None,
         preset: str | None = None,
     ) -> None:
         self.run = runs.RunDir(Path(run_dir))
-        self.task, self.cfg, self.dmpo = get_task(task).name, cfg, dmpo
+        if learner_name(learner_cfg) != cfg.learner:
+            raise ConfigError(
+                f"`learner` is {cfg.learner!r} but the learner settings are a {type(learner_cfg).__name__}; "
+                f"pass the {LEARNER_CONFIGS[cfg.learner].__name__} of the {cfg.learner} learner."
+            )
+        self.task, self.cfg, self.learner_cfg = get_task(task).name, cfg, learner_cfg
         self.env_kwargs, self.base_factory, self._evaluate = dict(env_kwargs), base_factory, evaluate
         self.base_id, self.preset = base_id, preset
         self.resuming = self._claim_run_dir()
         self.frames = self.episodes = 0
         self.evaluations: list[dict[str, Any]] = []
         self.train_seconds = 0.0  # acting and learning time of this call, evaluations excluded
+        self.demo_stats: dict[str, Any] = {}  # with demo mixing: how the demos replayed
         self._build_actor()
         self.runner = self._build_runner(self._load_state() if self.resuming else 0)
         self.logger = MetricsLogger(
@@ -168,16 +177,22 @@ class ResidualTrainer:
             high=np.asarray(space.high, np.float32),
         )
         low, high = self.action_map.critic_bounds()
+        obs_dim = _residual_obs_dim(bases, pool, cfg.train_seed)
         self.stack = LearningStack.build(
-            self.dmpo, _residual_obs_dim(bases, pool, cfg.train_seed), int(space.shape[0]), frames=cfg.frames,
-            seed=cfg.seed, device=cfg.device, action_low=low, action_high=high,
+            self.learner_cfg, obs_dim, int(space.shape[0]), frames=cfg.frames, seed=cfg.seed,
+            device=cfg.device, action_low=low, action_high=high,
         )  # fmt: skip
+        if cfg.demos is not None:
+            self.stack.replay = self._demo_replay(make_base, env_kwargs)
         self.learner, self.replay = self.stack.learner, self.stack.replay
         self.buffer = TransitionBuffer()
+        actors = cfg.actors if remote else 1  # each actor gates by its own frames: its share of the run's
+        gate = ResidualGate(cfg.base_only_frames // actors, cfg.exploration_ramp_frames // actors)
         spec = ActorSpec(
             self.task, env_kwargs, self.base_factory, cfg.visible_state, cfg.base_features, cfg.num_envs,
-            cfg.env_runner, self.action_map, self.learner.policy, self.dmpo.n_step, self.dmpo.discount,
-            cfg.seed + ACTOR_SEED_OFFSET, cfg.train_seed, cfg.bootstrap_time_limit,
+            cfg.env_runner, self.action_map, self.learner.policy, self.learner_cfg.n_step,
+            self.learner_cfg.discount, cfg.seed + ACTOR_SEED_OFFSET, cfg.train_seed, cfg.bootstrap_time_limit,
+            gate,
         )  # fmt: skip
         if remote:
             from rrlfd.rl.residual.ray_actors import RayActors
@@ -186,6 +201,18 @@ class ResidualTrainer:
             self.actor: ResidualActor | RayActors = RayActors(spec, cfg.actors, self.buffer)
         else:
             self.actor = spec.build(self.buffer, bases, pool)
+
+    def _demo_replay(self, make_base: Callable[[], BasePolicy], env_kwargs: dict[str, Any]) -> MixedReplay:
+        """The online replay with ``demo_fraction`` of each batch from the demos replayed through the base."""
+        cfg = self.cfg
+        assert cfg.demos is not None
+        demos = demo_transitions(
+            self.task, env_kwargs, cfg.demos, make_base, self.action_map, self.learner_cfg.n_step,
+            self.learner_cfg.discount, cfg.demo_episodes, bootstrap_time_limit=cfg.bootstrap_time_limit,
+            seed=cfg.seed + _DEMO_SEED_OFFSET,
+        )  # fmt: skip
+        self.demo_stats = demos.to_dict()
+        return MixedReplay(self.stack.replay, demos.buffer, cfg.demo_fraction)
 
     def _build_runner(self, learner_steps: int) -> InlineLearner:
         cfg = self.cfg
@@ -207,12 +234,18 @@ class ResidualTrainer:
             "base_run": str(self.base_id),
             "env": self.env_kwargs,
             "residual": asdict(self.cfg),
-            "dmpo": asdict(self.dmpo),
+            self.cfg.learner: asdict(self.learner_cfg),
         }
-        # Where envs step and how many threads work change the wall time, not the results: resuming may change
-        # them.
-        ignore = ("residual.eval_workers", "residual.env_runner", "residual.learner_threads")
-        defaults = {"residual": asdict(ResidualConfig()), "dmpo": asdict(DMPOConfig())}
+        # Where envs step and how many threads work change the wall time, not the results, and the budget may
+        # grow (a resumed run trains on to the new one): resuming may change them.
+        ignore = (
+            "residual.eval_workers",
+            "residual.env_runner",
+            "residual.learner_threads",
+            "residual.frames",
+        )
+        learner_defaults = asdict(LEARNER_CONFIGS[self.cfg.learner]())
+        defaults = {"residual": asdict(ResidualConfig()), self.cfg.learner: learner_defaults}
         same_run = runs.check_same_run(self.run, identity, ignore=ignore, defaults=defaults)
         runs.write_yaml(self.run.config, {**identity, "preset": self.preset})
         runs.write_run_info(self.run, RESIDUAL_KIND, self.task, self.env_kwargs)
@@ -268,7 +301,7 @@ class ResidualTrainer:
         return save_residual_checkpoint(
             self.run.checkpoint(name),
             self.learner.policy,
-            dmpo=self.dmpo,
+            learner=self.learner_cfg,
             action_map=self.action_map,
             task=self.task,
             base_run=self.base_id,
@@ -347,7 +380,7 @@ class ResidualTrainer:
     def _run_frames(self, bar: Any) -> None:
         """Act, learn, log, evaluate and checkpoint on schedule until the frame budget is spent."""
         cfg = self.cfg
-        next_eval, next_log = _every(self.frames, cfg.eval_every), _every(self.frames, cfg.log_every)
+        next_eval, next_log = self._next_eval(), _every(self.frames, cfg.log_every)
         next_checkpoint = _every(self.frames, cfg.checkpoint_every)
         recent: deque[bool] = deque(maxlen=_RECENT_EPISODES)
         interval = _Interval()
@@ -367,13 +400,19 @@ class ResidualTrainer:
                 interval, next_log = _Interval(), _every(self.frames, cfg.log_every)
             if self.frames >= next_eval:
                 self.evaluate_and_log(bar)
-                next_eval = _every(self.frames, cfg.eval_every)
+                next_eval = self._next_eval()
                 interval.start = time.perf_counter()
             # One env: at an episode end, so that resuming continues the same run; N envs: any step (the
             # running episodes end as truncations on resume).
             if self.frames >= next_checkpoint and (finished or self.actor.num_envs > 1):
                 self._save_state()
                 next_checkpoint = _every(self.frames, cfg.checkpoint_every)
+
+    def _next_eval(self) -> int:
+        """The frame count of the next evaluation: the next of ``eval_frames``, else of ``eval_every``."""
+        if self.cfg.eval_frames:
+            return min((f for f in self.cfg.eval_frames if f > self.frames), default=self.cfg.frames)
+        return _every(self.frames, self.cfg.eval_every)
 
     def _act_and_learn(self) -> list[EpisodeStats]:
         """One step of every env, then the learner steps the schedule allows; returns the episodes ended."""
@@ -405,12 +444,13 @@ class ResidualTrainer:
             "task": self.task,
             "method": "residual",
             "residual_inputs": describe_inputs(self.cfg, self._feature_dim),
-            "learner": "dmpo",
+            "learner": self.cfg.learner,
             "preset": self.preset,
             "backend": self.cfg.backend,
             "actors": self.cfg.actors if self.cfg.backend == "ray" else 1,
             "num_envs": self.cfg.num_envs,
             "learner_thread": self.cfg.learner_thread,
+            **self.demo_stats,
             "frames": self.frames,
             "episodes": self.episodes,
             "learner_steps": self.learner_steps,

@@ -1,0 +1,117 @@
+"""TD3 settings, with the options of the newer off-policy residual methods each behind one field.
+
+The defaults are TD3 (Fujimoto et al. 2018): two critics and the min of both, target-policy smoothing
+(noise 0.2 clipped at 0.5), a policy update every second critic update, Polyak targets (τ = 0.005), Adam at
+3e-4. The options: an ensemble of critics with the min over a random subset of them and LayerNorm after each
+hidden layer (RLPD, Ball et al. 2023), several updates per env step (RLPD; ResFiT, Ankile et al. 2025, takes
+4), a bounded policy (tanh times ``action_bound``: Policy Decorator, Yuan et al. 2024, bounds the residual).
+The replay fields are every learner's (``ReplaySettings``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rrlfd.errors import ConfigError
+from rrlfd.rl.schedule import ReplaySettings
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+@dataclass(frozen=True)
+class TD3Config(ReplaySettings):
+    """Twin-delayed deterministic policy gradient settings (the ``--td3.`` flags).
+
+    Every field is documented below; the documentation doubles as the ``--help`` text.
+    """
+
+    # Networks.
+    policy_hidden_sizes: tuple[int, ...] = (256, 256)
+    """Layer sizes of the policy's ReLU MLP."""
+    critic_hidden_sizes: tuple[int, ...] = (256, 256)
+    """Layer sizes of each critic's ReLU MLP."""
+    critic_layer_norm: bool = True
+    """LayerNorm after each hidden layer of the critics (RLPD); False: plain TD3 critics."""
+    num_critics: int = 2
+    """E: critics in the ensemble (TD3: 2; RLPD: 10)."""
+    critic_min_over: int = 2
+    """The target is the min over this many critics drawn at random each update (TD3: 2 of 2; RLPD: 2 of
+    10); the policy ascends the mean of all E."""
+    action_bound: float = 1.0
+    """The policy outputs action_bound·tanh(·), in the agent's units (for a residual: demo action σ units,
+    raw gripper); the critics clip actions to ±action_bound."""
+
+    # Exploration and target smoothing, as fractions of ``action_bound``.
+    exploration_std: float = 0.1
+    """σ of the Gaussian noise added to the policy's action when acting (clipped to ±action_bound)."""
+    target_noise: float = 0.2
+    """σ of the target-policy smoothing noise (0: off, DDPG's target)."""
+    target_noise_clip: float = 0.5
+    """The smoothing noise is clipped to ±this."""
+
+    # Optimization.
+    policy_lr: float = 3e-4
+    """Adam learning rate of the policy."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics."""
+    max_grad_norm: float | None = None
+    """Clip the policy and the critic gradients (separately) to this global norm; None: off (TD3)."""
+    policy_delay: int = 2
+    """Update the policy and the targets every this many critic updates (TD3: 2)."""
+    tau: float = 0.005
+    """Polyak step of the targets: θ′ ← (1 − τ)θ′ + τθ at each policy update."""
+
+    # Update schedule (the replay fields: ``ReplaySettings``).
+    updates_per_step: float = 1.0
+    """Learner steps per env step, the update-to-data ratio (below 1: one step every 1/x env steps)."""
+
+    def __post_init__(self) -> None:
+        """Check every field; raises ``ConfigError`` naming the field and the value received."""
+        for name in ("policy_hidden_sizes", "critic_hidden_sizes"):
+            sizes = getattr(self, name)
+            _require(
+                len(sizes) > 0 and all(s >= 1 for s in sizes),
+                f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
+            )
+        for name in ("action_bound", "policy_lr", "critic_lr", "tau", "updates_per_step"):
+            _require(getattr(self, name) > 0, f"`{name}` must be > 0, got {getattr(self, name)}.")
+        for name in ("exploration_std", "target_noise", "target_noise_clip"):
+            _require(getattr(self, name) >= 0, f"`{name}` must be >= 0, got {getattr(self, name)}.")
+        for name in ("num_critics", "critic_min_over", "policy_delay"):
+            _require(getattr(self, name) >= 1, f"`{name}` must be at least 1, got {getattr(self, name)}.")
+        _require(
+            self.critic_min_over <= self.num_critics,
+            f"`critic_min_over` ({self.critic_min_over}) must be at most `num_critics` ({self.num_critics}).",
+        )
+        _require(self.tau <= 1, f"`tau` must be in (0, 1], got {self.tau}.")
+        _require(
+            self.max_grad_norm is None or self.max_grad_norm > 0,
+            f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
+        )
+        _require(
+            self.updates_per_step <= 1 or float(self.updates_per_step).is_integer(),
+            f"`updates_per_step` above 1 must be a whole number, got {self.updates_per_step}.",
+        )
+        self.check_replay()
+
+    @property
+    def observations_per_step(self) -> float:
+        """Env steps per learner step: 1 / updates_per_step."""
+        return 1.0 / self.updates_per_step
+
+
+TD3_PRESETS: dict[str, TD3Config] = {
+    # TD3 as published, with the n-step replay the residual methods use.
+    "td3": TD3Config(critic_layer_norm=False),
+    # Short budgets: RLPD's ensemble (5 LayerNorm critics, min over 2), one update per env step and the
+    # residual methods' long horizon (benchmarks/residual_learners.md).
+    "fast": TD3Config(num_critics=5, critic_min_over=2, discount=0.995),
+    # Tests: small networks and batches.
+    "tiny": TD3Config(
+        policy_hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32), batch_size=16, min_replay_size=50
+    ),
+}
+"""Named TD3 settings; the residual presets pick theirs by name (``rrlfd.rl.residual.config``)."""

@@ -1,0 +1,178 @@
+"""The TD3 learner: a critic-ensemble step every update, a policy step and a Polyak target step every d-th.
+
+Shapes: B batch, D action dims, E critics, F observation features.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from rrlfd.errors import DataError
+from rrlfd.rl.optim import adam, clip_gradients
+from rrlfd.rl.replay import Transition, checked_batch
+from rrlfd.rl.td3.config import TD3Config
+from rrlfd.rl.td3.networks import DeterministicPolicy, EnsembleCritic, TD3Networks
+
+_STATE_VERSION = 1
+
+
+class TD3Learner:
+    """TD3 (Fujimoto et al. 2018) with an ensemble of critics (RLPD, Ball et al. 2023) on n-step transitions.
+
+    Each ``update(batch)`` runs, in this order:
+
+    1. the target, under ``no_grad``: a′ = clip(μ′(o_t) + clip(ε, −c, c), ±bound) with ε ~ N(0, σ_t²)
+       (target-policy smoothing), y = r_t + discount_t · min over ``critic_min_over`` critics drawn at
+       random of Q′_e(o_t, a′) (``discount_t`` is the replay's full bootstrap discount γ^m·Π d);
+    2. the critic step: Σ_e mean_B (Q_e(o_tm1, a_tm1) − y)², one Adam step of all E critics;
+    3. every ``policy_delay``-th update (the 2nd, 4th, ...): the policy step, −mean_{e,B} Q_e(o_tm1, μ(o_tm1))
+       with the critics held, then θ′ ← (1 − τ)θ′ + τθ for the policy and the critics.
+
+    Args:
+        cfg: the TD3 settings.
+        networks: the online policy and critics (moved to ``device``).
+        device: where the networks and the update run.
+        seed: seed of the learner's generator (smoothing noise, the critics drawn for the min).
+    """
+
+    def __init__(
+        self, cfg: TD3Config, networks: TD3Networks, device: torch.device | str = "cpu", seed: int = 0
+    ) -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.policy: DeterministicPolicy = networks.policy.to(self.device)
+        self.critic: EnsembleCritic = networks.critic.to(self.device)
+        self.target_policy: DeterministicPolicy = copy.deepcopy(self.policy).requires_grad_(False)
+        self.target_critic: EnsembleCritic = copy.deepcopy(self.critic).requires_grad_(False)
+        self.policy_optimizer = adam(self.policy.parameters(), cfg.policy_lr)
+        self.critic_optimizer = adam(self.critic.parameters(), cfg.critic_lr)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+        self.num_steps = 0
+        zero = torch.zeros((), device=self.device)
+        # The policy's metrics from its last step, reported by every update so that their means stay means.
+        self._policy_metrics = {"loss/policy": zero, "opt/grad_norm_policy": zero, "policy/action_abs": zero}
+
+    def update(self, batch: Transition) -> dict[str, Tensor]:
+        """Run one learner step on ``batch``; returns detached 0-d metrics on the learner's device."""
+        o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
+        target = self._target(r_t, discount_t, o_t)
+        metrics = self._critic_step(o_tm1, a_tm1, target)
+        self.num_steps += 1
+        if self.num_steps % self.cfg.policy_delay == 0:
+            self._policy_metrics = self._policy_step(o_tm1)
+            self._polyak()
+        return {**metrics, **self._policy_metrics}
+
+    @torch.no_grad()
+    def _target(self, r_t: Tensor, discount_t: Tensor, o_t: Tensor) -> Tensor:
+        """Step 1: [B] the TD target."""
+        cfg, bound = self.cfg, self.cfg.action_bound
+        action = self.target_policy.action(o_t)  # [B, D]
+        if cfg.target_noise > 0:
+            noise = torch.randn(action.shape, generator=self.generator, device=self.device)
+            clip = cfg.target_noise_clip * bound
+            action = (action + (noise * cfg.target_noise * bound).clamp(-clip, clip)).clamp(-bound, bound)
+        q_next = self.target_critic(o_t, action)  # [E, B]
+        members = torch.randperm(cfg.num_critics, generator=self.generator, device=self.device)
+        q_min = q_next[members[: cfg.critic_min_over]].min(dim=0).values  # [B]
+        return r_t + discount_t * q_min
+
+    def _critic_step(self, o_tm1: Tensor, a_tm1: Tensor, target: Tensor) -> dict[str, Tensor]:
+        """Step 2: the ensemble's squared TD error, one Adam step."""
+        q = self.critic(o_tm1, a_tm1)  # [E, B]
+        loss = (q - target).square().mean(dim=1).sum()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = clip_gradients(self.critic.parameters(), self.cfg.max_grad_norm)
+        self.critic_optimizer.step()
+        q = q.detach()
+        return {
+            "loss/critic": loss.detach(),
+            "q/online_tm1": q.mean(),
+            "q/target_tm1": target.mean(),
+            "q/ensemble_std": q.std(dim=0).mean() if q.shape[0] > 1 else torch.zeros_like(loss),
+            "opt/grad_norm_critic": grad_norm,
+        }
+
+    def _policy_step(self, o_tm1: Tensor) -> dict[str, Tensor]:
+        """Step 3: ascend the critics' mean value of μ(o_tm1), the critics held."""
+        self.critic.requires_grad_(False)  # no critic weight gradients to compute
+        try:
+            action = self.policy.action(o_tm1)  # [B, D]
+            loss = -self.critic(o_tm1, action).mean()
+        finally:
+            self.critic.requires_grad_(True)
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = clip_gradients(self.policy.parameters(), self.cfg.max_grad_norm)
+        self.policy_optimizer.step()
+        return {
+            "loss/policy": loss.detach(),
+            "opt/grad_norm_policy": grad_norm,
+            "policy/action_abs": action.detach().abs().mean(),
+        }
+
+    @torch.no_grad()
+    def _polyak(self) -> None:
+        """θ′ ← θ′ + τ(θ − θ′) for both networks' parameters; buffers are copied."""
+        pairs = [(self.target_policy, self.policy), (self.target_critic, self.critic)]
+        targets = [p for target, _ in pairs for p in target.parameters()]
+        sources = [p for _, online in pairs for p in online.parameters()]
+        torch._foreach_lerp_(targets, sources, self.cfg.tau)
+        for target, online in pairs:
+            for t, s in zip(target.buffers(), online.buffers(), strict=True):
+                t.copy_(s)
+
+    def _check_batch(self, batch: Transition) -> Transition:
+        return checked_batch(batch, self.device, self.policy.obs_dim, self.policy.action_dim)
+
+    # ------------------------------------------------------------------------------------------ state
+
+    def policy_state(self) -> dict[str, Tensor]:
+        """The online policy's weights, copied to the CPU, for an actor's ``update_weights``."""
+        return {k: v.detach().to("cpu", copy=True) for k, v in self.policy.state_dict().items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to resume: networks, targets, optimizers, generator and step count."""
+        return {
+            "version": _STATE_VERSION,
+            "num_steps": self.num_steps,
+            "policy": self.policy.state_dict(),
+            "critic": self.critic.state_dict(),
+            "target_policy": self.target_policy.state_dict(),
+            "target_critic": self.target_critic.state_dict(),
+            "policy_optimizer": self.policy_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "policy_metrics": dict(self._policy_metrics),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a ``state_dict()`` (from a learner with the same config).
+
+        Raises:
+            DataError: the state is of another learner, format version or network size.
+        """
+        if state.get("version") != _STATE_VERSION or "duals" in state:
+            raise DataError(
+                "the learner state is not a TD3 state of format version 1; resume it with the learner and "
+                "the rrlfd version that wrote it."
+            )
+        try:
+            for name in ("policy", "critic", "target_policy", "target_critic"):
+                getattr(self, name).load_state_dict(state[name])
+        except RuntimeError as error:
+            raise DataError(
+                f"learner state does not fit these networks ({str(error).splitlines()[0]}); build the "
+                "learner with the config the state was saved with."
+            ) from error
+        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.generator.set_state(state["generator"])
+        self.num_steps = int(state["num_steps"])
+        self._policy_metrics = {k: v.to(self.device) for k, v in state["policy_metrics"].items()}
