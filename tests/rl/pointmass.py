@@ -84,3 +84,17 @@ class PointMassEnv(gym.Env[np.ndarray, np.ndarray]):
         success = self._at_goal()
         truncated = not success and self._steps >= self.max_episode_steps
         return self._position.copy(), float(success), success, truncated, {rk.INFO_SUCCESS: success}
+
+
+def random_success_rate(env: PointMassEnv, seeds: list[int] | tuple[int, ...], rng_seed: int = 0) -> float:
+    """The success rate of uniform random actions from the starts of ``seeds`` (the bar to beat)."""
+    rng = np.random.default_rng(rng_seed)
+    successes = []
+    for seed in seeds:
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            *_, terminated, truncated, info = env.step(rng.uniform(-1.0, 1.0, env.goal.size))
+            done = terminated or truncated
+        successes.append(bool(info[rk.INFO_SUCCESS]))
+    return float(np.mean(successes))

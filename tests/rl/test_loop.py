@@ -11,7 +11,7 @@ from rrlfd import keys as rk
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo import DMPO_PRESETS
 from rrlfd.rl.loop import ActionScaler, run_greedy_episodes, train_dmpo
-from tests.rl.pointmass import PointMassEnv
+from tests.rl.pointmass import PointMassEnv, random_success_rate
 
 EVAL_SEEDS = range(1000, 1020)
 SUCCESS_THRESHOLD = 0.9
@@ -92,16 +92,7 @@ def test_train_dmpo_is_deterministic_under_a_seed():
 
 def test_dmpo_learns_the_sparse_point_mass_task_that_random_actions_fail():
     env = PointMassEnv()
-    rng = np.random.default_rng(0)
-    random_successes = []
-    for seed in EVAL_SEEDS:
-        env.reset(seed=seed)
-        done = False
-        while not done:
-            *_, terminated, truncated, info = env.step(rng.uniform(-1.0, 1.0, 2))
-            done = terminated or truncated
-        random_successes.append(info[rk.INFO_SUCCESS])
-    assert np.mean(random_successes) < SUCCESS_THRESHOLD / 2  # uniform random actions: about 5%
+    assert random_success_rate(env, EVAL_SEEDS) < SUCCESS_THRESHOLD / 2  # uniform random actions: about 5%
 
     result = train_dmpo(PointMassEnv, LEARNING_CFG, LEARNING_STEPS, seed=0)
     assert result.num_learner_steps == LEARNING_STEPS - LEARNING_CFG.min_replay_size + 1

@@ -28,8 +28,13 @@ def num_learner_steps(num_observations: int, min_observations: int, observations
     if n < 0:
         return 0
     if observations_per_step > 1:
-        return int(n % int(observations_per_step) == 0)
-    return int(1 / observations_per_step)
+        return int(n % _whole(observations_per_step) == 0)
+    return _whole(1 / observations_per_step)
+
+
+def _whole(x: float) -> int:
+    """int(x), but a float just below a whole number (1 / (1 / 93) = 92.99...) counts as that number."""
+    return int(x + 1e-9)
 
 
 @dataclass(frozen=True)
@@ -80,9 +85,9 @@ class UpdateSchedule:
         if num_observations < first:
             return 0
         if self.observations_per_step > 1:
-            period, start = int(self.observations_per_step), self.min_observations
+            period, start = _whole(self.observations_per_step), self.min_observations
             return (num_observations - start) // period - (first - 1 - start) // period
-        return (num_observations - first + 1) * int(1 / self.observations_per_step)
+        return (num_observations - first + 1) * _whole(1 / self.observations_per_step)
 
 
 @dataclass(frozen=True)

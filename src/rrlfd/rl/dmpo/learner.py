@@ -253,6 +253,11 @@ class DMPOLearner:
         Raises:
             DataError: if the state is of another format version or does not fit the networks.
         """
+        if "duals" not in state:
+            raise DataError(
+                "the learner state is not a DMPO state (it has no dual variables); resume it with "
+                "the learner that wrote it (`--learner`)."
+            )
         if state.get("version") != _STATE_VERSION:
             raise DataError(
                 f"learner state has format version {state.get('version')!r}, expected {_STATE_VERSION}; "

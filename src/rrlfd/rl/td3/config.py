@@ -66,7 +66,7 @@ class TD3Config(ReplaySettings):
 
     # Update schedule (the replay fields: ``ReplaySettings``).
     updates_per_step: float = 1.0
-    """Learner steps per env step, the update-to-data ratio (below 1: one step every 1/x env steps)."""
+    """Learner steps per env step, the update-to-data ratio (below 1: one step every int(1/x) env steps)."""
 
     def __post_init__(self) -> None:
         """Check every field; raises ``ConfigError`` naming the field and the value received."""
