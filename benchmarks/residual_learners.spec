@@ -2,7 +2,7 @@
 # Bases are BC runs under BASES_ROOT (benchmarks/quickstart_seeds.sh ROOT 0 1 2 makes the Pick ones).
 # Lines: `base NAME PATH` (relative to BASES_ROOT), `learner NAME FLAGS...`, `stages FRAMES...`, `common FLAGS...`.
 stages 25000 100000
-common --num-envs 8 --residual.eval-frames 10000 25000 50000 100000 --residual.eval-at-start False --residual.checkpoint-every 5000 --no-progress
+common --num-envs 8 --residual.eval-frames 10000 25000 50000 100000 --residual.no-eval-at-start --residual.checkpoint-every 5000 --no-progress
 base pick-s0 seed0/runs/quickstart/bc
 base pick-s1 seed1/runs/quickstart/bc
 base pick-s2 seed2/runs/quickstart/bc

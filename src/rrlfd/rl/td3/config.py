@@ -106,9 +106,9 @@ class TD3Config(ReplaySettings):
 TD3_PRESETS: dict[str, TD3Config] = {
     # TD3 as published, with the n-step replay the residual methods use.
     "td3": TD3Config(critic_layer_norm=False),
-    # Short budgets: RLPD's ensemble (5 LayerNorm critics, min over 2), one update per env step and the
-    # residual methods' long horizon (benchmarks/residual_learners.md).
-    "fast": TD3Config(num_critics=5, critic_min_over=2, discount=0.995),
+    # Short budgets on a CPU: LayerNorm twin critics, an update every second env step (about DMPO fast's cost
+    # per frame on 2 cores) and the residual methods' γ = 0.995 (benchmarks/residual_learners.md).
+    "fast": TD3Config(updates_per_step=0.5, discount=0.995),
     # Tests: small networks and batches.
     "tiny": TD3Config(
         policy_hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32), batch_size=16, min_replay_size=50
