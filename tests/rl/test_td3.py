@@ -386,7 +386,7 @@ def test_config_schedule_fields_give_the_update_to_data_ratio():
 
 def test_presets_build_learners_that_update():
     assert TD3_PRESETS["td3"].critic_layer_norm is False and TD3_PRESETS["td3"].num_critics == 2
-    assert TD3_PRESETS["fast"].num_critics == 5 and TD3_PRESETS["fast"].critic_min_over == 2
+    assert TD3_PRESETS["fast"].critic_layer_norm and TD3_PRESETS["fast"].updates_per_step == 0.5
     for name, cfg in TD3_PRESETS.items():
         learner = build_learner(cfg, 3, 2, device="cpu", seed=0)
         metrics = learner.update(make_batch(0, batch_size=cfg.batch_size, obs_dim=3, action_dim=2))
