@@ -1,6 +1,7 @@
 """TD3: the config, the networks, the learner's losses and steps by hand, the learner registry, resuming and
 learning the sparse point-mass task."""
 
+import copy
 import dataclasses
 import io
 import json
@@ -548,3 +549,26 @@ def test_td3_learns_the_sparse_point_mass_task_that_random_actions_fail():
     success_rate = np.mean([e.success for e in episodes])
     assert success_rate >= SUCCESS_THRESHOLD, f"greedy success rate {success_rate:.2f}"
     assert np.mean([e.length for e in episodes]) < 15  # the goal is at most ~11 diagonal steps away
+
+
+def test_bc_alpha_gives_td3_plus_bc_loss_with_the_zero_residual_as_behaviour():
+    torch.manual_seed(0)
+    cfg = TD3Config(
+        policy_hidden_sizes=(8,), critic_hidden_sizes=(8,), batch_size=4, min_replay_size=4,
+        policy_delay=1, bc_alpha=2.5,
+    )  # fmt: skip
+    learner = TD3Learner(cfg, make_td3_networks(3, 2, cfg), seed=0)
+    gen = torch.Generator().manual_seed(1)
+    batch = Transition(
+        torch.randn(4, 3, generator=gen), torch.rand(4, 2, generator=gen) * 2 - 1, torch.ones(4),
+        torch.full((4,), 0.9), torch.randn(4, 3, generator=gen),
+    )  # fmt: skip
+    policy_before = copy.deepcopy(learner.policy)
+    metrics = learner.update(batch)
+    with torch.no_grad():  # the critic after its step, the policy before its step
+        action = policy_before.action(batch.o_tm1)
+        q = learner.critic(batch.o_tm1, action).mean(dim=0)
+        expected = -2.5 / q.abs().mean() * q.mean() + action.square().mean()
+    torch.testing.assert_close(metrics["loss/policy"], expected)
+    with pytest.raises(ConfigError, match="bc_alpha"):
+        TD3Config(bc_alpha=0.0)

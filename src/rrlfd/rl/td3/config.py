@@ -59,6 +59,10 @@ class TD3Config(ReplaySettings):
     """Adam learning rate of the critics."""
     max_grad_norm: float | None = None
     """Clip the policy and the critic gradients (separately) to this global norm; None: off (TD3)."""
+    bc_alpha: float | None = None
+    """TD3+BC's α (Fujimoto & Gu 2021) with the base as the behaviour: the policy loss is
+    −α·Q/mean|Q| + residual², which keeps the residual near 0 (the base) wherever the critic's gradient is
+    weak; None: plain TD3 (on sparse rewards its policy can follow the untrained critic to the bound)."""
     policy_delay: int = 2
     """Update the policy and the targets every this many critic updates (TD3: 2)."""
     tau: float = 0.005
@@ -87,6 +91,8 @@ class TD3Config(ReplaySettings):
             f"`critic_min_over` ({self.critic_min_over}) must be at most `num_critics` ({self.num_critics}).",
         )
         _require(self.tau <= 1, f"`tau` must be in (0, 1], got {self.tau}.")
+        bc_alpha = self.bc_alpha
+        _require(bc_alpha is None or bc_alpha > 0, f"`bc_alpha` must be > 0 or None, got {bc_alpha}.")
         _require(
             self.max_grad_norm is None or self.max_grad_norm > 0,
             f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
@@ -107,8 +113,9 @@ TD3_PRESETS: dict[str, TD3Config] = {
     # TD3 as published, with the n-step replay the residual methods use.
     "td3": TD3Config(critic_layer_norm=False),
     # Short budgets on a CPU: LayerNorm twin critics, an update every second env step (about DMPO fast's cost
-    # per frame on 2 cores) and the residual methods' γ = 0.995 (benchmarks/residual_learners.md).
-    "fast": TD3Config(updates_per_step=0.5, discount=0.995),
+    # per frame on 2 cores), the residual methods' γ = 0.995, and TD3+BC's pull toward the base (without it
+    # the policy went to its bound within 10k frames on Pick: benchmarks/residual_learners.md).
+    "fast": TD3Config(updates_per_step=0.5, discount=0.995, bc_alpha=2.5),
     # Tests: small networks and batches.
     "tiny": TD3Config(
         policy_hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32), batch_size=16, min_replay_size=50

@@ -30,7 +30,8 @@ class TD3Learner:
        random of Q′_e(o_t, a′) (``discount_t`` is the replay's full bootstrap discount γ^m·Π d);
     2. the critic step: Σ_e mean_B (Q_e(o_tm1, a_tm1) − y)², one Adam step of all E critics;
     3. every ``policy_delay``-th update (the 2nd, 4th, ...): the policy step, −mean_{e,B} Q_e(o_tm1, μ(o_tm1))
-       with the critics held, then θ′ ← (1 − τ)θ′ + τθ for the policy and the critics.
+       with the critics held (with ``bc_alpha``: −α/mean_B|Q̄|·mean_B Q̄ + mean_{B,D} μ², TD3+BC's loss with
+       the zero residual, the base, as the behaviour), then θ′ ← (1 − τ)θ′ + τθ for the policy and critics.
 
     Args:
         cfg: the TD3 settings.
@@ -104,7 +105,10 @@ class TD3Learner:
         self.critic.requires_grad_(False)  # no critic weight gradients to compute
         try:
             action = self.policy.action(o_tm1)  # [B, D]
-            loss = -self.critic(o_tm1, action).mean()
+            q = self.critic(o_tm1, action).mean(dim=0)  # [B]
+            loss = -q.mean()
+            if self.cfg.bc_alpha is not None:  # TD3+BC with the base as behaviour: a residual of 0
+                loss = self.cfg.bc_alpha / q.detach().abs().mean() * loss + action.square().mean()
         finally:
             self.critic.requires_grad_(True)
         self.policy_optimizer.zero_grad(set_to_none=True)
