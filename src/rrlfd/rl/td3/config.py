@@ -112,10 +112,11 @@ class TD3Config(ReplaySettings):
 TD3_PRESETS: dict[str, TD3Config] = {
     # TD3 as published, with the n-step replay the residual methods use.
     "td3": TD3Config(critic_layer_norm=False),
-    # Short budgets on a CPU: LayerNorm twin critics, an update every second env step (about DMPO fast's cost
-    # per frame on 2 cores), the residual methods' γ = 0.995, and TD3+BC's pull toward the base (without it
-    # the policy went to its bound within 10k frames on Pick: benchmarks/residual_learners.md).
-    "fast": TD3Config(updates_per_step=0.5, discount=0.995, bc_alpha=2.5),
+    # Short budgets on a CPU: LayerNorm twin critics, an update every second env step (about DMPO fast's
+    # cost per frame on 2 cores), the residual methods' γ = 0.995, and a strong pull toward the base:
+    # without it, or at TD3+BC's α = 2.5, Pick's training episodes stopped succeeding
+    # (benchmarks/residual_learners.md).
+    "fast": TD3Config(updates_per_step=0.5, discount=0.995, bc_alpha=0.1),
     # Tests: small networks and batches.
     "tiny": TD3Config(
         policy_hidden_sizes=(32, 32), critic_hidden_sizes=(32, 32), batch_size=16, min_replay_size=50
