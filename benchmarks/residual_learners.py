@@ -115,10 +115,10 @@ def table(args: argparse.Namespace) -> None:
     for base_dir in sorted(p for p in root.iterdir() if p.is_dir()):
         runs = {run.name: run for run in sorted(base_dir.iterdir()) if (run / "evaluations.json").is_file()}
         reference = runs.get("dmpo-fast")
+        base = _base_episodes(next(iter(runs.values()))) if runs else None  # every run has the same base
+        if base is not None:
+            print(f"| {base_dir.name} | base | 0 | {np.mean(list(base.values())):.3f} | | | |")
         for name, run in runs.items():
-            base = _base_episodes(run)
-            if base is not None:
-                print(f"| {base_dir.name} | base | 0 | {np.mean(list(base.values())):.3f} | | | |")
             minutes = _train_minutes(run)
             for record in json.loads((run / "evaluations.json").read_text())["evaluations"]:
                 ours = _episodes(run / record["eval_dir"])

@@ -69,10 +69,10 @@ def test_adroit_quickstart_needs_an_expert(tmp_path):
         run(Args(task="door", out=tmp_path / "qs", preset="tiny", progress=False))
 
 
-def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
+def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(tmp_path):
     args = Args(
         task="pick", out=tmp_path / "qs", preset="tiny", eval_every=200, visible_state="full",
-        base_features=False, workers=1, progress=False,
+        base_features=False, workers=1, progress=False, learner="td3",
     )  # fmt: skip
     run(args)
     evaluations = json.loads((tmp_path / "qs" / "residual" / "evaluations.json").read_text())["evaluations"]
@@ -82,9 +82,10 @@ def test_eval_every_and_the_residual_inputs_reach_the_residual_run(tmp_path):
     assert meta["base_features"] is False  # and the features
     summary = json.loads((tmp_path / "qs" / "summary.json").read_text())
     assert summary["residual_inputs"] == "base action + robot state + object positions (privileged)"
-    assert summary["learner"] == "dmpo" and summary["residual_preset"] == "tiny"
+    assert summary["learner"] == "td3" and summary["residual_preset"] == "tiny"  # the flag reached the run
+    assert meta["learner"] == "td3"
     index = (tmp_path / "qs" / "report" / "index.html").read_text()
-    assert "object positions (privileged)" in index and "DMPO, preset tiny" in index
+    assert "object positions (privileged)" in index and "TD3, preset tiny" in index
 
 
 @pytest.mark.parametrize(

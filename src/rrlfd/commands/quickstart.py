@@ -61,6 +61,8 @@ class Args:
     base_features: bool | None = None
     """Whether the residual sees the BC features (the paper: True; False with `--visible-state full`: the
     original's full-state residual). Default: the preset's on UR5, True on Adroit."""
+    learner: Literal["dmpo", "td3"] | None = None
+    """The residual's learner: `dmpo` (the paper's) or `td3` (default: the preset's)."""
     seed: int = 0
     """Seed of the demo seeds, BC and the residual (a different seed is a different experiment)."""
     workers: int = 0
@@ -80,11 +82,8 @@ def plan(args: Args) -> Any:
         raise ConfigError(f"task {spec.name!r} needs an expert policy for its demos; pass `--expert PATH`.")
     preset = QUICKSTART_PRESETS[args.preset]
     visible_state, base_features = residual_inputs(args.visible_state, args.base_features, preset, spec.suite)
-    overrides = {
-        name: getattr(args, name)
-        for name in ("demos", "image_size", "camera", "epochs", "frames", "eval_every", "eval_episodes")
-        if getattr(args, name)
-    }
+    flags = ("demos", "image_size", "camera", "epochs", "frames", "eval_every", "eval_episodes", "learner")
+    overrides = {name: getattr(args, name) for name in flags if getattr(args, name)}
     sizes = dataclasses.replace(preset, **overrides, visible_state=visible_state, base_features=base_features)
     return QuickstartPlan(spec, args.out, sizes, args.expert, args.seed, args.workers, args.progress)
 

@@ -52,6 +52,8 @@ class QuickstartPreset:
     eval_every: int
     eval_episodes: int
     num_envs: int
+    learner: str = "dmpo"
+    """The residual's learner (``ResidualConfig.learner``), with the residual preset's settings for it."""
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
@@ -202,6 +204,7 @@ def residual_stage(plan: QuickstartPlan, bc_dir: Path) -> tuple[dict[str, Any], 
         visible_state=visible_state,
         base_features=base_features,
         num_envs=sizes.num_envs,
+        learner=sizes.learner,
     )
     done_before = (res_dir / runs.SUMMARY_FILE).is_file()
     summary = train_residual(
@@ -273,7 +276,7 @@ def report_stage(
         "residual_success": final["success_rate"],
         "residual_ci95": final["ci95"],
         "residual_inputs": _inputs(plan),
-        "learner": "dmpo",
+        "learner": sizes.learner,
         "residual_preset": sizes.residual_preset,
         "frames": final["frames"],
         **({"paired": paired.as_dict()} if paired is not None else {}),
@@ -297,7 +300,7 @@ def _report_settings(plan: QuickstartPlan) -> dict[str, Any]:
         **({"camera": sizes.camera} if ur5 else {}),
         "BC epochs": sizes.epochs,
         "residual inputs": _inputs(plan),
-        "residual learner": f"DMPO, preset {sizes.residual_preset}",
+        "residual learner": f"{sizes.learner.upper()}, preset {sizes.residual_preset}",
         "residual frames": sizes.frames,
         "held-out episodes": sizes.eval_episodes,
         "seed": plan.seed,
