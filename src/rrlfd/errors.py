@@ -15,3 +15,9 @@ class DataError(RrlfdError, ValueError):
 
 class MissingFileError(RrlfdError, FileNotFoundError):
     """A file the command needs does not exist."""
+
+
+def require(ok: bool, message: str) -> None:
+    """Raise ``ConfigError(message)`` unless ``ok`` (the configs' field checks)."""
+    if not ok:
+        raise ConfigError(message)

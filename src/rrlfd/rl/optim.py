@@ -1,4 +1,4 @@
-"""What the learners share in optimizing: Adam with the fastest kernel, gradient clipping without syncs."""
+"""What the learners share: Adam with the fastest kernel, clipping without host syncs, CPU weight copies."""
 
 from __future__ import annotations
 
@@ -23,3 +23,8 @@ def clip_gradients(parameters: Iterable[nn.Parameter], max_norm: float | None) -
     if max_norm is None:
         return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in grads]))
     return torch.nn.utils.clip_grad_norm_(grads, max_norm)
+
+
+def cpu_state(module: nn.Module) -> dict[str, Tensor]:
+    """A copy of ``module``'s weights on the CPU (a learner's ``policy_state()`` for the actors)."""
+    return {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}

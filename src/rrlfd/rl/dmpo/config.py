@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
-from rrlfd.errors import ConfigError
+from rrlfd.errors import require
 from rrlfd.rl.schedule import ReplaySettings
 
 _POSITIVE_FIELDS = (
@@ -26,11 +26,6 @@ _POSITIVE_FIELDS = (
     "samples_per_insert",
 )
 _COUNT_FIELDS = ("num_samples", "target_update_period")
-
-
-def _require(ok: bool, message: str) -> None:
-    if not ok:
-        raise ConfigError(message)
 
 
 @dataclass(frozen=True)
@@ -109,7 +104,7 @@ class DMPOConfig(ReplaySettings):
         """Check every field; raises ``ConfigError`` naming the field and the value received."""
         for name in ("policy_hidden_sizes", "critic_hidden_sizes"):
             sizes = getattr(self, name)
-            _require(
+            require(
                 len(sizes) > 0 and all(s >= 1 for s in sizes),
                 f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
             )
@@ -117,10 +112,10 @@ class DMPOConfig(ReplaySettings):
         self._require_each(("policy_min_std", "critic_warmup_steps"), lambda value: value >= 0, ">= 0")
         self._require_each(("num_atoms",), lambda value: value >= 2, "at least 2")
         self._require_each(_COUNT_FIELDS, lambda value: value >= 1, "at least 1")
-        _require(
+        require(
             self.vmin < self.vmax, f"`vmin` must be below `vmax`, got vmin={self.vmin} and vmax={self.vmax}."
         )
-        _require(
+        require(
             self.max_grad_norm is None or self.max_grad_norm > 0,
             f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
         )
@@ -129,7 +124,7 @@ class DMPOConfig(ReplaySettings):
     def _require_each(self, names: tuple[str, ...], ok: Callable[[Any], bool], requirement: str) -> None:
         for name in names:
             value = getattr(self, name)
-            _require(ok(value), f"`{name}` must be {requirement}, got {value}.")
+            require(ok(value), f"`{name}` must be {requirement}, got {value}.")
 
     @property
     def observations_per_step(self) -> float:

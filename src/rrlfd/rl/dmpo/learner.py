@@ -17,7 +17,7 @@ from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
-from rrlfd.rl.optim import adam, clip_gradients
+from rrlfd.rl.optim import adam, clip_gradients, cpu_state
 from rrlfd.rl.replay import Transition, checked_batch
 
 _STATE_VERSION = 1
@@ -229,7 +229,7 @@ class DMPOLearner:
 
     def policy_state(self) -> dict[str, Tensor]:
         """The online policy's weights, copied to the CPU, for an actor's ``update_weights``."""
-        return {k: v.detach().to("cpu", copy=True) for k, v in self.policy.state_dict().items()}
+        return cpu_state(self.policy)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: networks, targets, duals, optimizers, generator and step count."""

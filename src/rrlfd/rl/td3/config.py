@@ -12,13 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rrlfd.errors import ConfigError
+from rrlfd.errors import require
 from rrlfd.rl.schedule import ReplaySettings
-
-
-def _require(ok: bool, message: str) -> None:
-    if not ok:
-        raise ConfigError(message)
 
 
 @dataclass(frozen=True)
@@ -76,28 +71,28 @@ class TD3Config(ReplaySettings):
         """Check every field; raises ``ConfigError`` naming the field and the value received."""
         for name in ("policy_hidden_sizes", "critic_hidden_sizes"):
             sizes = getattr(self, name)
-            _require(
+            require(
                 len(sizes) > 0 and all(s >= 1 for s in sizes),
                 f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
             )
         for name in ("action_bound", "policy_lr", "critic_lr", "tau", "updates_per_step"):
-            _require(getattr(self, name) > 0, f"`{name}` must be > 0, got {getattr(self, name)}.")
+            require(getattr(self, name) > 0, f"`{name}` must be > 0, got {getattr(self, name)}.")
         for name in ("exploration_std", "target_noise", "target_noise_clip"):
-            _require(getattr(self, name) >= 0, f"`{name}` must be >= 0, got {getattr(self, name)}.")
+            require(getattr(self, name) >= 0, f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("num_critics", "critic_min_over", "policy_delay"):
-            _require(getattr(self, name) >= 1, f"`{name}` must be at least 1, got {getattr(self, name)}.")
-        _require(
+            require(getattr(self, name) >= 1, f"`{name}` must be at least 1, got {getattr(self, name)}.")
+        require(
             self.critic_min_over <= self.num_critics,
             f"`critic_min_over` ({self.critic_min_over}) must be at most `num_critics` ({self.num_critics}).",
         )
-        _require(self.tau <= 1, f"`tau` must be in (0, 1], got {self.tau}.")
+        require(self.tau <= 1, f"`tau` must be in (0, 1], got {self.tau}.")
         bc_alpha = self.bc_alpha
-        _require(bc_alpha is None or bc_alpha > 0, f"`bc_alpha` must be > 0 or None, got {bc_alpha}.")
-        _require(
+        require(bc_alpha is None or bc_alpha > 0, f"`bc_alpha` must be > 0 or None, got {bc_alpha}.")
+        require(
             self.max_grad_norm is None or self.max_grad_norm > 0,
             f"`max_grad_norm` must be > 0 or None (no clipping), got {self.max_grad_norm}.",
         )
-        _require(
+        require(
             self.updates_per_step <= 1 or float(self.updates_per_step).is_integer(),
             f"`updates_per_step` above 1 must be a whole number, got {self.updates_per_step}.",
         )

@@ -12,7 +12,7 @@ import torch
 from torch import Tensor
 
 from rrlfd.errors import DataError
-from rrlfd.rl.optim import adam, clip_gradients
+from rrlfd.rl.optim import adam, clip_gradients, cpu_state
 from rrlfd.rl.replay import Transition, checked_batch
 from rrlfd.rl.td3.config import TD3Config
 from rrlfd.rl.td3.networks import DeterministicPolicy, EnsembleCritic, TD3Networks
@@ -139,7 +139,7 @@ class TD3Learner:
 
     def policy_state(self) -> dict[str, Tensor]:
         """The online policy's weights, copied to the CPU, for an actor's ``update_weights``."""
-        return {k: v.detach().to("cpu", copy=True) for k, v in self.policy.state_dict().items()}
+        return cpu_state(self.policy)
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: networks, targets, optimizers, generator and step count."""
