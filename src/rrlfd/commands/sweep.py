@@ -1,0 +1,54 @@
+"""``rrlfd sweep``: run a grid of tasks × methods × seeds from a spec file into one results table."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import tyro
+
+from rrlfd.utils import print_json_line
+
+
+@dataclass(frozen=True)
+class Args:
+    """Run every cell of a sweep spec (demos, BC bases, RL methods on them) as ordinary runs under `--out`.
+
+    Finished cells are skipped, interrupted ones resume, a failed cell is recorded with its error and the
+    rest go on; every evaluation becomes a row of OUT/results.csv, which `rrlfd results OUT` aggregates.
+    The spec format: sweeps/tiny.yaml.
+    """
+
+    spec: tyro.conf.Positional[Path]
+    """The sweep spec (YAML)."""
+    out: Path
+    """The sweep's directory (its cells, datasets and results.csv); rerun with the same one to continue."""
+    slots: int = 1
+    """Cells run at once."""
+    backend: Literal["local", "ray"] = "local"
+    """`local`: child processes on this machine; `ray`: Ray tasks on the cluster `RAY_ADDRESS` names (every
+    node must see `--out`)."""
+    threads: int = 0
+    """Cores per cell: torch threads and evaluation workers (0: this machine's cores / slots)."""
+    dry_run: bool = False
+    """Print the cells and their commands instead of running them."""
+
+
+def run(args: Args) -> dict[str, Any]:
+    """Run (or continue) the sweep and print the summary line."""
+    from rrlfd.experiments.spec import SweepSpec
+    from rrlfd.experiments.sweep import plan_cells, run_sweep
+
+    spec = SweepSpec.from_file(args.spec)
+    if args.dry_run:
+        cells = plan_cells(spec, args.out)
+        for cell in cells:
+            print(cell.id)
+            for command in cell.commands:
+                print("    rrlfd " + " ".join(command))
+        summary: dict[str, Any] = {"spec": spec.name, "cells": len(cells), "dry_run": True}
+    else:
+        summary = run_sweep(spec, args.out, slots=args.slots, backend=args.backend, threads=args.threads)
+    print_json_line(summary)
+    return summary

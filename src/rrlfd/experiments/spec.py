@@ -1,0 +1,208 @@
+"""A sweep's spec file: tasks × methods × seeds × budgets × a hyperparameter grid, read from YAML.
+
+The file names the flags of the ordinary commands (``rrlfd collect``, ``train-bc``, ``train-residual``), so a
+cell of the grid is a command a user could type.
+``sweeps/tiny.yaml`` is the smallest example, with every key explained.
+
+Every method runs on the BC base of the same task and seed; ``bc`` itself is always a method of the grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rrlfd.errors import ConfigError
+from rrlfd.eval.protocol import DEFAULT_EVAL_EPISODES
+
+_TOP_KEYS = {
+    "name",
+    "tasks",
+    "seeds",
+    "eval_episodes",
+    "collect",
+    "demos_per_seed",
+    "bc",
+    "methods",
+    "per_task",
+}
+DEMO_SEED_STRIDE = 100_000
+"""Seed s's demos start at reset seed s · 100 000 (the quickstart's; far from the held-out 5000 on)."""
+_METHOD_KEYS = {"method", "preset", "budgets", "options", "grid"}
+_PER_TASK_KEYS = {"collect", "data", "bc"}
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method of the grid and its variants.
+
+    Args:
+        name: its name in the results (``residual``, ``residual-td3``).
+        method: what it runs (``residual``; ``rrlfd.experiments.sweep`` knows each one's command).
+        budgets: RL frame counts it is evaluated at (it trains to the largest).
+        preset: the command's ``--preset``.
+        options: flags of the command for every variant (``{residual.visible-state: full}``).
+        grid: flag -> values; every combination is a variant (the paper's c × σ grid).
+    """
+
+    name: str
+    method: str
+    budgets: tuple[int, ...]
+    preset: str | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+    grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
+
+    def variants(self) -> list[dict[str, Any]]:
+        """Every grid point (``[{}]`` without a grid), in the order the file lists the values."""
+        keys = list(self.grid)
+        return [dict(zip(keys, values, strict=True)) for values in itertools.product(*self.grid.values())]
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep runs.
+
+    Args:
+        tasks: task names (``rrlfd envs``).
+        seeds: seeds; each (task, seed) trains its own BC base and every method on it.
+        methods: the RL methods beside BC.
+        eval_episodes: held-out episodes of every evaluation (the protocol's seeds).
+        collect: ``rrlfd collect`` flags of every task's demos (one dataset per task).
+        demos_per_seed: a dataset per task and seed instead, the seed's demos from reset seed
+            ``DEMO_SEED_STRIDE · seed`` on (as ``rrlfd quickstart --seed`` records them).
+        bc: ``rrlfd train-bc`` flags (``preset`` among them).
+        per_task: task -> ``collect`` / ``bc`` flags that add to the common ones, or ``data: FILE.h5`` (an
+            existing dataset instead of collecting one, e.g. ingested human demos).
+        name: the spec's name (default: the file's stem).
+    """
+
+    tasks: tuple[str, ...]
+    seeds: tuple[int, ...]
+    methods: tuple[MethodSpec, ...]
+    eval_episodes: int = DEFAULT_EVAL_EPISODES
+    collect: Mapping[str, Any] = field(default_factory=dict)
+    demos_per_seed: bool = False
+    bc: Mapping[str, Any] = field(default_factory=dict)
+    per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    name: str = "sweep"
+
+    def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
+        """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``)."""
+        flags = {**self.collect, **self.per_task.get(task, {}).get("collect", {})}
+        return flags if seed is None else {**flags, "seed": DEMO_SEED_STRIDE * seed}
+
+    def bc_flags(self, task: str) -> dict[str, Any]:
+        """The ``rrlfd train-bc`` flags of ``task``'s bases (the demos' image size unless given)."""
+        flags = {**self.bc, **self.per_task.get(task, {}).get("bc", {})}
+        size = self.collect_flags(task).get("image-size")
+        if size is not None and not {"image-size", "bc.image-size"} & set(flags):
+            flags["bc.image-size"] = size
+        return flags
+
+    def dataset(self, task: str) -> Path | None:
+        """The existing dataset a task names instead of collecting one."""
+        data = self.per_task.get(task, {}).get("data")
+        return None if data is None else Path(data)
+
+    @classmethod
+    def from_file(cls, path: Path) -> SweepSpec:
+        """Read and check a YAML spec.
+
+        Raises:
+            ConfigError: the file is missing, not YAML, or names an unknown key, task or method.
+        """
+        if not path.is_file():
+            raise ConfigError(f"{path} does not exist; pass a sweep spec such as sweeps/tiny.yaml.")
+        try:
+            data = yaml.safe_load(path.read_text())
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path} is not valid YAML ({err}).") from err
+        return cls.from_dict(data, source=path)
+
+    @classmethod
+    def from_dict(cls, data: Any, source: Path | str = "<spec>") -> SweepSpec:
+        """Build and check a spec from its parsed YAML."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: a sweep spec is a mapping with `tasks`, `seeds` and `methods`.")
+        _known(data, _TOP_KEYS, source, "the spec")
+        tasks = _nonempty_list(data, "tasks", source)
+        _check_tasks(tasks, source)
+        seeds = tuple(int(s) for s in _nonempty_list(data, "seeds", source))
+        methods = data.get("methods") or {}
+        if not isinstance(methods, dict) or "bc" in methods:
+            raise ConfigError(
+                f"{source}: `methods` maps names to methods (`bc` always runs; do not list it)."
+            )
+        per_task = data.get("per_task") or {}
+        for task, entry in per_task.items():
+            if task not in tasks:
+                raise ConfigError(f"{source}: `per_task` names {task!r}, which is not in `tasks`.")
+            _known(entry, _PER_TASK_KEYS, source, f"per_task.{task}")
+        episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
+        if episodes < 1:
+            raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
+        return cls(
+            tasks=tuple(tasks),
+            seeds=seeds,
+            methods=tuple(_method(name, entry, source) for name, entry in methods.items()),
+            eval_episodes=episodes,
+            collect=dict(data.get("collect") or {}),
+            demos_per_seed=bool(data.get("demos_per_seed", False)),
+            bc=dict(data.get("bc") or {}),
+            per_task={task: dict(entry) for task, entry in per_task.items()},
+            name=str(data.get("name") or Path(str(source)).stem),
+        )
+
+
+def _known(entry: Any, allowed: set[str], source: Path | str, where: str) -> None:
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{source}: {where} must be a mapping; got {entry!r}.")
+    unknown = sorted(set(entry) - allowed)
+    if unknown:
+        raise ConfigError(
+            f"{source}: {where} has unknown keys {unknown}; the keys are: {', '.join(sorted(allowed))}."
+        )
+
+
+def _nonempty_list(data: Mapping[str, Any], key: str, source: Path | str) -> list[Any]:
+    value = data.get(key)
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{source}: `{key}` must be a non-empty list; got {value!r}.")
+    if len(set(map(str, value))) != len(value):
+        raise ConfigError(f"{source}: `{key}` lists a value twice: {value}.")
+    return value
+
+
+def _check_tasks(tasks: list[Any], source: Path | str) -> None:
+    from rrlfd.envs import get_task
+
+    for task in tasks:
+        try:
+            get_task(str(task))
+        except ConfigError as err:
+            raise ConfigError(f"{source}: {err}") from err
+
+
+def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
+    _known(entry, _METHOD_KEYS, source, f"methods.{name}")
+    method = str(entry.get("method", name))
+    budgets = entry.get("budgets")
+    if not isinstance(budgets, list) or not budgets or any(not isinstance(b, int) or b < 1 for b in budgets):
+        raise ConfigError(f"{source}: methods.{name}: `budgets` must be a list of positive frame counts.")
+    grid = entry.get("grid") or {}
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{source}: methods.{name}.grid.{key} must be a non-empty list of values.")
+    return MethodSpec(
+        name=name,
+        method=method,
+        budgets=tuple(sorted(budgets)),
+        preset=entry.get("preset"),
+        options=dict(entry.get("options") or {}),
+        grid={key: tuple(values) for key, values in grid.items()},
+    )

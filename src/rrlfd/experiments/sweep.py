@@ -1,0 +1,510 @@
+"""Run a sweep: every cell of a spec's grid as ordinary ``rrlfd`` commands, resumably, in parallel slots.
+
+A cell is one run: a task's demos (``rrlfd collect``), a BC base (``train-bc`` then ``eval`` on the held-out
+states) or an RL method on that base (``train-residual``, evaluated at its budgets). Its commands run as
+child processes, so a cell that crashes takes nothing else down, and each writes a run directory that
+``rrlfd eval`` and ``rrlfd results`` read like any other. The layout of ``OUT``::
+
+    spec.yaml                       the spec of the last sweep into OUT
+    results.csv                     one row per run and evaluation (``rrlfd.experiments.table``)
+    data/TASK/                      a task's demos (demos.h5)
+    cells/TASK/METHOD/VARIANT/seedS/run/        the run directory
+    cells/TASK/METHOD/VARIANT/seedS/cell.json   status, error, wall time, machine, the commands, its rows
+    cells/TASK/METHOD/VARIANT/seedS/log.txt     the commands' output
+
+A finished cell (``cell.json`` says done, with the same commands) is skipped; an interrupted one runs its
+commands again, and each resumes its run directory; a failed one is recorded with its error, the cells that
+need it are skipped, and the rest go on. Cells run in ``slots`` at once, each child with ``cores / slots``
+threads, here or as Ray tasks on a cluster (``backend="ray"``, a disk every node sees).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import ctypes
+import dataclasses
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rrlfd import runs
+from rrlfd.errors import ConfigError
+from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, SUMMARY_FILE, default_eval_dir
+from rrlfd.experiments.spec import MethodSpec, SweepSpec
+from rrlfd.experiments.table import (
+    RESULTS_FILE,
+    ResultRow,
+    append_rows,
+    machine_name,
+    options_json,
+    write_rows,
+)
+
+CELL_FILE = "cell.json"
+LOG_FILE = "log.txt"
+SPEC_FILE = "spec.yaml"
+_LOCK_FILE = ".sweep.lock"
+THREADS = "{threads}"
+"""Stands for the cores a cell gets in its commands: how a cell runs, not what it computes."""
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid and the commands that make it.
+
+    Args:
+        id: its path under ``OUT`` (``data/pick``, ``cells/pick/bc/default/seed0``).
+        kind: ``data``, ``bc`` or ``rl``.
+        commands: ``rrlfd`` argument lists, run in order.
+        needs: the ids of the cells that must be done first.
+        run: its run directory (or dataset directory), relative to ``OUT``.
+        task: the task.
+        method: the method's name (``bc``, ``residual``, ...; ``data`` for demos).
+        options: the grid point, as ``options_json``.
+        seed: the seed (``None`` for demos).
+        budgets: the frame counts its evaluations stand for (RL cells).
+        episodes: the held-out episodes of each of its evaluations.
+        fresh: whether an unfinished attempt is deleted before the next (a dataset is not resumable).
+    """
+
+    id: str
+    kind: str
+    commands: tuple[tuple[str, ...], ...]
+    needs: tuple[str, ...]
+    run: str
+    task: str
+    method: str
+    options: str = "{}"
+    seed: int | None = None
+    budgets: tuple[int, ...] = ()
+    episodes: int = 0
+    fresh: bool = False
+
+
+def flag_args(flags: Mapping[str, Any]) -> list[str]:
+    """Command-line arguments of a flag mapping: ``{c: 0.1}`` -> ``--c 0.1``; booleans as tyro spells them.
+
+    ``True`` gives ``--name`` and ``False`` ``--no-name`` (``residual.base-features: false`` ->
+    ``--residual.no-base-features``); a list gives one flag followed by its values.
+    """
+    args: list[str] = []
+    for key, value in flags.items():
+        if isinstance(value, bool):
+            head, _, leaf = key.rpartition(".")
+            args.append(f"--{key}" if value else f"--{head + '.' if head else ''}no-{leaf}")
+        elif isinstance(value, (list, tuple)):
+            args += [f"--{key}", *map(str, value)]
+        else:
+            args += [f"--{key}", str(value)]
+    return args
+
+
+def _variant_name(values: Mapping[str, Any]) -> str:
+    return ",".join(f"{k}={v}" for k, v in values.items()) or "default"
+
+
+def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
+    """Every cell of the spec, each after the cells it needs, with its commands.
+
+    Args:
+        spec: the sweep.
+        out: the sweep's directory (the commands name absolute paths under it).
+    """
+    out = out.resolve()
+    for method in spec.methods:
+        if method.method not in _RL_COMMANDS:
+            raise ConfigError(
+                f"methods.{method.name}: unknown method {method.method!r}; "
+                f"choose one of: {', '.join(_RL_COMMANDS)}."
+            )
+    cells: list[Cell] = []
+    for task in spec.tasks:
+        data_cell = None if spec.demos_per_seed else _data_cell(spec, task, None, out)
+        cells += [data_cell] if data_cell else []
+        for seed in spec.seeds:
+            if spec.demos_per_seed:
+                data_cell = _data_cell(spec, task, seed, out)
+                cells += [data_cell] if data_cell else []
+            data = spec.dataset(task) or out / (data_cell.run if data_cell else "") / "demos.h5"
+            bc = _bc_cell(spec, task, seed, data, out, data_cell)
+            cells.append(bc)
+            for method in spec.methods:
+                cells += [_rl_cell(spec, method, values, bc, out) for values in method.variants()]
+    return cells
+
+
+def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell | None:
+    if spec.dataset(task) is not None:
+        return None
+    run = f"data/{task}" if seed is None else f"data/{task}/seed{seed}"
+    command = ("collect", "--task", task, "--out", str(out / run / "demos.h5"), "--no-progress")
+    command += tuple(flag_args(spec.collect_flags(task, seed)))
+    return Cell(
+        id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data", fresh=True
+    )
+
+
+def _bc_cell(spec: SweepSpec, task: str, seed: int, data: Path, out: Path, data_cell: Cell | None) -> Cell:
+    cell_id = f"cells/{task}/bc/default/seed{seed}"
+    run = out / cell_id / "run"
+    train = ("train-bc", "--data", str(data), "--out", str(run), "--task", task, "--bc.seed", str(seed),
+             "--no-progress", *flag_args(spec.bc_flags(task)))  # fmt: skip
+    evaluate = ("eval", "--policy", str(run), "--episodes", str(spec.eval_episodes), "--seed",
+                str(DEFAULT_EVAL_SEED), "--workers", THREADS, "--no-progress")  # fmt: skip
+    return Cell(
+        id=cell_id, kind="bc", commands=(train, evaluate), needs=(data_cell.id,) if data_cell else (),
+        run=f"{cell_id}/run", task=task, method="bc", seed=seed, episodes=spec.eval_episodes,
+    )  # fmt: skip
+
+
+def _rl_cell(spec: SweepSpec, method: MethodSpec, values: Mapping[str, Any], bc: Cell, out: Path) -> Cell:
+    assert bc.seed is not None
+    cell_id = f"cells/{bc.task}/{method.name}/{_variant_name(values)}/seed{bc.seed}"
+    command = _RL_COMMANDS[method.method](
+        base_run=out / bc.run, run=out / cell_id / "run", seed=bc.seed, method=method,
+        episodes=spec.eval_episodes,
+    )  # fmt: skip
+    command += tuple(flag_args({**method.options, **values}))
+    return Cell(
+        id=cell_id, kind="rl", commands=(command,), needs=(bc.id,), run=f"{cell_id}/run", task=bc.task,
+        method=method.name, options=options_json(values), seed=bc.seed, budgets=method.budgets,
+        episodes=spec.eval_episodes,
+    )  # fmt: skip
+
+
+def _residual_command(
+    *, base_run: Path, run: Path, seed: int, method: MethodSpec, episodes: int
+) -> tuple[str, ...]:
+    preset = ("--preset", method.preset) if method.preset else ()
+    return (
+        "train-residual", "--base", f"bc:{base_run}", "--out", str(run), *preset, "--seed", str(seed),
+        "--frames", str(max(method.budgets)), "--residual.eval-frames", *map(str, method.budgets),
+        "--residual.no-eval-at-start", "--residual.eval-episodes", str(episodes),
+        "--residual.eval-seed", str(DEFAULT_EVAL_SEED), "--residual.eval-workers", THREADS,
+        "--no-progress",
+    )  # fmt: skip
+
+
+_RL_COMMANDS: dict[str, Callable[..., tuple[str, ...]]] = {"residual": _residual_command}
+"""Method -> its command on a BC base (``rrlfd.experiments.spec.RL_METHODS`` names the same methods)."""
+
+
+def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[ResultRow]:
+    """The results rows of a finished cell, read from its run directory (none for a dataset)."""
+    run = out / cell.run
+    if cell.kind == "data":
+        return []
+    if cell.kind == "bc":
+        summary = runs.read_json(default_eval_dir(run, DEFAULT_EVAL_SEED, cell.episodes) / SUMMARY_FILE)
+        evaluations = [{**summary, "frames": 0}]
+    else:
+        from rrlfd.rl.residual import EVAL_HISTORY_FILE
+
+        evaluations = runs.read_json(run / EVAL_HISTORY_FILE)["evaluations"]
+    assert cell.seed is not None
+    return [
+        ResultRow(
+            task=cell.task,
+            method=cell.method,
+            options=cell.options,
+            seed=cell.seed,
+            frames=_budget(e["frames"], cell.budgets),
+            success=e["success_rate"],
+            ci_low=e["ci95"][0],
+            ci_high=e["ci95"][1],
+            episodes=e["episodes"],
+            success_length=e["mean_success_length"],
+            wall_s=round(wall_s, 1),
+            machine=machine,
+            run=cell.run,
+        )  # fmt: skip
+        for e in evaluations
+    ]
+
+
+def _budget(frames: int, budgets: tuple[int, ...]) -> int:
+    """The budget an evaluation stands for: the largest at or below its frames (a vector step overshoots)."""
+    return max((b for b in budgets if b <= frames), default=frames)
+
+
+# -- running the cells --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What running a cell's commands gave."""
+
+    ok: bool
+    seconds: float
+    error: str = ""
+
+
+def _die_with_parent() -> None:
+    """In the child: be killed when the runner's thread dies (Linux), so a killed sweep leaves no orphans."""
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _last_error(log: Path) -> str:
+    """The command's own error: its ``error: ...`` line, tyro's boxed message, else the log's last line."""
+    lines = [line.strip().strip("│╭╮╰╯─").strip() for line in log.read_text(errors="replace").splitlines()]
+    lines = [line for line in lines if line]
+    errors = [line for line in lines if line.startswith("error:")]
+    if errors:
+        return errors[-1]
+    helps = [i for i, line in enumerate(lines) if line.startswith("For full helptext")]
+    if helps:  # a flag tyro refused: the message is the box's lines from "Error ..." to the help pointer
+        starts = [i for i, line in enumerate(lines[: helps[-1]]) if line.startswith("Error")]
+        return " ".join(lines[starts[-1] if starts else helps[-1] - 1 : helps[-1]])
+    return (lines or ["(no output)"])[-1]
+
+
+def execute_cell(commands: tuple[tuple[str, ...], ...], log: Path, threads: int) -> Outcome:
+    """Run a cell's commands in order as child processes, their output appended to ``log``."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+    env.setdefault("MUJOCO_GL", "egl")
+    started = time.perf_counter()
+    log.parent.mkdir(parents=True, exist_ok=True)
+    for command in commands:
+        command = tuple(arg.replace(THREADS, str(threads)) for arg in command)
+        with log.open("a") as f:
+            f.write(f"$ rrlfd {' '.join(command)}\n")
+            f.flush()
+            code = subprocess.call(
+                [sys.executable, "-m", "rrlfd.cli", *command], stdout=f, stderr=subprocess.STDOUT, env=env,
+                preexec_fn=_die_with_parent,
+            )  # fmt: skip
+        if code != 0:
+            return Outcome(False, time.perf_counter() - started, f"exit {code}: {_last_error(log)}")
+    return Outcome(True, time.perf_counter() - started)
+
+
+class _LocalBackend:
+    """Cells in threads of this process, each waiting on its child processes."""
+
+    def __init__(self, slots: int) -> None:
+        self.pool = cf.ThreadPoolExecutor(max_workers=slots, thread_name_prefix="cell")
+
+    def submit(self, cell: Cell, log: Path, threads: int) -> cf.Future:
+        return self.pool.submit(execute_cell, cell.commands, log, threads)
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayBackend:
+    """Cells as Ray tasks of ``threads`` CPUs each, on ``RAY_ADDRESS``'s cluster (else a local one)."""
+
+    def __init__(self, slots: int) -> None:
+        try:
+            import ray
+        except ImportError as error:
+            raise ConfigError(
+                "`--backend ray` needs Ray: `pip install 'rrlfd[ray]'` (or `--backend local`)."
+            ) from error
+        if not ray.is_initialized():
+            ray.init(log_to_driver=False)
+        self.ray = ray
+
+    def submit(self, cell: Cell, log: Path, threads: int) -> cf.Future:
+        task = self.ray.remote(num_cpus=threads)(execute_cell)
+        return task.remote(cell.commands, log, threads).future()
+
+    def close(self) -> None:
+        pass
+
+
+BACKENDS = {"local": _LocalBackend, "ray": _RayBackend}
+
+
+# -- the sweep ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class SweepSummary:
+    """How a sweep went: counts of cells by what happened to them this call, the failures, the time."""
+
+    cells: int = 0
+    ran: int = 0
+    reused: int = 0
+    failed: int = 0
+    skipped: int = 0
+    seconds: float = 0.0
+    failures: tuple[dict[str, str], ...] = ()
+
+
+class _Sweep:
+    """The state of one call: which cells are done, which run, and their records in ``cell.json``."""
+
+    def __init__(self, spec: SweepSpec, out: Path, threads: int, say: Callable[[str], None]) -> None:
+        self.out, self.threads, self.say = out, threads, say
+        self.cells = plan_cells(spec, out)
+        self.status: dict[str, str] = {}
+        self.machine = machine_name()
+        self.summary = SweepSummary(cells=len(self.cells))
+
+    def record_path(self, cell: Cell) -> Path:
+        return self.out / cell.id / CELL_FILE
+
+    def read_record(self, cell: Cell) -> dict[str, Any]:
+        path = self.record_path(cell)
+        return runs.read_json(path) if path.is_file() else {}
+
+    def stored_commands(self, cell: Cell) -> list[str]:
+        """The commands as stored: paths under ``OUT`` written relative, so a moved sweep stays done."""
+        prefix = str(self.out) + os.sep
+        return [" ".join(command).replace(prefix, "{out}/") for command in cell.commands]
+
+    def is_done(self, cell: Cell) -> bool:
+        record = self.read_record(cell)
+        return record.get("status") == "done" and record.get("commands") == self.stored_commands(cell)
+
+    def start(self, cell: Cell) -> None:
+        record = self.read_record(cell)
+        if cell.fresh and (self.out / cell.run).exists():
+            import shutil
+
+            shutil.rmtree(self.out / cell.run)  # an unfinished dataset: collect it again from its first seed
+        runs.write_json(self.record_path(cell), {
+            **record, "status": "running", "attempts": record.get("attempts", 0) + 1,
+            "commands": self.stored_commands(cell),
+        })  # fmt: skip
+
+    def finish(self, cell: Cell, outcome: Outcome) -> None:
+        record = self.read_record(cell)
+        seconds = record.get("seconds", 0.0) + outcome.seconds
+        status, error, rows = "done" if outcome.ok else "failed", outcome.error, []
+        if outcome.ok:
+            try:
+                rows = cell_rows(cell, self.out, seconds, self.machine)
+            except (OSError, KeyError, ValueError) as err:  # the command succeeded but left no evaluation
+                status, error = "failed", f"no results in {cell.run}: {err}"
+        runs.write_json(self.record_path(cell), {
+            **record, "status": status, "error": error, "seconds": round(seconds, 1), "machine": self.machine,
+            "log": LOG_FILE, "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "rows": [row.__dict__ for row in rows],
+        })  # fmt: skip
+        append_rows(self.out / RESULTS_FILE, rows)
+        self.status[cell.id] = status
+        self.summary.ran += 1
+        if status == "failed":
+            self.summary.failed += 1
+            self.summary.failures += ({"cell": cell.id, "error": error, "log": f"{cell.id}/{LOG_FILE}"},)
+        self.say(f"{cell.id}: {status} in {outcome.seconds:.1f} s" + (f" ({error})" if error else ""))
+
+    def rows(self) -> Iterator[ResultRow]:
+        """Every finished cell's rows, in the plan's order (what the table holds, whatever ran first)."""
+        for cell in self.cells:
+            record = self.read_record(cell)
+            if record.get("status") == "done":
+                yield from (ResultRow(**row) for row in record.get("rows", []))
+
+
+@contextlib.contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold ``OUT/.sweep.lock``: two sweeps writing one directory would run the same cells twice."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / _LOCK_FILE).open("w") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as err:
+            raise ConfigError(
+                f"another `rrlfd sweep` is running in {out}; wait for it or pass another `--out`."
+            ) from err
+        yield
+
+
+def _schedule(sweep: _Sweep, backend: Any, slots: int) -> None:
+    """Start every cell whose needs are done, ``slots`` at a time, until none is left to start."""
+    pending = [cell for cell in sweep.cells if sweep.status.get(cell.id) != "done"]
+    running: dict[cf.Future, Cell] = {}
+    while pending or running:
+        for cell in list(pending):
+            blocked = [need for need in cell.needs if sweep.status.get(need) in ("failed", "skipped")]
+            if blocked:
+                pending.remove(cell)
+                sweep.status[cell.id] = "skipped"
+                sweep.summary.skipped += 1
+                sweep.say(f"{cell.id}: skipped ({blocked[0]} did not finish)")
+            elif len(running) < slots and all(sweep.status.get(need) == "done" for need in cell.needs):
+                pending.remove(cell)
+                sweep.start(cell)
+                running[backend.submit(cell, sweep.out / cell.id / LOG_FILE, sweep.threads)] = cell
+        if not running:
+            break
+        finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+        for future in finished:
+            cell = running.pop(future)
+            try:
+                outcome = future.result()
+            except Exception as err:  # the backend lost the cell (a Ray node died): the cell failed
+                outcome = Outcome(False, 0.0, f"{type(err).__name__}: {err}")
+            sweep.finish(cell, outcome)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: Path,
+    *,
+    slots: int = 1,
+    backend: str = "local",
+    threads: int = 0,
+    say: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+) -> dict[str, Any]:
+    """Run (or continue) every cell of ``spec`` into ``out``; returns the summary.
+
+    Args:
+        spec: the grid.
+        out: the sweep's directory.
+        slots: cells at once.
+        backend: ``local`` (child processes here) or ``ray`` (Ray tasks, ``RAY_ADDRESS``'s cluster).
+        threads: cores per cell (0: this machine's cores divided among the slots).
+        say: where each cell's one-line outcome goes.
+
+    Returns:
+        Counts of cells (ran, reused, failed, skipped), the failures, the seconds, the table's path.
+    """
+    if slots < 1:
+        raise ConfigError(f"`--slots` must be at least 1; got {slots}.")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}.")
+    out = out.resolve()
+    threads = threads or max(1, len(os.sched_getaffinity(0)) // slots)
+    started = time.perf_counter()
+    with _exclusive(out):
+        runs.write_yaml(out / SPEC_FILE, dataclasses.asdict(spec))
+        sweep = _Sweep(spec, out, threads, say)
+        for cell in sweep.cells:
+            if sweep.is_done(cell):
+                sweep.status[cell.id] = "done"
+                sweep.summary.reused += 1
+        # A cell that finished just before an interruption may not have reached the table yet.
+        append_rows(out / RESULTS_FILE, sweep.rows())
+        runner = BACKENDS[backend](slots)
+        try:
+            _schedule(sweep, runner, slots)
+        finally:
+            runner.close()
+        table = _canonical_table(out / RESULTS_FILE, list(sweep.rows()))
+    sweep.summary.seconds = round(time.perf_counter() - started, 1)
+    return {"spec": spec.name, "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
+            "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
+
+
+def _canonical_table(path: Path, rows: list[ResultRow]) -> Path:
+    """Rewrite the table as this spec's rows in plan order, then any other rows it held (earlier specs')."""
+    from rrlfd.experiments.table import read_rows
+
+    keys = {row.key for row in rows}
+    others = [row for row in read_rows(path) if row.key not in keys] if path.is_file() else []
+    return write_rows(path, rows + others)

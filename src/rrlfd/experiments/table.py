@@ -1,0 +1,170 @@
+"""The results table: one row per run and evaluation, the file every sweep cell appends to.
+
+``results.csv`` has the columns of ``ResultRow``. A row is keyed by its run directory and frame count, so
+appending a run's rows twice (a cell finished, the sweep was killed before it noted so) adds nothing.
+``rrlfd results`` and the report read it back.
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import os
+import platform
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from rrlfd.errors import DataError
+
+RESULTS_FILE = "results.csv"
+
+
+@dataclass(frozen=True)
+class ResultRow:
+    """One evaluation of one run on the held-out states."""
+
+    task: str
+    method: str
+    """The method's name in the sweep (``bc``, ``residual``, ``residual-td3``, ...)."""
+    options: str
+    """The grid point that makes this variant of the method, as sorted compact JSON (``{}``: none)."""
+    seed: int
+    frames: int
+    """RL frames when evaluated (0 for BC and for a residual's frame-0 evaluation)."""
+    success: float
+    ci_low: float
+    """The 95 % Wilson interval of this evaluation's success rate."""
+    ci_high: float
+    episodes: int
+    success_length: float | None
+    """Mean episode length of the successes (``None``: no success)."""
+    wall_s: float
+    """Wall time of the run (all of its attempts) up to the end of the cell."""
+    machine: str
+    run: str
+    """The run directory, relative to the table's directory."""
+
+    @property
+    def key(self) -> tuple[str, int]:
+        """What identifies the row: its run and frame count."""
+        return self.run, self.frames
+
+    @property
+    def option_values(self) -> dict[str, Any]:
+        """The grid point as a dict."""
+        return json.loads(self.options)
+
+    @property
+    def label(self) -> str:
+        """The method and its grid point, for tables and legends (``residual c=0.1 sigma=0.01``)."""
+        values = self.option_values
+        return " ".join([self.method, *(f"{k}={v}" for k, v in values.items())])
+
+
+COLUMNS = tuple(f.name for f in fields(ResultRow))
+
+
+def options_json(values: Mapping[str, Any]) -> str:
+    """The canonical ``options`` string of a grid point."""
+    return json.dumps(dict(sorted(values.items())), separators=(",", ":"))
+
+
+def machine_name() -> str:
+    """The CPU model and the number of cores (``AMD EPYC 7B13, 2 cores``), for every figure's row."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores"
+
+
+def _parse(record: Mapping[str, str], path: Path, line: int) -> ResultRow:
+    try:
+        length = record["success_length"]
+        return ResultRow(
+            task=record["task"],
+            method=record["method"],
+            options=record["options"],
+            seed=int(record["seed"]),
+            frames=int(record["frames"]),
+            success=float(record["success"]),
+            ci_low=float(record["ci_low"]),
+            ci_high=float(record["ci_high"]),
+            episodes=int(record["episodes"]),
+            success_length=float(length) if length not in ("", "None") else None,
+            wall_s=float(record["wall_s"]),
+            machine=record["machine"],
+            run=record["run"],
+        )
+    except (KeyError, ValueError, TypeError) as err:
+        raise DataError(
+            f"{path}:{line}: not a results row ({err}); the table was edited or damaged."
+        ) from err
+
+
+def read_rows(path: Path) -> list[ResultRow]:
+    """Every row of a results table, in file order.
+
+    Raises:
+        DataError: the file is missing, lacks a column or holds a row that does not parse.
+    """
+    if not path.is_file():
+        raise DataError(f"{path} does not exist; run `rrlfd sweep SPEC --out DIR` first.")
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        missing = set(COLUMNS) - set(reader.fieldnames or ())
+        if missing:
+            raise DataError(f"{path} lacks the columns {sorted(missing)}; it is not an rrlfd results table.")
+        return [_parse(record, path, line) for line, record in enumerate(reader, start=2)]
+
+
+def _csv_record(row: ResultRow) -> dict[str, Any]:
+    record = asdict(row)
+    record["success_length"] = "" if row.success_length is None else row.success_length
+    return record
+
+
+def append_rows(path: Path, rows: Iterable[ResultRow]) -> int:
+    """Append the rows not in the table yet (by ``ResultRow.key``), under a lock; returns how many.
+
+    Cells in parallel slots (or on other machines with a shared disk) append to the same file: the lock
+    keeps lines whole and the key check keeps a re-appended run from doubling.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a+", newline="") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            f.seek(0)
+            empty = f.seek(0, os.SEEK_END) == 0
+            f.seek(0)
+            present = None if empty else {(r["run"], int(r["frames"])) for r in csv.DictReader(f)}
+            new = [row for row in rows if present is None or row.key not in present]
+            f.seek(0, os.SEEK_END)
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            if present is None:
+                writer.writeheader()
+            writer.writerows(_csv_record(row) for row in new)
+            f.flush()
+            os.fsync(f.fileno())
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+    return len(new)
+
+
+def write_rows(path: Path, rows: Iterable[ResultRow]) -> Path:
+    """Write a whole table atomically (temporary name, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=COLUMNS)
+        writer.writeheader()
+        writer.writerows(_csv_record(row) for row in rows)
+    os.replace(tmp, path)
+    return path

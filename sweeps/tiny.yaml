@@ -1,0 +1,22 @@
+# The test grid: 2 tasks x 2 methods (BC, the residual) x 2 seeds at the tiny presets; minutes on 2 cores.
+#   rrlfd sweep sweeps/tiny.yaml --out runs/sweep-tiny && rrlfd results runs/sweep-tiny
+name: tiny
+tasks: [pick, push]
+seeds: [0, 1]
+# Held-out episodes of every evaluation (seeds 5000, 5001, ...: the evaluation protocol's).
+eval_episodes: 2
+# `rrlfd collect` flags: one dataset per task, shared by every seed.
+collect: {episodes: 2, image-size: 32, viewpoints: 2, camera: workspace}
+# `rrlfd train-bc` flags: one BC base per task and seed (the demos' image size unless given).
+bc: {preset: tiny, bc.epochs: 1}
+# Methods beside BC, each on the BC base of its task and seed: `method` (what runs), `preset`, `budgets`
+# (frames it is evaluated at; it trains to the largest), `options` (flags of every variant) and `grid`
+# (flag -> values: one variant per combination, e.g. the paper's `c` x `dmpo.policy-init-std`).
+methods:
+  residual:
+    method: residual
+    preset: tiny
+    budgets: [100, 200]
+# Per-task additions: `collect` / `bc` flags, or `data: FILE.h5` (an existing dataset, e.g. ingested demos).
+# per_task:
+#   door: {collect: {expert: ../shared/data/adroit/door-v0.pickle}}

@@ -1,0 +1,211 @@
+"""The sweep runner: spec checks, the plan of cells, and real tiny sweeps (interrupted, failing, on Ray)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from rrlfd.errors import ConfigError
+from rrlfd.experiments.spec import SweepSpec
+from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep
+from rrlfd.experiments.table import RESULTS_FILE, read_rows
+
+TINY = Path(__file__).resolve().parents[2] / "sweeps" / "tiny.yaml"
+
+
+def _spec(**changes):
+    data = yaml.safe_load(TINY.read_text())
+    data.update(changes)
+    return SweepSpec.from_dict(data)
+
+
+def test_flag_args_spell_flags_as_tyro_reads_them():
+    assert flag_args({"c": 0.1, "residual.eval-frames": [10, 20], "residual.base-features": False}) == [
+        "--c", "0.1", "--residual.eval-frames", "10", "20", "--residual.no-base-features",
+    ]  # fmt: skip
+    assert flag_args({"progress": True, "bc.bf16": False}) == ["--progress", "--bc.no-bf16"]
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"tasks": []}, "`tasks` must be a non-empty list"),
+        ({"tasks": ["pick", "nope"]}, "unknown task 'nope'"),
+        ({"seeds": [0, 0]}, "lists a value twice"),
+        ({"colect": {}}, "unknown keys ['colect']"),
+        ({"methods": {"bc": {"budgets": [1]}}}, "`bc` always runs"),
+        ({"methods": {"r": {"method": "residual", "budgets": []}}}, "`budgets` must be a list"),
+        ({"methods": {"r": {"method": "residual", "budgets": [5], "grid": {"c": []}}}}, "non-empty list"),
+        ({"per_task": {"door": {"data": "x.h5"}}}, "not in `tasks`"),
+    ],
+)
+def test_spec_errors_name_the_key(changes, message):
+    with pytest.raises(ConfigError, match="^<spec>: .*" + message.replace("[", r"\[").replace("]", r"\]")):
+        _spec(**changes)
+
+
+def test_plan_is_the_grid_with_each_cell_after_what_it_needs(tmp_path):
+    spec = _spec(
+        methods={
+            "residual": {"method": "residual", "preset": "tiny", "budgets": [200, 100]},
+            "grid": {
+                "method": "residual",
+                "budgets": [50],
+                "grid": {"c": [0.1, 1], "dmpo.policy-init-std": [0.01, 0.1, 1]},
+            },
+        },
+        per_task={"push": {"data": str(tmp_path / "push.h5"), "bc": {"bc.epochs": 2}}},
+    )  # fmt: skip
+    cells = plan_cells(spec, tmp_path)
+    # 1 dataset (push brings its own), 2 x 2 BC bases, 2 x 2 x (1 + 2 x 3) RL runs.
+    assert [c.kind for c in cells].count("data") == 1
+    assert [c.kind for c in cells].count("bc") == 4
+    assert [c.kind for c in cells].count("rl") == 28
+    position = {c.id: i for i, c in enumerate(cells)}
+    assert all(position[need] < position[c.id] for c in cells for need in c.needs)
+    grid = [c for c in cells if c.method == "grid" and c.task == "pick" and c.seed == 1]
+    assert [json.loads(c.options) for c in grid][:2] == [
+        {"c": 0.1, "dmpo.policy-init-std": 0.01}, {"c": 0.1, "dmpo.policy-init-std": 0.1},
+    ]  # fmt: skip
+    assert grid[1].id == "cells/pick/grid/c=0.1,dmpo.policy-init-std=0.1/seed1"
+    command = " ".join(grid[1].commands[0])
+    assert f"--base bc:{tmp_path}/cells/pick/bc/default/seed1/run" in command
+    assert "--c 0.1 --dmpo.policy-init-std 0.1" in command and "--frames 50" in command
+    residual = next(c for c in cells if c.method == "residual")
+    assert residual.budgets == (100, 200) and "--residual.eval-frames 100 200" in " ".join(
+        residual.commands[0]
+    )
+    push_bc = next(c for c in cells if c.kind == "bc" and c.task == "push")
+    assert push_bc.needs == () and f"--data {tmp_path}/push.h5" in " ".join(push_bc.commands[0])
+    assert "--bc.epochs 2" in " ".join(push_bc.commands[0])
+    with pytest.raises(ConfigError, match="unknown method 'rl'"):
+        plan_cells(
+            dataclasses.replace(spec, methods=(dataclasses.replace(spec.methods[0], method="rl"),)), tmp_path
+        )
+
+
+def _status(out: Path) -> dict[str, str]:
+    found = {}
+    for path in out.glob(f"**/{CELL_FILE}"):
+        try:
+            found[str(path.parent.relative_to(out))] = json.loads(path.read_text())["status"]
+        except (json.JSONDecodeError, KeyError):
+            pass
+    return found
+
+
+def _without_times(path: Path):
+    return [dataclasses.replace(row, wall_s=0.0) for row in read_rows(path)]
+
+
+@pytest.mark.slow
+def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
+    spec = SweepSpec.from_file(TINY)
+    whole = run_sweep(spec, tmp_path / "whole", threads=1, say=lambda line: None)
+    assert (whole["cells"], whole["ran"], whole["failed"], whole["skipped"]) == (10, 10, 0, 0)
+    rows = read_rows(tmp_path / "whole" / RESULTS_FILE)
+    # Per task and seed: the BC evaluation and the residual's at both budgets.
+    assert sorted((r.task, r.method, r.seed, r.frames) for r in rows) == sorted(
+        (task, method, seed, frames)
+        for task in ("pick", "push")
+        for seed in (0, 1)
+        for method, frames in (("bc", 0), ("residual", 100), ("residual", 200))
+    )
+    assert all(
+        r.episodes == 2 and 0 <= r.ci_low <= r.success <= r.ci_high <= 1 and r.wall_s > 0 for r in rows
+    )
+    assert all((tmp_path / "whole" / r.run / "config.yaml").is_file() for r in rows)
+
+    out = tmp_path / "killed"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    command = [sys.executable, "-m", "rrlfd.cli", "sweep", str(TINY), "--out", str(out), "--threads", "1"]
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while (
+        list(_status(out).values()).count("done") < 3 and time.monotonic() < deadline and proc.poll() is None
+    ):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {
+        cell: json.loads((out / cell / CELL_FILE).read_text())
+        for cell, s in _status(out).items()
+        if s == "done"
+    }
+    assert 3 <= len(before) < 10
+
+    again = run_sweep(spec, out, threads=1, say=lambda line: None)
+    assert again["reused"] == len(before) and again["ran"] == 10 - len(before) and again["failed"] == 0
+    for cell, record in before.items():  # the finished cells were not run again
+        assert json.loads((out / cell / CELL_FILE).read_text())["finished"] == record["finished"]
+    assert _without_times(out / RESULTS_FILE) == _without_times(tmp_path / "whole" / RESULTS_FILE)
+
+    # A third call finds everything done and changes nothing.
+    table = read_rows(out / RESULTS_FILE)
+    third = run_sweep(spec, out, threads=1, say=lambda line: None)
+    assert (third["reused"], third["ran"]) == (10, 0)
+    assert read_rows(out / RESULTS_FILE) == table
+
+
+@pytest.mark.slow
+def test_a_failing_cell_is_recorded_its_dependents_skipped_and_the_rest_go_on(tmp_path):
+    spec = _spec(
+        seeds=[0],
+        methods={"bad": {"method": "residual", "preset": "tiny", "budgets": [100], "options": {"c": -1}}},
+        per_task={"push": {"bc": {"bc.epochs": 0}}},
+    )
+    lines: list[str] = []
+    summary = run_sweep(spec, tmp_path, threads=1, say=lines.append)
+    assert (summary["cells"], summary["ran"], summary["failed"], summary["skipped"]) == (6, 5, 2, 1)
+    failures = {f["cell"]: f["error"] for f in summary["failures"]}
+    assert "`residual_scale` (`--c`) must be > 0" in failures["cells/pick/bad/default/seed0"]
+    assert "epochs" in failures["cells/push/bc/default/seed0"]
+    assert any("cells/push/bad/default/seed0: skipped" in line for line in lines)
+    assert _status(tmp_path)["cells/pick/bc/default/seed0"] == "done"
+    assert [(r.task, r.method) for r in read_rows(tmp_path / RESULTS_FILE)] == [("pick", "bc")]
+    # The failures are tried again, the finished cells are not.
+    again = run_sweep(spec, tmp_path, threads=1, say=lambda line: None)
+    assert (again["reused"], again["ran"], again["failed"]) == (3, 2, 2)
+    record = json.loads((tmp_path / "cells/pick/bad/default/seed0" / CELL_FILE).read_text())
+    assert record["attempts"] == 2 and "--c -1" in record["commands"][0]
+
+
+def test_a_second_sweep_into_the_same_directory_is_refused(tmp_path):
+    import fcntl
+
+    tmp_path.mkdir(exist_ok=True)
+    with (tmp_path / ".sweep.lock").open("w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(ConfigError, match="another `rrlfd sweep` is running"):
+            run_sweep(_spec(), tmp_path)
+
+
+@pytest.mark.slow
+def test_ray_backend_runs_the_cells_on_a_loopback_cluster(tmp_path):
+    ray = pytest.importorskip("ray")
+    spec = _spec(tasks=["pick"], seeds=[0], methods={})
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        summary = run_sweep(spec, tmp_path, backend="ray", slots=2, threads=1, say=lambda line: None)
+    finally:
+        ray.shutdown()
+    assert (summary["ran"], summary["failed"], summary["backend"]) == (2, 0, "ray")
+    assert [(r.task, r.method, r.seed) for r in read_rows(tmp_path / RESULTS_FILE)] == [("pick", "bc", 0)]
+
+
+def test_demos_per_seed_give_each_seed_its_dataset_from_its_own_reset_seeds(tmp_path):
+    cells = plan_cells(_spec(demos_per_seed=True, methods={}), tmp_path)
+    data = [c for c in cells if c.kind == "data" and c.task == "pick"]
+    assert [c.id for c in data] == ["data/pick/seed0", "data/pick/seed1"]
+    assert "--seed 100000" in " ".join(data[1].commands[0])
+    bc = next(c for c in cells if c.id == "cells/pick/bc/default/seed1")
+    assert bc.needs == ("data/pick/seed1",) and f"{tmp_path}/data/pick/seed1/demos.h5" in bc.commands[0]
