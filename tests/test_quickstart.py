@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import imageio.v3 as iio
 import pytest
@@ -11,8 +12,9 @@ import pytest
 from rrlfd.commands.quickstart import Args, run
 from rrlfd.data import open_dataset
 from rrlfd.errors import ConfigError
-from rrlfd.eval.report import CURVE_FILE, VIDEO_FILE
 from rrlfd.experiments.quickstart import QUICKSTART_PRESETS, residual_inputs
+from rrlfd.experiments.results import RESULTS_MD, curve_file, video_file
+from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
 
 def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys):
@@ -48,11 +50,22 @@ def test_tiny_quickstart_writes_every_artifact_and_reuses_them(tmp_path, capsys)
     # Base and residual compared state by state: at most the 2 evaluated states can differ.
     assert printed["paired"]["gained"] + printed["paired"]["lost"] <= 2
     assert 0.0 < printed["paired"]["p_value"] <= 1.0
-    # 6. the report: page, curve and a readable side-by-side video.
+    # 6. the report: its results table (BC, then the residual's evaluations), written as `rrlfd results`
+    # writes one: page, tables, curve and a readable side-by-side video.
+    rows = read_rows(out / "report" / RESULTS_FILE)
+    assert [(r.method, r.frames, r.run) for r in rows] == [
+        ("bc", 0, "../bc"),
+        ("residual", 100, "../residual"),
+        ("residual", 200, "../residual"),
+    ]
+    assert rows[-1].success == printed["residual_success"] and rows[0].success == printed["bc_success"]
     index = (out / "report" / "index.html").read_text()
-    assert CURVE_FILE in index and VIDEO_FILE in index and "sign test" in index
-    assert (out / "report" / CURVE_FILE).stat().st_size > 0
-    frames = iio.imread(out / "report" / VIDEO_FILE)
+    assert curve_file("pick") in index and video_file("pick") in index and "sign test" in index
+    for src in re.findall(r'src="([^"]+)"', index):  # the figures and the video
+        assert (out / "report" / src).stat().st_size > 0
+    assert "| residual | 1 (Wilson CI) | 200 |" in (out / "report" / RESULTS_MD).read_text()
+    assert (out / "report" / curve_file("pick")).stat().st_size > 0
+    frames = iio.imread(out / "report" / video_file("pick"))
     assert frames.ndim == 4 and len(frames) > 1
 
     # Running again reuses every training stage instead of repeating it.
@@ -86,6 +99,8 @@ def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(t
     assert meta["learner"] == "td3"
     index = (tmp_path / "qs" / "report" / "index.html").read_text()
     assert "object positions (privileged)" in index and "TD3, preset tiny" in index
+    rows = read_rows(tmp_path / "qs" / "report" / RESULTS_FILE)
+    assert [(r.method, r.frames) for r in rows] == [("bc", 0), ("residual-td3", 200)]
 
 
 @pytest.mark.parametrize(

@@ -33,6 +33,8 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "eval": "evaluate",
     "train-residual": "train_residual",
     "quickstart": "quickstart",
+    "sweep": "sweep",
+    "results": "results",
 }
 
 _SUMMARIES = {
@@ -45,6 +47,8 @@ _SUMMARIES = {
     "eval": "evaluate a BC or residual run on the fixed held-out initial states",
     "train-residual": "train a residual policy with DMPO on a frozen base (a BC run, a script, any base)",
     "quickstart": "run the whole pipeline (demos, BC, residual, report) at small scale",
+    "sweep": "run a grid of tasks x methods x seeds from a spec file, resumably, into one results table",
+    "results": "aggregate a results table over seeds (rliable) into results.md and an HTML page with plots",
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import os
 import signal
@@ -209,3 +210,20 @@ def test_demos_per_seed_give_each_seed_its_dataset_from_its_own_reset_seeds(tmp_
     assert "--seed 100000" in " ".join(data[1].commands[0])
     bc = next(c for c in cells if c.id == "cells/pick/bc/default/seed1")
     assert bc.needs == ("data/pick/seed1",) and f"{tmp_path}/data/pick/seed1/demos.h5" in bc.commands[0]
+
+
+@pytest.mark.parametrize("path", sorted(TINY.parent.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_committed_spec_plans(path, tmp_path):
+    cells = plan_cells(SweepSpec.from_file(path), tmp_path)
+    assert cells and len({c.id for c in cells}) == len(cells)
+
+
+def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(tmp_path):
+    planned = [
+        {c.id: c.commands for c in plan_cells(SweepSpec.from_file(TINY.parent / f"{name}.yaml"), tmp_path)}
+        for name in ("quickstart", "learners", "paper_grid")
+    ]
+    for first, second in itertools.combinations(planned, 2):
+        common = set(first) & set(second)
+        assert any("/bc/" in cell for cell in common)
+        assert all(first[cell] == second[cell] for cell in common)

@@ -1,8 +1,10 @@
 """The whole RRLfD pipeline at small scale, as named stages that reuse or resume what a previous call did.
 
 Stages: collect expert demos (``OUT/demos.h5``), train BC (``OUT/bc``), evaluate BC on the held-out states,
-train and evaluate the residual on the frozen BC policy (``OUT/residual``), write the report
-(``OUT/report/index.html``). Each stage's time is kept in ``OUT/stages.json``.
+train and evaluate the residual on the frozen BC policy (``OUT/residual``), write the report: the BC row and
+the residual's evaluation rows go into ``OUT/report/results.csv`` and ``rrlfd results``' page builder writes
+``OUT/report/index.html`` from them, with the quickstart's own sections (the paired sign test, the stages, the
+settings, the files). Each stage's time is kept in ``OUT/stages.json``.
 """
 
 from __future__ import annotations
@@ -26,10 +28,12 @@ from rrlfd.eval.protocol import (
     evaluate_to_dir,
     read_per_seed_success,
 )
-from rrlfd.eval.report import VIDEO_FILE, film_comparison, write_report
+from rrlfd.eval.report import links_section, paired_paragraph, settings_section, stages_section
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
 from rrlfd.experiments.pipeline import train_residual
-from rrlfd.policies import load_run_policy, read_run_info
+from rrlfd.experiments.results import RESULTS_MD, aggregate, evaluation_dir, film_videos, write_results
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, machine_name, row_from_evaluation, write_rows
+from rrlfd.policies import read_run_info
 from rrlfd.rl.residual import EVAL_HISTORY_FILE, RESIDUAL_PRESETS, describe_inputs
 
 STAGES_FILE = "stages.json"
@@ -219,8 +223,7 @@ def final_residual_success(res_dir: Path) -> tuple[dict[str, Any], dict[int, boo
     """The residual run's last evaluation, its per-state successes and every evaluation."""
     evaluations = runs.read_json(res_dir / EVAL_HISTORY_FILE)["evaluations"]
     final = evaluations[-1]
-    # Runs before the one-directory layout wrote eval/residual_<frames>.csv.
-    eval_dir = res_dir / final.get("eval_dir", f"eval/residual_{final['frames']:09d}")
+    eval_dir = evaluation_dir(res_dir, final["frames"], final.get("episodes", 0))
     return final, read_per_seed_success(eval_dir), evaluations
 
 
@@ -232,42 +235,60 @@ def paired_comparison(base: dict[str, Any], residual_success: dict[int, bool]) -
     return paired_sign_test(base_success, residual_success)
 
 
+def _row(plan: QuickstartPlan, method: str, evaluation: dict[str, Any], wall_s: float, run: str) -> ResultRow:
+    """A results row of one evaluation summary (a BC one has no frames: 0)."""
+    return row_from_evaluation(
+        evaluation, task=plan.spec.name, method=method, options="{}", seed=plan.seed,
+        frames=evaluation.get("frames", 0), wall_s=wall_s, machine=machine_name(), run=run,
+    )  # fmt: skip
+
+
+def _result_rows(
+    plan: QuickstartPlan,
+    bc_eval: dict[str, Any],
+    evaluations: list[dict[str, Any]],
+    seconds: dict[str, float],
+) -> list[ResultRow]:
+    """The quickstart as a results table (``OUT/report/results.csv``): the BC row, then the residual's."""
+    learner = plan.sizes.learner
+    method = "residual" if learner == "dmpo" else f"residual-{learner}"
+    bc_seconds = seconds.get("train BC", 0.0) + seconds.get("evaluate BC", 0.0)
+    residual_seconds = seconds.get("train + evaluate residual", 0.0)
+    rows = [_row(plan, "bc", bc_eval, bc_seconds, "../bc")]
+    return rows + [_row(plan, method, e, residual_seconds, "../residual") for e in evaluations]
+
+
 def report_stage(
     plan: QuickstartPlan, bc_dir: Path, bc_eval: dict[str, Any], stages: _Stages
 ) -> dict[str, Any]:
-    """Film base and residual side by side, write the report; returns the quickstart's summary."""
+    """Write the rows, film base and residual side by side, write the report; returns the summary."""
     started, res_dir, sizes = time.perf_counter(), plan.out / "residual", plan.sizes
     final, residual_success, evaluations = final_residual_success(res_dir)
     paired = paired_comparison(bc_eval, residual_success)
     report_dir = plan.out / "report"
-    comparison = film_comparison(
-        plan.spec.name,
-        dict(read_run_info(bc_dir).get("env", {})),
-        functools.partial(load_bc_policy, bc_dir),
-        functools.partial(load_run_policy, res_dir),
-        [plan.eval_config.seed + e for e in range(sizes.eval_episodes)],
-        report_dir / VIDEO_FILE,
-        base_success={int(k): v for k, v in bc_eval.get("per_seed_success", {}).items()},
-        residual_success=residual_success,
-    )
+    rows = _result_rows(plan, bc_eval, evaluations, stages.seconds())
+    write_rows(report_dir / RESULTS_FILE, rows)
+    films = film_videos(report_dir, aggregate(rows))
     stages.done("report", started, reused=False)
-    index = write_report(
+    links = {
+        "results table (results.csv)": report_dir / RESULTS_FILE,
+        "results tables (results.md)": report_dir / RESULTS_MD,
+        "residual metrics.csv": res_dir / runs.METRICS_FILE,
+        "BC metrics.csv": bc_dir / runs.METRICS_FILE,
+        "residual evaluations.json": res_dir / EVAL_HISTORY_FILE,
+        "BC evaluation episodes.csv": Path(bc_eval.get("episodes_csv", bc_dir / "eval")),
+    }
+    written = write_results(
         report_dir,
+        rows,
         title=f"RRLfD quickstart: {plan.spec.name}",
-        task=plan.spec.name,
-        base=bc_eval,
-        residual=final,
-        evaluations=evaluations,
-        stages=stages.seconds(),
-        comparison=comparison,
-        paired=paired,
-        settings=_report_settings(plan),
-        links={
-            "residual metrics.csv": res_dir / runs.METRICS_FILE,
-            "BC metrics.csv": bc_dir / runs.METRICS_FILE,
-            "residual evaluations.json": res_dir / EVAL_HISTORY_FILE,
-            "BC evaluation episodes.csv": Path(bc_eval.get("episodes_csv", bc_dir / "eval")),
-        },
+        videos=films,
+        extra_sections=[
+            paired_paragraph(paired),
+            stages_section(stages.seconds()),
+            settings_section(_report_settings(plan)),
+            links_section(links, report_dir),
+        ],
     )
     return {
         "task": plan.spec.name,
@@ -280,7 +301,7 @@ def report_stage(
         "residual_preset": sizes.residual_preset,
         "frames": final["frames"],
         **({"paired": paired.as_dict()} if paired is not None else {}),
-        "report": str(index),
+        "report": written["index_html"],
     }
 
 

@@ -45,6 +45,7 @@ from rrlfd.experiments.table import (
     append_rows,
     machine_name,
     options_json,
+    row_from_evaluation,
     write_rows,
 )
 
@@ -211,17 +212,13 @@ def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[Result
         evaluations = runs.read_json(run / EVAL_HISTORY_FILE)["evaluations"]
     assert cell.seed is not None
     return [
-        ResultRow(
+        row_from_evaluation(
+            e,
             task=cell.task,
             method=cell.method,
             options=cell.options,
             seed=cell.seed,
             frames=_budget(e["frames"], cell.budgets),
-            success=e["success_rate"],
-            ci_low=e["ci95"][0],
-            ci_high=e["ci95"][1],
-            episodes=e["episodes"],
-            success_length=e["mean_success_length"],
             wall_s=round(wall_s, 1),
             machine=machine,
             run=cell.run,

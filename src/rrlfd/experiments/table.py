@@ -67,6 +67,20 @@ class ResultRow:
 COLUMNS = tuple(f.name for f in fields(ResultRow))
 
 
+def row_from_evaluation(evaluation: Mapping[str, Any], **row: Any) -> ResultRow:
+    """A row from an evaluation summary (``success_rate``, ``ci95``, ``episodes``, ``mean_success_length``).
+
+    Args:
+        evaluation: what the protocol wrote (``rrlfd eval``'s summary, a residual run's evaluations).
+        **row: the other columns (task, method, options, seed, frames, wall_s, machine, run).
+    """
+    low, high = evaluation["ci95"]
+    return ResultRow(
+        success=evaluation["success_rate"], ci_low=low, ci_high=high, episodes=evaluation["episodes"],
+        success_length=evaluation.get("mean_success_length"), **row,
+    )  # fmt: skip
+
+
 def options_json(values: Mapping[str, Any]) -> str:
     """The canonical ``options`` string of a grid point."""
     return json.dumps(dict(sorted(values.items())), separators=(",", ":"))

@@ -1,0 +1,40 @@
+"""``rrlfd results``: aggregate a results table over seeds (rliable) into ``results.md`` and an HTML page."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import tyro
+from tyro.conf import Positional
+
+from rrlfd.experiments.results import DEFAULT_REPS
+from rrlfd.utils import print_json_line
+
+
+@dataclass(frozen=True)
+class Args:
+    """Aggregate DIR/results.csv (from `rrlfd sweep`) over seeds, per task and method variant, with rliable.
+
+    Mean success, IQM and P(improvement over BC), each with a bootstrap 95 % interval, into DIR/results.md
+    and DIR/index.html, with DIR/figures/ (learning curves, final bars, grid heat maps, a BC-vs-best video).
+    """
+
+    dir: Annotated[Positional[Path], tyro.conf.arg(metavar="DIR")]
+    """The directory holding `results.csv` (the rows' run directories are relative to it)."""
+    reps: int = DEFAULT_REPS
+    """Bootstrap resamples of each 95 % interval."""
+    videos: bool = True
+    """Film BC and each task's best variant side by side (`--no-videos`: skip; needs the run directories)."""
+    title: str = "RRLfD results"
+    """The title of the page and of `results.md`."""
+
+
+def run(args: Args) -> dict[str, Any]:
+    """Write the tables, figures and page, and print the summary line."""
+    from rrlfd.experiments.results import write_results
+
+    summary = write_results(args.dir, title=args.title, videos=args.videos, reps=args.reps)
+    print_json_line(summary)
+    return summary

@@ -1,0 +1,185 @@
+"""The figures of ``rrlfd results``: learning curves, final-success bars and grid heat maps, one task each.
+
+Every figure shows success on the held-out states aggregated over seeds (``rrlfd.experiments.results``): the
+mean with its 95 % interval (a stratified bootstrap over seeds, or one run's Wilson interval), as PNGs
+written with matplotlib's Agg backend.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from rrlfd.experiments.results import Aggregate, Variant
+
+_FIGSIZE = (6.4, 4.0)
+_DPI = 100
+_BAND_ALPHA = 0.2
+_BC_COLOR = "tab:gray"
+_X_MARGIN = 0.02  # of the largest frame count, left of frame 0
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _bounds(agg: Aggregate) -> tuple[float, float]:
+    """The mean's interval (the mean itself when there is none)."""
+    mean = agg.mean
+    return (mean.value if mean.low is None else mean.low), (mean.value if mean.high is None else mean.high)
+
+
+def _save(fig: Any, ax: Axes, path: Path, title: str, rate_axis: bool = True) -> Path:
+    """Title the figure, write it and close it; ``rate_axis``: the y axis is a success rate."""
+    if rate_axis:
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, bbox_inches="tight")  # keeps a legend placed outside the axes
+    _pyplot().close(fig)
+    return path
+
+
+def plot_curves(variants: Sequence[Variant], bc: Variant | None, path: Path, title: str = "") -> Path:
+    """Plot mean success against frames per variant with its 95 % band, and BC as a horizontal band.
+
+    Args:
+        variants: the task's non-BC variants.
+        bc: the task's BC variant, if any.
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
+    if bc is not None:
+        low, high = _bounds(bc.final)
+        ax.axhspan(low, high, color=_BC_COLOR, alpha=_BAND_ALPHA / 1.5, linewidth=0)
+        rate = bc.final.mean.value
+        ax.axhline(rate, color=_BC_COLOR, linestyle="--", label=f"BC (n={bc.final.n})")
+        # Before any learning a residual agent is its base: the curves start from BC at frame 0.
+        ax.errorbar([0], [rate], yerr=[[rate - low], [high - rate]], fmt="s", color=_BC_COLOR, capsize=3)
+    for variant, color in zip(variants, _colors(variants), strict=True):
+        frames = [a.frames for a in variant.curve]
+        bounds = [_bounds(a) for a in variant.curve]
+        means = [a.mean.value for a in variant.curve]
+        ax.plot(frames, means, "o-", color=color, label=_legend(variant.final))
+        ax.fill_between(frames, *zip(*bounds, strict=True), color=color, alpha=_BAND_ALPHA, linewidth=0)
+    last = max((a.frames for v in variants for a in v.curve), default=1)
+    ax.set_xlim(left=-_X_MARGIN * last)
+    ax.set_xlabel("training frames (env steps)")
+    ax.set_ylabel("success rate on held-out states")
+    # Below the axes: a sweep's many variants would hide the curves.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize="small")
+    return _save(fig, ax, path, title)
+
+
+def plot_final(variants: Sequence[Variant], path: Path, title: str = "") -> Path:
+    """Plot each variant's final mean success as a bar with its 95 % interval.
+
+    Args:
+        variants: the task's variants (BC included).
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written.
+    """
+    plt = _pyplot()
+    finals = [v.final for v in variants]
+    fig, ax = plt.subplots(figsize=(max(_FIGSIZE[0], 1.2 * len(finals)), _FIGSIZE[1]), dpi=_DPI)
+    means = np.array([f.mean.value for f in finals])
+    bounds = np.array([_bounds(f) for f in finals])  # [variants, 2]
+    colors = _colors(variants)
+    ax.bar(
+        range(len(finals)), means, color=colors, yerr=[means - bounds[:, 0], bounds[:, 1] - means], capsize=4
+    )
+    ax.set_xticks(range(len(finals)), [_legend(f) for f in finals], rotation=20, ha="right", fontsize="small")
+    ax.set_ylabel("final success rate on held-out states")
+    return _save(fig, ax, path, title)
+
+
+def grid_axes(variants: Sequence[Variant]) -> tuple[tuple[str, list[Any]], tuple[str, list[Any]]] | None:
+    """The two parameters and their values if one method's variants form a 2-parameter grid, else None."""
+    points = [json.loads(v.final.options) for v in variants]
+    if len(points) < 2 or any(len(p) != 2 or p.keys() != points[0].keys() for p in points):
+        return None
+    first, second = sorted(points[0])
+    return (first, _sorted_values(p[first] for p in points)), (
+        second,
+        _sorted_values(p[second] for p in points),
+    )
+
+
+def _sorted_values(values: Any) -> list[Any]:
+    unique = list(dict.fromkeys(values))
+    try:
+        return sorted(unique)
+    except TypeError:  # mixed numbers and strings
+        return sorted(unique, key=str)
+
+
+def plot_grid(variants: Sequence[Variant], path: Path, title: str = "") -> Path | None:
+    """Plot the final mean success of a method's 2-parameter grid as an annotated heat map.
+
+    Args:
+        variants: one method's variants on one task.
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written, or ``None`` if the variants are not a 2-parameter grid.
+    """
+    axes = grid_axes(variants)
+    if axes is None:
+        return None
+    (row_key, row_values), (col_key, col_values) = axes
+    cells = np.full((len(row_values), len(col_values)), np.nan)  # [rows, cols]; NaN: not run
+    seeds = np.zeros_like(cells, dtype=int)
+    for v in variants:
+        point = json.loads(v.final.options)
+        i, j = row_values.index(point[row_key]), col_values.index(point[col_key])
+        cells[i, j], seeds[i, j] = v.final.mean.value, v.final.n
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
+    image = ax.imshow(cells, vmin=0.0, vmax=1.0, cmap="viridis", aspect="auto")
+    for (i, j), value in np.ndenumerate(cells):
+        if not np.isnan(value):
+            color = "black" if value > 0.5 else "white"
+            ax.text(j, i, f"{100 * value:.0f} %\nn={seeds[i, j]}", ha="center", va="center", color=color)
+    ax.set_xticks(range(len(col_values)), [str(v) for v in col_values])
+    ax.set_yticks(range(len(row_values)), [str(v) for v in row_values])
+    ax.set_xlabel(col_key)
+    ax.set_ylabel(row_key)
+    fig.colorbar(image, ax=ax, label="final mean success")
+    return _save(fig, ax, path, title, rate_axis=False)
+
+
+def _colors(variants: Sequence[Variant]) -> list[str]:
+    """Grey for BC, then matplotlib's cycle in order: a variant has the same colour in every figure."""
+    cycle = _pyplot().rcParams["axes.prop_cycle"].by_key()["color"]
+    colors, index = [], 0
+    for v in variants:
+        colors.append(_BC_COLOR if v.is_bc else cycle[index % len(cycle)])
+        index += not v.is_bc
+    return colors
+
+
+def _legend(agg: Aggregate) -> str:
+    return f"{agg.label} (n={agg.n})"

@@ -1,0 +1,526 @@
+"""A results table aggregated over seeds with rliable, written as ``results.md`` and an HTML page.
+
+For each task and each variant of a method (its name and grid point), at each frame count: the mean success
+over seeds and the IQM (the mean of the middle 50 %), each with a stratified bootstrap 95 % interval, and the
+probability of improvement over the task's BC rows (Agarwal et al. 2021, "Deep Reinforcement Learning at the
+Edge of the Statistical Precipice"; ``rliable``). A variant's final evaluation is its largest frame count.
+With one seed the bootstrap has nothing to resample: the interval is then the run's own Wilson interval over
+its episodes. A variant with the same seeds on every task is also aggregated over all tasks ([runs, tasks]).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import html
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rrlfd import runs
+from rrlfd.errors import ConfigError, DataError
+from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
+from rrlfd.eval.report import (
+    Comparison,
+    film_comparison,
+    fmt_interval,
+    image,
+    section,
+    table,
+    video_section,
+    write_page,
+)
+from rrlfd.experiments.plots import plot_curves, plot_final, plot_grid
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows
+
+BC_METHOD = "bc"
+ALL_TASKS = "all tasks"
+DEFAULT_REPS = 2000
+"""Bootstrap resamples of each interval."""
+RESULTS_MD = "results.md"
+FIGURES_DIR = "figures"
+_MINUTE_LIMIT_S = 120  # wall times below this are shown in seconds, below _HOUR_LIMIT_S in minutes
+_HOUR_LIMIT_S = 7200
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with its 95 % interval.
+
+    ``None`` ends: no interval (one seed over all tasks, or an IQM or P(improvement) before the final frame
+    count unless asked for).
+    """
+
+    value: float
+    low: float | None
+    high: float | None
+
+
+@dataclass(frozen=True)
+class Aggregate:
+    """One variant's scores over seeds at one frame count, on one task (or on all tasks)."""
+
+    task: str
+    method: str
+    options: str
+    label: str
+    frames: int
+    seeds: tuple[int, ...]
+    mean: Estimate
+    iqm: Estimate
+    improvement: Estimate | None
+    """P(a seed of this variant beats a seed of BC); ``None`` for BC itself or a task without BC rows."""
+    wall_s: float
+    """Mean wall time of the runs."""
+
+    @property
+    def n(self) -> int:
+        """The number of seeds."""
+        return len(self.seeds)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A method with one grid point on one task: its learning curve and the rows of its final evaluation."""
+
+    curve: tuple[Aggregate, ...]
+    """One aggregate per frame count, in increasing frames."""
+    final_rows: tuple[ResultRow, ...]
+    """The rows at the final frame count, by seed."""
+
+    @property
+    def final(self) -> Aggregate:
+        """The aggregate at the largest frame count."""
+        return self.curve[-1]
+
+    @property
+    def is_bc(self) -> bool:
+        """Whether this is the BC base."""
+        return self.final.method == BC_METHOD
+
+
+@dataclass(frozen=True)
+class Results:
+    """Every variant of every task, the all-tasks aggregates and the machines the runs ran on."""
+
+    variants: tuple[Variant, ...]
+    overall: tuple[Aggregate, ...]
+    machines: tuple[str, ...]
+
+    @property
+    def tasks(self) -> list[str]:
+        """The tasks, sorted."""
+        return sorted({v.final.task for v in self.variants})
+
+    def of_task(self, task: str) -> list[Variant]:
+        """The variants of a task: BC first, then by method and grid point."""
+        return [v for v in self.variants if v.final.task == task]
+
+    def bc(self, task: str) -> Variant | None:
+        """The task's BC variant (the one without options if the table holds several)."""
+        return _reference(self.variants, task)
+
+    def best(self, task: str) -> Variant | None:
+        """The non-BC variant of a task with the highest final mean success."""
+        others = [v for v in self.of_task(task) if not v.is_bc]
+        return max(others, key=lambda v: v.final.mean.value, default=None)
+
+
+@contextlib.contextmanager
+def _lent_global_rng(rng: np.random.RandomState) -> Iterator[None]:
+    """Run with NumPy's global state taken from ``rng`` (and handed back to it), restoring the global one.
+
+    rliable 1.2 draws its bootstrap indices from the global ``np.random``; ``random_state`` reaches only arch.
+    """
+    saved = np.random.get_state()
+    np.random.set_state(rng.get_state())
+    try:
+        with warnings.catch_warnings():
+            # arch deprecates the `random_state` keyword that rliable passes on to it.
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        rng.set_state(np.random.get_state())
+        np.random.set_state(saved)
+
+
+@dataclass(frozen=True)
+class _Bootstrap:
+    """How intervals are drawn: resamples, random numbers, and at which frame counts the IQM's and P's."""
+
+    reps: int
+    rng: np.random.RandomState
+    every_frame: bool
+
+    def estimate(self, func: Callable[..., float], arrays: Sequence[np.ndarray], interval: bool) -> Estimate:
+        """``func`` of [runs, tasks] arrays, with its stratified bootstrap interval if ``interval``."""
+        from rliable import library
+
+        if not interval or max(a.shape[0] for a in arrays) < 2:
+            return Estimate(float(func(*arrays)), None, None)
+        # One array: runs resampled within each task; several: each resampled on its own (rliable's rule).
+        data = arrays[0] if len(arrays) == 1 else list(arrays)
+        points, intervals = library.get_interval_estimates(
+            {"x": data}, lambda *a: np.array([func(*a)]), reps=self.reps, random_state=self.rng
+        )
+        low, high = intervals["x"][:, 0]
+        return Estimate(float(points["x"][0]), float(low), float(high))
+
+
+def _estimates(
+    scores: np.ndarray,
+    bc_scores: np.ndarray | None,
+    wilson: tuple[float, float] | None,
+    boot: _Bootstrap,
+    final: bool,
+) -> tuple[Estimate, Estimate, Estimate | None]:
+    """Mean, IQM and P(improvement over BC) of [runs, tasks] scores; ``wilson``: one run's own interval.
+
+    The mean has its interval at every frame count (the curves draw it); the IQM and P(improvement), whose
+    resamples are the slow ones (P runs a rank test on each), at the final one unless ``boot.every_frame``.
+    """
+    from rliable import metrics
+
+    full = final or boot.every_frame
+    mean = boot.estimate(metrics.aggregate_mean, [scores], interval=True)
+    iqm = boot.estimate(metrics.aggregate_iqm, [scores], interval=full)
+    if scores.shape[0] == 1 and wilson is not None:
+        mean, iqm = (Estimate(e.value, *wilson) for e in (mean, iqm))
+    improvement = None
+    if bc_scores is not None:
+        improvement = boot.estimate(metrics.probability_of_improvement, [scores, bc_scores], interval=full)
+    return mean, iqm, improvement
+
+
+def _curve_point(
+    rows: Sequence[ResultRow], bc_scores: np.ndarray | None, boot: _Bootstrap, final: bool
+) -> Aggregate:
+    """The aggregate of one variant's rows at one frame count (one row per seed)."""
+    first = rows[0]
+    scores = np.array([[r.success] for r in rows])  # [runs, 1]
+    wilson = (first.ci_low, first.ci_high) if len(rows) == 1 else None
+    reference = None if first.method == BC_METHOD else bc_scores
+    mean, iqm, improvement = _estimates(scores, reference, wilson, boot, final)
+    return Aggregate(
+        task=first.task, method=first.method, options=first.options, label=first.label, frames=first.frames,
+        seeds=tuple(r.seed for r in rows), mean=mean, iqm=iqm, improvement=improvement,
+        wall_s=float(np.mean([r.wall_s for r in rows])),
+    )  # fmt: skip
+
+
+def _group(rows: Sequence[ResultRow]) -> dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]]:
+    """(task, method, options) -> frames -> seed -> row (a later row for the same cell wins)."""
+    groups: dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]] = {}
+    for row in rows:
+        groups.setdefault((row.task, row.method, row.options), {}).setdefault(row.frames, {})[row.seed] = row
+    return groups
+
+
+def _variant(
+    by_frames: Mapping[int, Mapping[int, ResultRow]], bc: Variant | None, boot: _Bootstrap
+) -> Variant:
+    """A variant's curve from its rows (frames -> seed -> row), against its task's BC variant."""
+    bc_scores = None if bc is None else _scores([bc])
+    curve = []
+    for frames in sorted(by_frames):
+        rows = [by_frames[frames][seed] for seed in sorted(by_frames[frames])]
+        curve.append(_curve_point(rows, bc_scores, boot, final=frames == max(by_frames)))
+    final = by_frames[max(by_frames)]
+    return Variant(tuple(curve), tuple(final[seed] for seed in sorted(final)))
+
+
+def _scores(variants: Sequence[Variant]) -> np.ndarray:
+    """[runs, tasks] final success of variants with the same number of seeds, one variant per task."""
+    return np.array([[r.success for r in v.final_rows] for v in variants]).T
+
+
+def _reference(variants: Sequence[Variant], task: str) -> Variant | None:
+    """The BC variant of a task that others are compared with: the one without options, else the first."""
+    candidates = [v for v in variants if v.is_bc and v.final.task == task]
+    return next((v for v in candidates if v.final.options == "{}"), candidates[0] if candidates else None)
+
+
+def _overall(variants: Sequence[Variant], boot: _Bootstrap) -> list[Aggregate]:
+    """The all-tasks aggregate of each variant that has the same seeds on every task (two tasks or more)."""
+    tasks = sorted({v.final.task for v in variants})
+    bc = [v for v in (_reference(variants, task) for task in tasks) if v is not None]
+    same_runs = len(bc) == len(tasks) and len({len(v.final_rows) for v in bc}) == 1
+    bc_scores = _scores(bc) if same_runs else None
+    by_key: dict[tuple[str, str], list[Variant]] = {}
+    for v in variants:  # in task order
+        by_key.setdefault((v.final.method, v.final.options), []).append(v)
+    out = []
+    for (method, options), group in by_key.items():
+        finals = [v.final for v in group]
+        if len(tasks) < 2 or len(group) != len(tasks) or len({f.seeds for f in finals}) != 1:
+            continue
+        reference = None if method == BC_METHOD else bc_scores
+        mean, iqm, improvement = _estimates(_scores(group), reference, None, boot, final=True)
+        out.append(Aggregate(
+            task=ALL_TASKS, method=method, options=options, label=finals[0].label,
+            frames=max(f.frames for f in finals), seeds=finals[0].seeds, mean=mean, iqm=iqm,
+            improvement=improvement, wall_s=float(np.mean([f.wall_s for f in finals])),
+        ))  # fmt: skip
+    return out
+
+
+def aggregate(
+    rows: Sequence[ResultRow],
+    *,
+    reps: int = DEFAULT_REPS,
+    random_state: np.random.RandomState | None = None,
+    every_frame: bool = False,
+) -> Results:
+    """Aggregate a results table over seeds, per task and variant, at every frame count.
+
+    Args:
+        rows: the table's rows.
+        reps: bootstrap resamples of each interval.
+        random_state: the bootstrap's random numbers (default ``RandomState(0)``: the same table gives the
+            same intervals).
+        every_frame: give the IQM and P(improvement) intervals at every frame count, not only the final one
+            (the mean has them everywhere); their resamples are the slow ones.
+
+    Returns:
+        Every variant's learning curve and final evaluation, and the all-tasks aggregates.
+
+    Raises:
+        DataError: the table holds no rows.
+        ConfigError: ``reps`` is below 1.
+    """
+    if not rows:
+        raise DataError("the results table holds no rows yet; let `rrlfd sweep` finish a cell first.")
+    if reps < 1:
+        raise ConfigError(f"`reps` (`--reps`) must be at least 1; got {reps}.")
+    rng = np.random.RandomState(0) if random_state is None else random_state
+    boot = _Bootstrap(reps, rng, every_frame)
+    groups = _group(rows)
+    # Per task: BC first (the others are compared with it), then by method and grid point.
+    keys = sorted(groups, key=lambda k: (k[0], k[1] != BC_METHOD, k[1], k[2]))
+    built: dict[tuple[str, str, str], Variant] = {}
+    with _lent_global_rng(rng):
+        for key in (k for k in keys if k[1] == BC_METHOD):
+            built[key] = _variant(groups[key], None, boot)
+        bc = list(built.values())
+        for key in (k for k in keys if k[1] != BC_METHOD):
+            built[key] = _variant(groups[key], _reference(bc, key[0]), boot)
+        variants = [built[k] for k in keys]
+        overall = _overall(variants, boot)
+    return Results(tuple(variants), tuple(overall), tuple(sorted({r.machine for r in rows})))
+
+
+def evaluation_dir(run_dir: Path, frames: int, episodes: int) -> Path:
+    """Where a run's evaluation at ``frames`` lies: its ``evaluations.json`` record (RL runs), else BC's.
+
+    Args:
+        run_dir: the run directory.
+        frames: the evaluation's frame count.
+        episodes: its number of episodes (a BC run's evaluation directory is named by it).
+    """
+    from rrlfd.rl.residual import EVAL_HISTORY_FILE  # torch: only when a run is read
+
+    history = run_dir / EVAL_HISTORY_FILE
+    if history.is_file():
+        for record in runs.read_json(history)["evaluations"]:
+            if record["frames"] == frames:
+                # Runs before the one-directory layout wrote eval/residual_<frames>.csv.
+                return run_dir / record.get("eval_dir", f"eval/residual_{frames:09d}")
+    return default_eval_dir(run_dir, DEFAULT_EVAL_SEED, episodes)
+
+
+def curve_file(task: str) -> str:
+    """The learning-curve figure of a task, relative to the results directory."""
+    return f"{FIGURES_DIR}/{task}_curve.png"
+
+
+def video_file(task: str) -> str:
+    """The side-by-side video (BC and the best variant) of a task, relative to the results directory."""
+    return f"{FIGURES_DIR}/{task}_bc_vs_best.mp4"
+
+
+def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
+    """Plot a task's learning curves, final bars and each 2-parameter grid under ``out_dir``."""
+    variants = results.of_task(task)
+    others = [v for v in variants if not v.is_bc]
+    paths = [
+        plot_curves(others, results.bc(task), out_dir / curve_file(task), f"{task}: success against frames"),
+        plot_final(variants, out_dir / FIGURES_DIR / f"{task}_final.png", f"{task}: final success"),
+    ]
+    for method in sorted({v.final.method for v in others}):
+        grid = [v for v in others if v.final.method == method]
+        path = plot_grid(grid, out_dir / FIGURES_DIR / f"{task}_grid_{method}.png", f"{task}: {method}")
+        paths += [path] if path is not None else []
+    return paths
+
+
+def _state_success(out_dir: Path, row: ResultRow) -> dict[int, bool]:
+    """Held-out seed -> success of a row's evaluation."""
+    return read_per_seed_success(evaluation_dir(out_dir / row.run, row.frames, row.episodes))
+
+
+def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
+    """Film BC and the task's best variant at a seed where BC fails a state the other solves, if any."""
+    from rrlfd.bc import load_bc_policy
+    from rrlfd.policies import load_run_policy, read_run_info
+
+    bc, best = results.bc(task), results.best(task)
+    if bc is None or best is None:
+        return None
+    bc_rows = {r.seed: r for r in bc.final_rows}
+    pairs = [(bc_rows[r.seed], r) for r in best.final_rows if r.seed in bc_rows]
+    # A table copied without its run directories can still be aggregated, just not filmed.
+    pairs = [(b, r) for b, r in pairs if (out_dir / b.run).is_dir() and (out_dir / r.run).is_dir()]
+    if not pairs:
+        return None
+    successes = [(_state_success(out_dir, b), _state_success(out_dir, r)) for b, r in pairs]
+    index = next((i for i, (b, r) in enumerate(successes) if any(not b[s] and r.get(s) for s in b)), 0)
+    (bc_row, row), (bc_success, success) = pairs[index], successes[index]
+    bc_run, run = out_dir / bc_row.run, out_dir / row.run
+    return film_comparison(
+        task,
+        dict(read_run_info(bc_run).get("env", {})),
+        functools.partial(load_bc_policy, bc_run),
+        functools.partial(load_run_policy, run),
+        sorted(bc_success) or [DEFAULT_EVAL_SEED + e for e in range(bc_row.episodes)],
+        out_dir / video_file(task),
+        base_success=bc_success,
+        residual_success=success,
+    )
+
+
+def film_videos(out_dir: Path, results: Results) -> dict[str, Comparison]:
+    """Film BC and the best non-BC variant side by side on each task whose run directories are present.
+
+    Args:
+        out_dir: the results directory (the rows' runs are relative to it; the videos go under it).
+        results: the aggregated table.
+
+    Returns:
+        Task -> the filmed comparison.
+    """
+    films = {task: _film_task(out_dir, results, task) for task in results.tasks}
+    return {task: film for task, film in films.items() if film is not None}
+
+
+_HEADER = (
+    "method",
+    "seeds",
+    "final frames",
+    "mean success",
+    "IQM",
+    "P(improvement over BC)",
+    "mean wall time",
+)
+
+
+def _cells(agg: Aggregate, markup: bool) -> list[str]:
+    """A table row of an aggregate (HTML if ``markup``, else markdown)."""
+    seeds = f"{agg.n}" if agg.n > 1 or agg.task == ALL_TASKS else "1 (Wilson CI)"
+    poi = agg.improvement
+    return [
+        html.escape(agg.label) if markup else agg.label.replace("|", "\\|"),
+        seeds,
+        f"{agg.frames:,}",
+        fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup),
+        fmt_interval(agg.iqm.value, agg.iqm.low, agg.iqm.high, markup=markup),
+        "–" if poi is None else fmt_interval(poi.value, poi.low, poi.high, percent=False, markup=markup),
+        _fmt_seconds(agg.wall_s),
+    ]
+
+
+def _fmt_seconds(seconds: float) -> str:
+    if seconds < _MINUTE_LIMIT_S:
+        return f"{seconds:.0f} s"
+    if seconds < _HOUR_LIMIT_S:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _method_note(results: Results, reps: int) -> str:
+    return (
+        "Success on the fixed held-out initial states at each variant's final frame count: the mean over "
+        f"seeds and the IQM (mean of the middle 50 %) with stratified-bootstrap 95 % intervals ({reps} "
+        "resamples, rliable); P(improvement over BC) is the probability that a seed of the method beats a "
+        "seed of the task's BC (averaged over the tasks in the all-tasks table), with its 95 % interval. "
+        "With one seed the interval is that run's 95 % Wilson interval over its episodes. Machines: "
+        f"{'; '.join(results.machines)}."
+    )
+
+
+def markdown(results: Results, title: str, reps: int = DEFAULT_REPS) -> str:
+    """The tables of ``results.md``: one per task (then all tasks), for a README to include."""
+    lines = [f"# {title}", "", _method_note(results, reps)]
+    groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
+    for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
+        lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
+        lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
+    return "\n".join(lines) + "\n"
+
+
+def _task_section(out_dir: Path, results: Results, task: str, film: Comparison | None) -> str:
+    figures = write_figures(out_dir, results, task)
+    best = results.best(task)
+    body = [
+        table(_HEADER, [_cells(v.final, markup=True) for v in results.of_task(task)]),
+        *(image(path, out_dir, path.stem.replace("_", " ")) for path in figures),
+        video_section(film, out_dir, "BC", best.final.label if best is not None else ""),
+    ]
+    return section(task, "".join(body))
+
+
+def write_results(
+    out_dir: Path,
+    rows: Sequence[ResultRow] | None = None,
+    *,
+    title: str = "RRLfD results",
+    videos: bool | Mapping[str, Comparison] = True,
+    reps: int = DEFAULT_REPS,
+    random_state: np.random.RandomState | None = None,
+    extra_sections: Sequence[str] = (),
+) -> dict[str, Any]:
+    """Aggregate a results table and write ``results.md``, ``index.html`` and the figures under ``out_dir``.
+
+    Args:
+        out_dir: the results directory (holds ``results.csv``; the rows' runs are relative to it).
+        rows: the rows (default: read ``out_dir/results.csv``).
+        title: the page's and the markdown's title.
+        videos: film BC and each task's best variant (``True``), none (``False``), or these, already filmed.
+        reps: bootstrap resamples of each interval.
+        random_state: the bootstrap's random numbers (default ``RandomState(0)``).
+        extra_sections: HTML sections appended to the page (the quickstart's stages, settings, files).
+
+    Returns:
+        The summary: paths written, and each task's and variant's final mean success with its interval.
+
+    Raises:
+        DataError: no ``results.csv`` (or an empty or damaged one).
+    """
+    rows = read_rows(out_dir / RESULTS_FILE) if rows is None else list(rows)
+    results = aggregate(rows, reps=reps, random_state=random_state)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    films = film_videos(out_dir, results) if videos is True else dict(videos or {})
+    sections = [_task_section(out_dir, results, task, films.get(task)) for task in results.tasks]
+    if results.overall:
+        sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
+    md = out_dir / RESULTS_MD
+    md.write_text(markdown(results, title, reps))
+    index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
+    return {
+        "results_md": str(md),
+        "index_html": str(index),
+        "rows": len(rows),
+        "final": {task: _final_means(v.final for v in results.of_task(task)) for task in results.tasks},
+        **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
+        "videos": {task: str(film.path) for task, film in films.items()},
+    }
+
+
+def _final_means(aggs: Any) -> dict[str, dict[str, Any]]:
+    return {
+        a.label: {"mean": a.mean.value, "ci95": [a.mean.low, a.mean.high], "seeds": a.n, "frames": a.frames}
+        for a in aggs
+    }

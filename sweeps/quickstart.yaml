@@ -1,0 +1,16 @@
+# `rrlfd quickstart` (preset cpu) on Pick at three seeds: the README's and docs/results.md's quickstart table.
+# Each seed records its own demos (reset seeds 100000·seed on), trains its BC base and the residual on it.
+#   rrlfd sweep sweeps/quickstart.yaml --out runs/pick && rrlfd results runs/pick
+name: quickstart
+tasks: [pick]
+seeds: [0, 1, 2]
+eval_episodes: 200
+demos_per_seed: true
+collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
+bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
+methods:
+  residual:
+    method: residual
+    preset: fast
+    budgets: [12500, 25000]
+    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}

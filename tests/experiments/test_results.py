@@ -1,0 +1,160 @@
+"""`rrlfd results`: aggregation over seeds checked by hand, the figures and pages it writes, the command."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from rrlfd.cli import main
+from rrlfd.errors import ConfigError, DataError
+from rrlfd.eval.stats import wilson_interval
+from rrlfd.experiments.results import ALL_TASKS, RESULTS_MD, aggregate, curve_file, write_results
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
+
+EPISODES = 20
+REPS = 200
+BC = [0.2, 0.3, 0.25, 0.4, 0.1, 0.35, 0.3, 0.2]
+RESIDUAL_100 = [0.3, 0.3, 0.3, 0.5, 0.1, 0.4, 0.3, 0.2]
+RESIDUAL_200 = [0.5, 0.6, 0.3, 1.0, 0.2, 0.7, 0.55, 0.45]
+
+
+def row(task: str, method: str, seed: int, frames: int, success: float, **options: float) -> ResultRow:
+    low, high = wilson_interval(round(success * EPISODES), EPISODES)
+    return ResultRow(
+        task=task, method=method, options=options_json(options), seed=seed, frames=frames, success=success,
+        ci_low=low, ci_high=high, episodes=EPISODES, success_length=40.0, wall_s=60.0 + seed, machine="cpu",
+        run=f"runs/{task}/{method}{options_json(options)}/{seed}",
+    )  # fmt: skip
+
+
+def table(tasks: tuple[str, ...] = ("pick",)) -> list[ResultRow]:
+    rows = []
+    for task in tasks:
+        rows += [row(task, "bc", s, 0, v) for s, v in enumerate(BC)]
+        rows += [row(task, "residual", s, 100, v) for s, v in enumerate(RESIDUAL_100)]
+        rows += [row(task, "residual", s, 200, v) for s, v in enumerate(RESIDUAL_200)]
+    return rows
+
+
+def variant(results, task: str, method: str, options: str = "{}"):
+    return next(v for v in results.of_task(task) if (v.final.method, v.final.options) == (method, options))
+
+
+def test_mean_iqm_and_improvement_match_the_numbers_computed_by_hand():
+    results = aggregate(table(), reps=REPS, random_state=np.random.RandomState(0))
+    residual = variant(results, "pick", "residual")
+    final = residual.final
+    assert [a.frames for a in residual.curve] == [100, 200] and final.frames == 200
+    assert final.seeds == tuple(range(8)) and final.n == 8
+    assert final.mean.value == pytest.approx(4.3 / 8)
+    # IQM of 8 seeds: the mean of the middle four of 0.2 0.3 | 0.45 0.5 0.55 0.6 | 0.7 1.0.
+    assert final.iqm.value == pytest.approx((0.45 + 0.5 + 0.55 + 0.6) / 4)
+    # P(improvement): over the 64 (residual, BC) pairs, a win counts 1 and a tie 1/2.
+    pairs = [(x > y) + 0.5 * (x == y) for x in RESIDUAL_200 for y in BC]
+    assert final.improvement.value == pytest.approx(sum(pairs) / 64) == pytest.approx(55 / 64)
+    assert final.wall_s == pytest.approx(60 + 3.5)
+    bc = results.bc("pick").final
+    assert bc.mean.value == pytest.approx(np.mean(BC)) and bc.improvement is None
+    assert residual.curve[0].mean.value == pytest.approx(np.mean(RESIDUAL_100))
+    for agg in (final, bc):
+        for estimate in (agg.mean, agg.iqm, *([agg.improvement] if agg.improvement else [])):
+            assert estimate.low <= estimate.value <= estimate.high
+            assert estimate.low < estimate.high  # a real bootstrap, not a degenerate one
+    # Before the final frame count only the mean (the curves') has an interval, unless asked for.
+    early = residual.curve[0]
+    assert early.mean.low <= early.mean.value <= early.mean.high and early.iqm.low is None
+    assert early.improvement.value == pytest.approx(
+        sum((x > y) + 0.5 * (x == y) for x in RESIDUAL_100 for y in BC) / 64
+    )
+    everywhere = variant(aggregate(table(), reps=REPS, every_frame=True), "pick", "residual").curve[0]
+    assert everywhere.iqm.low <= everywhere.iqm.value <= everywhere.iqm.high
+    assert everywhere.improvement.low <= everywhere.improvement.value <= everywhere.improvement.high
+
+
+def test_the_bootstrap_is_reproducible_with_a_fixed_random_state():
+    first = aggregate(table(), reps=REPS, random_state=np.random.RandomState(3))
+    second = aggregate(table(), reps=REPS, random_state=np.random.RandomState(3))
+    other = aggregate(table(), reps=REPS, random_state=np.random.RandomState(4))
+    assert first == second and first != other
+
+
+def test_a_single_seed_reports_its_own_wilson_interval(tmp_path):
+    rows = [row("pick", "bc", 0, 0, 0.25), row("pick", "residual", 0, 200, 0.6)]
+    results = aggregate(rows, reps=REPS)
+    final = variant(results, "pick", "residual").final
+    assert final.n == 1 and final.mean.value == pytest.approx(0.6)
+    assert (final.mean.low, final.mean.high) == wilson_interval(12, EPISODES)
+    assert (final.iqm.low, final.iqm.high) == wilson_interval(12, EPISODES)
+    assert final.improvement.value == 1.0 and final.improvement.low is None  # one pair: nothing to resample
+    write_results(tmp_path, rows, videos=False, reps=REPS)
+    low, high = wilson_interval(12, EPISODES)
+    cells = f"| residual | 1 (Wilson CI) | 200 | 60 % [{100 * low:.0f}, {100 * high:.0f}] |"
+    assert cells in (tmp_path / RESULTS_MD).read_text()
+
+
+def test_all_tasks_is_aggregated_only_for_variants_with_the_same_seeds_everywhere():
+    rows = table(("pick", "push"))
+    # A grid variant run with seed 0 on pick and seed 1 on push: no [runs, tasks] array.
+    rows += [row("pick", "residual", 0, 200, 0.5, c=0.1), row("push", "residual", 1, 200, 0.5, c=0.1)]
+    results = aggregate(rows, reps=REPS)
+    assert {(a.method, a.options) for a in results.overall} == {("bc", "{}"), ("residual", "{}")}
+    overall = next(a for a in results.overall if a.method == "residual")
+    assert overall.task == ALL_TASKS and overall.seeds == tuple(range(8))
+    assert overall.mean.value == pytest.approx(4.3 / 8)  # the same scores on both tasks
+    assert overall.improvement.value == pytest.approx(55 / 64)  # P(improvement) averaged over the tasks
+    assert overall.mean.low <= overall.mean.value <= overall.mean.high
+
+
+def test_empty_tables_and_bad_reps_are_refused():
+    with pytest.raises(DataError, match="no rows"):
+        aggregate([])
+    with pytest.raises(ConfigError, match="--reps"):
+        aggregate(table(), reps=0)
+
+
+def grid_table() -> list[ResultRow]:
+    rows = table()
+    for i, (c, sigma) in enumerate([(0.1, 0.01), (0.1, 0.1), (1.0, 0.01), (1.0, 0.1)]):
+        rows += [row("pick", "residual-grid", s, 200, 0.1 * i + 0.05 * s, c=c, sigma=sigma) for s in range(2)]
+    return rows
+
+
+def referenced_files(page: str) -> list[str]:
+    return re.findall(r'(?:src|href)="([^"]+)"', page)
+
+
+def test_write_results_writes_tables_and_a_page_whose_figures_exist(tmp_path):
+    summary = write_results(tmp_path, grid_table(), title="Grid <test>", videos=False, reps=REPS)
+    assert summary["index_html"] == str(tmp_path / "index.html")
+    assert summary["final"]["pick"]["residual"]["mean"] == pytest.approx(4.3 / 8)
+    assert summary["final"]["pick"]["residual-grid c=1.0 sigma=0.1"]["seeds"] == 2
+    page = (tmp_path / "index.html").read_text()
+    assert "<title>Grid &lt;test&gt;</title>" in page
+    images = referenced_files(page)
+    assert curve_file("pick") in images and "figures/pick_final.png" in images
+    assert "figures/pick_grid_residual-grid.png" in images  # c x sigma forms a grid
+    assert "figures/pick_grid_residual.png" not in images  # one variant without options does not
+    for src in images:
+        assert (tmp_path / src).stat().st_size > 0
+    assert "<video" not in page
+    md = (tmp_path / RESULTS_MD).read_text()
+    assert "### pick" in md and "| method | seeds | final frames | mean success | IQM |" in md
+    assert "| residual | 8 | 200 | 54 % [" in md and "| bc | 8 | 0 | 26 % [" in md and "Machines: cpu." in md
+
+
+def test_rrlfd_results_writes_both_files_and_prints_a_json_line(tmp_path, capsys):
+    write_rows(tmp_path / RESULTS_FILE, table())
+    assert main(["results", str(tmp_path), "--reps", "50", "--no-videos", "--title", "Sweep"]) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed["results_md"] == str(tmp_path / RESULTS_MD) and printed["rows"] == 24
+    assert (tmp_path / RESULTS_MD).read_text().startswith("# Sweep\n")
+    assert (tmp_path / "index.html").is_file()
+
+
+def test_rrlfd_results_without_a_table_is_a_one_line_error(tmp_path, capsys):
+    assert main(["results", str(tmp_path / "nowhere")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{tmp_path / 'nowhere' / RESULTS_FILE} does not exist" in err
