@@ -34,10 +34,10 @@ def process_start(command: str, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
-def sweep_times(spec: SweepSpec, out: Path, slots: int) -> dict[str, float]:
-    """Run the spec from nothing with ``slots`` slots; its wall time and the sum of its cells' times."""
+def sweep_times(spec: SweepSpec, out: Path, slots: int, threads: int) -> dict[str, float]:
+    """Run the spec from nothing in ``slots`` slots; its wall time and the sum of its cells' times."""
     shutil.rmtree(out, ignore_errors=True)
-    summary = run_sweep(spec, out, slots=slots, say=lambda line: None)
+    summary = run_sweep(spec, out, slots=slots, threads=threads, say=lambda line: None)
     if summary["failed"]:
         raise SystemExit(f"cells failed: {summary['failures']}")
     cells = [json.loads(p.read_text()) for p in out.glob(f"**/{CELL_FILE}")]
@@ -53,15 +53,18 @@ def main() -> None:
     args = parser.parse_args()
     spec = SweepSpec.from_file(args.spec)
     starts = {name: process_start(name) for name in ("collect", "train-bc", "eval", "train-residual")}
-    one = sweep_times(spec, args.out / "slots1", 1)
-    two = sweep_times(spec, args.out / "slots2", 2)
+    one = sweep_times(spec, args.out / "slots1", 1, threads=2)
+    single = sweep_times(spec, args.out / "slots1-threads1", 1, threads=1)
+    two = sweep_times(spec, args.out / "slots2", 2, threads=1)
     bookkeeping = (one["wall"] - one["cell_sum"]) / one["cells"]
     grid = f"{one['cells']} cells, {one['commands']} commands"
     print(f"machine: {machine_name()}; spec: {args.spec} ({grid})\n")
     print("| measure | seconds |\n|---|---|")
     print(f"| tiny grid, 1 slot (2 threads per cell) | {one['wall']:.1f} |")
+    print(f"| tiny grid, 1 slot (1 thread per cell) | {single['wall']:.1f} |")
     print(f"| tiny grid, 2 slots (1 thread per cell) | {two['wall']:.1f} |")
-    print(f"| sum of the cells' times, 1 slot / 2 slots | {one['cell_sum']:.1f} / {two['cell_sum']:.1f} |")
+    sums = " / ".join(f"{t['cell_sum']:.1f}" for t in (one, single, two))
+    print(f"| sum of the cells' times, in the same three | {sums} |")
     print(f"| runner bookkeeping per cell (1 slot: wall − sum of cells) / cells | {bookkeeping:.2f} |")
     for name, seconds in starts.items():
         print(f"| a new process: `rrlfd {name} --help` | {seconds:.2f} |")

@@ -15,7 +15,10 @@ from collections.abc import Mapping
 from typing import Any, NamedTuple, Protocol
 
 import gymnasium as gym
+import torch
 from torch import Tensor
+
+from rrlfd.errors import DataError
 
 
 class BaseOutput(NamedTuple):
@@ -57,3 +60,24 @@ class BasePolicy(Protocol):
     def base_outputs(self, obs: Mapping[str, Any]) -> BaseOutput:
         """Run the base on a batch of observations (every array has a leading batch axis)."""
         ...
+
+
+def checked(out: BaseOutput, batch: int) -> BaseOutput:
+    """``out`` if its actions are [batch, D] and finite; a user's base that breaks this stops the run.
+
+    Raises:
+        DataError: the base returned another batch size, a non-matrix action or NaN / inf actions (a NaN
+            action would reach the simulator and the replay, and every later update would learn from it).
+    """
+    for name in ("base_action", "env_action"):
+        action = getattr(out, name)
+        if action.ndim != 2 or action.shape[0] != batch:
+            raise DataError(
+                f"the base policy returned `{name}` of shape {list(action.shape)} for {batch} observations; "
+                "`base_outputs` must return [B, action dims]."
+            )
+        if not bool(torch.isfinite(action).all()):
+            raise DataError(
+                f"the base policy returned non-finite `{name}` (NaN or inf); fix the base or its inputs."
+            )
+    return out

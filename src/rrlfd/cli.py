@@ -12,7 +12,9 @@ module's ``ALIASES`` (short flag -> full flag) are rewritten before parsing.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import io
 import os
 import sys
 import typing
@@ -20,7 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rrlfd.errors import RrlfdError
+from rrlfd.errors import RrlfdError, UsageError, one_line
 
 # name -> module in rrlfd.commands (nested dicts are command groups: `rrlfd ingest hand-dapg ...`).
 COMMANDS: dict[str, str | dict[str, str]] = {
@@ -85,19 +87,33 @@ def _expand_aliases(argv: Sequence[str], aliases: dict[str, str]) -> list[str]:
 
 
 def _parse(module: Any, argv: list[str], prog: str) -> Any:
-    """Build the command's ``Args`` from ``argv``, over its preset's or run config's defaults."""
+    """Build the command's ``Args`` from ``argv``, over its preset's or run config's defaults.
+
+    Raises:
+        UsageError: the arguments do not parse (tyro's boxed message, as one line).
+    """
     import tyro
 
     argv = _expand_aliases(argv, getattr(module, "ALIASES", {}))
     default_args = getattr(module, "default_args", None)
-    if default_args is None:
-        return tyro.cli(module.Args, args=argv, prog=prog)
-    preset = _flag_value(argv, "--preset") or module.DEFAULT_PRESET
-    config = _flag_value(argv, "--config")
-    # An unknown preset falls back to the default one; tyro then rejects the `--preset` value.
-    presets = typing.get_args(module.PresetName)
-    default = default_args(preset if preset in presets else module.DEFAULT_PRESET, config and Path(config))
-    return tyro.cli(module.Args, args=argv, prog=prog, default=default)
+    kwargs: dict[str, Any] = {"args": argv, "prog": prog}
+    if default_args is not None:
+        preset = _flag_value(argv, "--preset") or module.DEFAULT_PRESET
+        config = _flag_value(argv, "--config")
+        # An unknown preset falls back to the default one; tyro then rejects the `--preset` value.
+        presets = typing.get_args(module.PresetName)
+        kwargs["default"] = default_args(
+            preset if preset in presets else module.DEFAULT_PRESET, config and Path(config)
+        )
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(printed):
+            return tyro.cli(module.Args, **kwargs)
+    except SystemExit as stop:
+        if stop.code in (0, None):  # --help went to stdout; anything else tyro said goes out as it was
+            sys.stderr.write(printed.getvalue())
+            raise
+        raise UsageError(f"{one_line(printed.getvalue())} (see `{prog} --help`)") from None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -108,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f"error: unknown command {name!r}.\n\n{_usage()}", file=sys.stderr)
+        print(f"error: unknown command {name!r}; `rrlfd --help` lists the commands.", file=sys.stderr)
         return 2
     target = COMMANDS[name]
     prog = f"rrlfd {name}"
@@ -117,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(_usage(name))
             return 0
         if rest[0] not in target:
-            print(f"error: unknown source {rest[0]!r} for `rrlfd {name}`.\n\n{_usage(name)}", file=sys.stderr)
+            print(f"error: unknown source {rest[0]!r}; `rrlfd {name} --help` lists them.", file=sys.stderr)
             return 2
         prog, module_name, rest = f"{prog} {rest[0]}", target[rest[0]], rest[1:]
     else:
@@ -127,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         module.run(_parse(module, rest, prog))
     except RrlfdError as err:
-        print(f"error: {err}", file=sys.stderr)
+        print("error: " + " ".join(str(err).split()), file=sys.stderr)  # one line, whatever the message holds
         return 2
     except KeyboardInterrupt:
         print("interrupted.", file=sys.stderr)

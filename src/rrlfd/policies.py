@@ -155,6 +155,8 @@ def parse_base(spec: str, task: str | None = None) -> BaseSource:
         return _scripted_source(spec, name) if is_scripted else _python_source(spec, name)
     if Path(spec).is_dir():
         return _bc_source(Path(spec), task)
+    if "/" in spec:  # a path (`--bc RUN_DIR`) that is not there
+        raise ConfigError(f"no BC run at {spec}; pass the directory of a `rrlfd train-bc` run.")
     raise ConfigError(
         f"unknown base {spec!r}; pass `bc:RUN_DIR`, `scripted[:NOISE]` or `python:package.module:factory`."
     )

@@ -253,17 +253,10 @@ def _die_with_parent() -> None:
 
 
 def _last_error(log: Path) -> str:
-    """The command's own error: its ``error: ...`` line, tyro's boxed message, else the log's last line."""
-    lines = [line.strip().strip("│╭╮╰╯─").strip() for line in log.read_text(errors="replace").splitlines()]
-    lines = [line for line in lines if line]
+    """The command's own one-line error (``error: ...``), else the log's last line (a traceback's)."""
+    lines = [line.strip() for line in log.read_text(errors="replace").splitlines() if line.strip()]
     errors = [line for line in lines if line.startswith("error:")]
-    if errors:
-        return errors[-1]
-    helps = [i for i, line in enumerate(lines) if line.startswith("For full helptext")]
-    if helps:  # a flag tyro refused: the message is the box's lines from "Error ..." to the help pointer
-        starts = [i for i, line in enumerate(lines[: helps[-1]]) if line.startswith("Error")]
-        return " ".join(lines[starts[-1] if starts else helps[-1] - 1 : helps[-1]])
-    return (lines or ["(no output)"])[-1]
+    return (errors or lines or ["(no output)"])[-1]
 
 
 def execute_cell(commands: tuple[tuple[str, ...], ...], log: Path, threads: int) -> Outcome:

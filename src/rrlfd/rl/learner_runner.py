@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
+from rrlfd.errors import RrlfdError
 from rrlfd.rl.learning import LearningStack
 from rrlfd.rl.replay import TransitionBuffer
 from rrlfd.rl.schedule import UpdateSchedule
@@ -178,6 +179,8 @@ class ConcurrentLearner(InlineLearner):
                 lambda: self._error is not None or self.limiter.actors_may_act(frames, self.steps)
             )
             weights, self._weights = self._weights, None
+            if isinstance(self._error, RrlfdError):  # the user's to fix (non-finite losses): its own message
+                raise self._error
             if self._error is not None:
                 raise RuntimeError("the learner thread failed") from self._error
         if weights is not None:

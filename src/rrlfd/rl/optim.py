@@ -1,4 +1,4 @@
-"""What the learners share: Adam with the fastest kernel, clipping without host syncs, CPU weight copies."""
+"""What the learners share: fast Adam, clipping without host syncs, skipped non-finite steps, CPU weights."""
 
 from __future__ import annotations
 
@@ -6,6 +6,8 @@ from collections.abc import Iterable
 
 import torch
 from torch import Tensor, nn
+
+from rrlfd.errors import TrainingError
 
 
 def adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
@@ -23,6 +25,68 @@ def clip_gradients(parameters: Iterable[nn.Parameter], max_norm: float | None) -
     if max_norm is None:
         return torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(p.grad) for p in grads]))
     return torch.nn.utils.clip_grad_norm_(grads, max_norm)
+
+
+def step_if_finite(optimizer: torch.optim.Optimizer, loss: Tensor, grad_norm: Tensor) -> bool:
+    """Apply ``optimizer.step()`` unless the loss or the gradient norm is NaN or inf; then drop the gradients.
+
+    Args:
+        optimizer: the optimizer whose parameters hold the gradients of ``loss``.
+        loss: [] the loss the gradients came from.
+        grad_norm: [] their global norm before clipping (clipping turns a non-finite norm into NaN grads).
+
+    Returns:
+        Whether the step was applied; if not, the weights and the optimizer's state are unchanged.
+    """
+    # The one host sync of the step: a NaN that reached Adam's moments would stay in the weights for good.
+    finite = bool(torch.isfinite(loss) & torch.isfinite(grad_norm))
+    if finite:
+        optimizer.step()
+    else:
+        optimizer.zero_grad(set_to_none=True)
+    return finite
+
+
+class NonfiniteGuard:
+    """Skip a learner's non-finite optimizer steps, count them, and stop a run that has them in every update.
+
+    A learner calls ``step`` in place of each ``optimizer.step()`` and ``end_update`` once at the end of each
+    update. ``consecutive`` is part of the learner's state, so that a resumed run counts on.
+
+    Args:
+        max_updates: raise after this many updates in a row with at least one skipped step.
+        learner: the learner's flag prefix (``dmpo``, ``td3``), for the error message.
+        device: where the metric tensor goes.
+    """
+
+    def __init__(self, max_updates: int, learner: str, device: torch.device) -> None:
+        self.max_updates, self.learner, self.device = max_updates, learner, device
+        self.consecutive = 0
+        self._skipped = 0
+
+    def step(self, optimizer: torch.optim.Optimizer, loss: Tensor, grad_norm: Tensor) -> bool:
+        """``step_if_finite``, counting the step in this update's metric if it was skipped."""
+        applied = step_if_finite(optimizer, loss, grad_norm)
+        self._skipped += not applied
+        return applied
+
+    def end_update(self) -> Tensor:
+        """Close the update: returns [] how many of its optimizer steps were skipped.
+
+        Raises:
+            TrainingError: if this is the ``max_updates``-th update in a row with a skipped step.
+        """
+        skipped, self._skipped = self._skipped, 0
+        self.consecutive = self.consecutive + 1 if skipped else 0
+        if self.consecutive >= self.max_updates:
+            name = self.learner
+            raise TrainingError(
+                f"the {name} learner's loss or gradients were NaN or inf in {self.consecutive} updates in a "
+                f"row (their steps were skipped); lower the learning rates (`--{name}.critic-lr`, "
+                f"`--{name}.policy-lr`), check the rewards and observations for NaN or inf, or raise "
+                f"`--{name}.max-nonfinite-updates`."
+            )
+        return torch.tensor(float(skipped), device=self.device)
 
 
 def cpu_state(module: nn.Module) -> dict[str, Tensor]:

@@ -92,7 +92,10 @@ class UpdateSchedule:
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """The replay fields every learner's config shares; each config adds its own ``observations_per_step``."""
+    """The fields every learner's config shares: replay, and when to stop on non-finite steps.
+
+    Each config adds its own ``observations_per_step``.
+    """
 
     discount: float = 0.99
     """γ: per-step discount."""
@@ -105,9 +108,14 @@ class ReplaySettings:
     max_replay_size: int = 1_000_000
     """Capacity of the FIFO replay buffer."""
 
+    # Faults.
+    max_nonfinite_updates: int = 100
+    """Stop the run after this many learner updates in a row with a NaN or inf loss or gradient (such an
+    optimizer step is always skipped, and counted in ``opt/nonfinite_steps``)."""
+
     def check_replay(self) -> None:
-        """Check the replay fields; raises ``ConfigError`` naming the field and the value received."""
-        for name in ("n_step", "batch_size", "min_replay_size"):
+        """Check the shared fields; raises ``ConfigError`` naming the field and the value received."""
+        for name in ("n_step", "batch_size", "min_replay_size", "max_nonfinite_updates"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"`{name}` must be at least 1, got {getattr(self, name)}.")
         if not 0 < self.discount <= 1:

@@ -17,7 +17,7 @@ from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
-from rrlfd.rl.optim import adam, clip_gradients, cpu_state
+from rrlfd.rl.optim import NonfiniteGuard, adam, clip_gradients, cpu_state
 from rrlfd.rl.replay import Transition, checked_batch
 
 _STATE_VERSION = 1
@@ -47,6 +47,8 @@ class _CriticStep(NamedTuple):
 
 
 class _PolicyStep(NamedTuple):
+    loss: Tensor
+    """[] detached MPO loss (policy and dual terms)."""
     stats: PolicyLossStats
     mean: Tensor
     """[B, D] detached μ of the online policy."""
@@ -68,6 +70,11 @@ class DMPOLearner:
     3. the policy step: MPO loss with the online policy at o_t, clipped to ``max_grad_norm``;
     4. the dual step: temperatures and multipliers (not clipped), then clamped to the log-space floor;
     5. the target sync: hard copies when the step count reaches a multiple of ``target_update_period``.
+
+    An optimizer step whose loss or gradient is NaN or inf is skipped (``NonfiniteGuard``): its weights and
+    Adam state stay as they were, so the target sync only ever copies finite weights. ``opt/nonfinite_steps``
+    counts the skipped steps of each update, and ``cfg.max_nonfinite_updates`` such updates in a row raise
+    ``TrainingError``.
 
     The targets are copies of the online networks at construction, so with P = ``target_update_period``
     learner step k uses the online weights from the start of step P·⌊k/P⌋: the same as Acme, which copies at
@@ -101,6 +108,7 @@ class DMPOLearner:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.num_steps = 0
+        self.nonfinite = NonfiniteGuard(cfg.max_nonfinite_updates, "dmpo", self.device)
         if cfg.compile:
             # Instance attributes shadow the eager methods; the noise and the optimizer steps stay outside.
             self._target_pass = torch.compile(self._target_pass, dynamic=False)
@@ -119,6 +127,9 @@ class DMPOLearner:
         Returns:
             Metrics as detached 0-d tensors on the learner's device (no host sync here), with names
             ``loss/...``, ``dual/...``, ``kl/...``, ``q/...``, ``policy/...``, ``opt/...``.
+
+        Raises:
+            TrainingError: on the ``cfg.max_nonfinite_updates``-th update in a row with a skipped step.
         """
         o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
         train_policy = self.num_steps >= self.cfg.critic_warmup_steps  # a burn-in holds the policy and duals
@@ -126,9 +137,9 @@ class DMPOLearner:
         critic = self._critic_step(o_tm1, a_tm1, r_t, discount_t, targets)
         policy = self._policy_step(o_t, targets, train_policy)
         if train_policy:
-            self._dual_step()
+            self._dual_step(policy.loss)
         self._target_sync()
-        return _metrics(targets, critic, policy)
+        return {**_metrics(targets, critic, policy), "opt/nonfinite_steps": self.nonfinite.end_update()}
 
     def _targets(self, o_t: Tensor) -> _Targets:
         """Step 1, under ``no_grad``: π′(·|o_t), N actions a_j ~ π′ and Z′(o_t, a_j)."""
@@ -149,12 +160,12 @@ class DMPOLearner:
     def _critic_step(
         self, o_tm1: Tensor, a_tm1: Tensor, r_t: Tensor, discount_t: Tensor, targets: _Targets
     ) -> _CriticStep:
-        """Step 2: the categorical TD loss against the projected mixture; one Adam step, clipped."""
+        """Step 2: the categorical TD loss against the projected mixture; one clipped Adam step if finite."""
         loss, stats = self._critic_loss(o_tm1, a_tm1, r_t, discount_t, targets.logits)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = self._clip_gradients(self.critic.parameters())
-        self.critic_optimizer.step()
+        self.nonfinite.step(self.critic_optimizer, loss, grad_norm)
         return _CriticStep(loss.detach(), stats, grad_norm)
 
     def _critic_loss(
@@ -166,7 +177,7 @@ class DMPOLearner:
         return categorical_critic_loss(logits_tm1, r_t, discount_t, target_logits, self.critic.atoms)
 
     def _policy_step(self, o_t: Tensor, targets: _Targets, train: bool) -> _PolicyStep:
-        """Step 3: the MPO loss with the online policy at o_t; with ``train``, one Adam step, clipped.
+        """Step 3: the MPO loss with the online policy at o_t; with ``train``, a clipped Adam step if finite.
 
         The one backward of the MPO loss also fills the duals' gradients (its stop-gradients keep the policy
         and the dual terms apart); ``_dual_step`` applies them. Without ``train`` (the critic burn-in) the
@@ -179,8 +190,8 @@ class DMPOLearner:
             self.dual_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             grad_norm = self._clip_gradients(self.policy.parameters())
-            self.policy_optimizer.step()
-        return _PolicyStep(stats, mean.detach(), std.detach(), grad_norm)
+            self.nonfinite.step(self.policy_optimizer, loss, grad_norm)
+        return _PolicyStep(loss.detach(), stats, mean.detach(), std.detach(), grad_norm)
 
     def _policy_loss(self, o_t: Tensor, targets: _Targets) -> tuple[Tensor, PolicyLossStats, Tensor, Tensor]:
         """The forward part of step 3 (compiled with ``cfg.compile``): the loss, its stats, μ and σ."""
@@ -191,10 +202,15 @@ class DMPOLearner:
         )
         return loss, stats, mean, std
 
-    def _dual_step(self) -> None:
-        """Step 4: one Adam step of the temperatures and multipliers (not clipped), then their floor."""
-        self.dual_optimizer.step()
-        self.duals.clamp_()
+    def _dual_step(self, loss: Tensor) -> None:
+        """Step 4: one Adam step of the temperatures and multipliers (unclipped) if finite, then their floor.
+
+        Args:
+            loss: [] the MPO loss whose backward (in ``_policy_step``) filled the duals' gradients.
+        """
+        grad_norm = clip_gradients(self.duals.parameters(), None)
+        if self.nonfinite.step(self.dual_optimizer, loss, grad_norm):
+            self.duals.clamp_()
 
     def _target_sync(self) -> None:
         """Step 5: count the step and copy into the targets at each multiple of ``target_update_period``.
@@ -232,10 +248,11 @@ class DMPOLearner:
         return cpu_state(self.policy)
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume: networks, targets, duals, optimizers, generator and step count."""
+        """Everything needed to resume: networks, targets, duals, optimizers, generator and step counts."""
         return {
             "version": _STATE_VERSION,
             "num_steps": self.num_steps,
+            "nonfinite_updates": self.nonfinite.consecutive,
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "target_policy": self.target_policy.state_dict(),
@@ -279,6 +296,8 @@ class DMPOLearner:
         self.dual_optimizer.load_state_dict(state["dual_optimizer"])
         self.generator.set_state(state["generator"])
         self.num_steps = int(state["num_steps"])
+        # States saved before the count existed come from runs without the check: none counted yet.
+        self.nonfinite.consecutive = int(state.get("nonfinite_updates", 0))
 
 
 def _metrics(targets: _Targets, critic: _CriticStep, policy: _PolicyStep) -> dict[str, Tensor]:

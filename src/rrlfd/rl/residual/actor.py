@@ -22,7 +22,7 @@ import torch
 from torch import Tensor
 
 from rrlfd import keys as rk
-from rrlfd.base_policy import BaseOutput, BasePolicy
+from rrlfd.base_policy import BaseOutput, BasePolicy, checked
 from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool, PerEnv, SpacesView, StepBatch
 from rrlfd.rl.learners import sample_actions
@@ -91,9 +91,9 @@ class BaseBatch:
     def outputs(self, obs: dict[str, np.ndarray], indices: Sequence[int]) -> BaseOutput:
         """The base's outputs for the M observations ``obs`` ([M, ...] per key) of envs ``indices``."""
         if self.stateless:
-            return self.bases[0].base_outputs(obs)
+            return checked(self.bases[0].base_outputs(obs), len(indices))
         rows = [
-            self.bases[i].base_outputs({k: v[m : m + 1] for k, v in obs.items()})
+            checked(self.bases[i].base_outputs({k: v[m : m + 1] for k, v in obs.items()}), 1)
             for m, i in enumerate(indices)
         ]
         return BaseOutput(*(torch.cat(parts) for parts in zip(*rows, strict=True)))

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from rrlfd.base_policy import BaseOutput, BasePolicy
+from rrlfd.base_policy import BaseOutput, BasePolicy, checked
 from rrlfd.utils import check_shape
 
 
@@ -110,7 +110,7 @@ class ResidualPolicy:
     @torch.no_grad()
     def act_batch(self, obs: Mapping[str, Any]) -> np.ndarray:
         """Return the env actions [B, D] for a batch of observations: one base call, one residual call."""
-        base_out = self.base.base_outputs(obs)
+        base_out = checked(self.base.base_outputs(obs), len(next(iter(obs.values()))))
         residual_obs = residual_observation(base_out)  # [B, O]
         check_shape(residual_obs, (base_out.env_action.shape[0], self.policy.obs_dim), "residual observation")
         mean, _ = self.policy(residual_obs)  # [B, D]

@@ -236,13 +236,14 @@ class ResidualTrainer:
             "residual": asdict(self.cfg),
             self.cfg.learner: asdict(self.learner_cfg),
         }
-        # Where envs step and how many threads work change the wall time, not the results, and the budget may
-        # grow (a resumed run trains on to the new one): resuming may change them.
+        # Where envs step and how many threads work change the wall time, not the results, the budget may
+        # grow (a resumed run trains on to the new one) and a stopped run may get more non-finite steps.
         ignore = (
             "residual.eval_workers",
             "residual.env_runner",
             "residual.learner_threads",
             "residual.frames",
+            f"{self.cfg.learner}.max_nonfinite_updates",
         )
         learner_defaults = asdict(LEARNER_CONFIGS[self.cfg.learner]())
         defaults = {"residual": asdict(ResidualConfig()), self.cfg.learner: learner_defaults}

@@ -12,7 +12,7 @@ import torch
 from torch import Tensor
 
 from rrlfd.errors import DataError
-from rrlfd.rl.optim import adam, clip_gradients, cpu_state
+from rrlfd.rl.optim import NonfiniteGuard, adam, clip_gradients, cpu_state
 from rrlfd.rl.replay import Transition, checked_batch
 from rrlfd.rl.td3.config import TD3Config
 from rrlfd.rl.td3.networks import DeterministicPolicy, EnsembleCritic, TD3Networks
@@ -32,6 +32,11 @@ class TD3Learner:
     3. every ``policy_delay``-th update (the 2nd, 4th, ...): the policy step, −mean_{e,B} Q_e(o_tm1, μ(o_tm1))
        with the critics held (with ``bc_alpha``: −α/mean_B|Q̄|·mean_B Q̄ + mean_{B,D} μ², TD3+BC's loss with
        the zero residual, the base, as the behaviour), then θ′ ← (1 − τ)θ′ + τθ for the policy and critics.
+
+    An optimizer step whose loss or gradient is NaN or inf is skipped (``NonfiniteGuard``): its weights and
+    Adam state stay as they were, so the Polyak step only ever mixes in finite weights.
+    ``opt/nonfinite_steps`` counts the skipped steps of each update, and ``cfg.max_nonfinite_updates`` such
+    updates in a row raise ``TrainingError``.
 
     Args:
         cfg: the TD3 settings.
@@ -54,12 +59,17 @@ class TD3Learner:
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.num_steps = 0
+        self.nonfinite = NonfiniteGuard(cfg.max_nonfinite_updates, "td3", self.device)
         zero = torch.zeros((), device=self.device)
         # The policy's metrics from its last step, reported by every update so that their means stay means.
         self._policy_metrics = {"loss/policy": zero, "opt/grad_norm_policy": zero, "policy/action_abs": zero}
 
     def update(self, batch: Transition) -> dict[str, Tensor]:
-        """Run one learner step on ``batch``; returns detached 0-d metrics on the learner's device."""
+        """Run one learner step on ``batch``; returns detached 0-d metrics on the learner's device.
+
+        Raises:
+            TrainingError: on the ``cfg.max_nonfinite_updates``-th update in a row with a skipped step.
+        """
         o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
         target = self._target(r_t, discount_t, o_t)
         metrics = self._critic_step(o_tm1, a_tm1, target)
@@ -67,7 +77,7 @@ class TD3Learner:
         if self.num_steps % self.cfg.policy_delay == 0:
             self._policy_metrics = self._policy_step(o_tm1)
             self._polyak()
-        return {**metrics, **self._policy_metrics}
+        return {**metrics, **self._policy_metrics, "opt/nonfinite_steps": self.nonfinite.end_update()}
 
     @torch.no_grad()
     def _target(self, r_t: Tensor, discount_t: Tensor, o_t: Tensor) -> Tensor:
@@ -84,13 +94,13 @@ class TD3Learner:
         return r_t + discount_t * q_min
 
     def _critic_step(self, o_tm1: Tensor, a_tm1: Tensor, target: Tensor) -> dict[str, Tensor]:
-        """Step 2: the ensemble's squared TD error, one Adam step."""
+        """Step 2: the ensemble's squared TD error, one Adam step (if finite)."""
         q = self.critic(o_tm1, a_tm1)  # [E, B]
         loss = (q - target).square().mean(dim=1).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = clip_gradients(self.critic.parameters(), self.cfg.max_grad_norm)
-        self.critic_optimizer.step()
+        self.nonfinite.step(self.critic_optimizer, loss, grad_norm)
         q = q.detach()
         return {
             "loss/critic": loss.detach(),
@@ -101,7 +111,7 @@ class TD3Learner:
         }
 
     def _policy_step(self, o_tm1: Tensor) -> dict[str, Tensor]:
-        """Step 3: ascend the critics' mean value of μ(o_tm1), the critics held."""
+        """Step 3: ascend the critics' mean value of μ(o_tm1), the critics held; one Adam step (if finite)."""
         self.critic.requires_grad_(False)  # no critic weight gradients to compute
         try:
             action = self.policy.action(o_tm1)  # [B, D]
@@ -114,7 +124,7 @@ class TD3Learner:
         self.policy_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = clip_gradients(self.policy.parameters(), self.cfg.max_grad_norm)
-        self.policy_optimizer.step()
+        self.nonfinite.step(self.policy_optimizer, loss, grad_norm)
         return {
             "loss/policy": loss.detach(),
             "opt/grad_norm_policy": grad_norm,
@@ -142,10 +152,11 @@ class TD3Learner:
         return cpu_state(self.policy)
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume: networks, targets, optimizers, generator and step count."""
+        """Everything needed to resume: networks, targets, optimizers, generator and step counts."""
         return {
             "version": _STATE_VERSION,
             "num_steps": self.num_steps,
+            "nonfinite_updates": self.nonfinite.consecutive,
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "target_policy": self.target_policy.state_dict(),
@@ -179,4 +190,6 @@ class TD3Learner:
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.generator.set_state(state["generator"])
         self.num_steps = int(state["num_steps"])
+        # States saved before the count existed come from runs without the check: none counted yet.
+        self.nonfinite.consecutive = int(state.get("nonfinite_updates", 0))
         self._policy_metrics = {k: v.to(self.device) for k, v in state["policy_metrics"].items()}
