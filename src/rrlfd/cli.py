@@ -16,6 +16,7 @@ import contextlib
 import importlib
 import io
 import os
+import signal
 import sys
 import typing
 from collections.abc import Sequence
@@ -116,6 +117,10 @@ def _parse(module: Any, argv: list[str], prog: str) -> Any:
         raise UsageError(f"{one_line(printed.getvalue())} (see `{prog} --help`)") from None
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``), run the command and return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -139,6 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         module_name = target
     os.environ.setdefault("MUJOCO_GL", "egl")
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops a command as Ctrl-C does
     module = importlib.import_module(f"rrlfd.commands.{module_name}")
     try:
         module.run(_parse(module, rest, prog))

@@ -156,3 +156,23 @@ def test_config_errors() -> None:
         CollectConfig(task="pick", episodes=2, out=out, max_attempts=1)
     with pytest.raises(ConfigError, match="unknown task 'lift'"):
         CollectConfig(task="lift", episodes=1, out=out)
+
+
+def test_resume_completes_an_interrupted_collection_to_the_uninterrupted_dataset(tmp_path: Path) -> None:
+    whole, cut = tmp_path / "whole.h5", tmp_path / "cut.h5"
+    collect_demos(replace(PICK, out=whole, episodes=3, viewpoints=1), progress=False)
+    # An interrupted collection is what it kept: here its first episode.
+    collect_demos(replace(PICK, out=cut, episodes=1, viewpoints=1), progress=False)
+    summary = collect_demos(replace(PICK, out=cut, episodes=3, viewpoints=1, resume=True), progress=False)
+    assert (summary.episodes, summary.total_episodes, summary.first_seed) == (2, 3, 1)
+    (_, expected), (_, resumed) = read_all(whole), read_all(cut)
+    assert len(resumed) == 3
+    for a, b in zip(expected, resumed, strict=True):
+        assert a.seed == b.seed
+        np.testing.assert_array_equal(a.actions, b.actions)
+    again = collect_demos(replace(PICK, out=cut, episodes=3, viewpoints=1, resume=True), progress=False)
+    assert (again.episodes, again.total_episodes) == (0, 3)
+    # Nothing kept yet: the collection starts at its own first seed.
+    fresh = replace(PICK, out=tmp_path / "new.h5", episodes=1, viewpoints=1, seed=2, resume=True)
+    empty = collect_demos(fresh, progress=False)
+    assert (empty.first_seed, empty.episodes) == (2, 1)

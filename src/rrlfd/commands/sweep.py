@@ -38,15 +38,15 @@ class Args:
 def run(args: Args) -> dict[str, Any]:
     """Run (or continue) the sweep and print the summary line."""
     from rrlfd.experiments.spec import SweepSpec
-    from rrlfd.experiments.sweep import plan_cells, run_sweep
+    from rrlfd.experiments.sweep import THREADS, cell_threads, plan_cells, run_sweep
 
     spec = SweepSpec.from_file(args.spec)
     if args.dry_run:
-        cells = plan_cells(spec, args.out)
+        cells, threads = plan_cells(spec, args.out), str(cell_threads(args.threads, args.slots))
         for cell in cells:
             print(cell.id)
             for command in cell.commands:
-                print("    rrlfd " + " ".join(command))
+                print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         summary: dict[str, Any] = {"spec": spec.name, "cells": len(cells), "dry_run": True}
     else:
         summary = run_sweep(spec, args.out, slots=args.slots, backend=args.backend, threads=args.threads)

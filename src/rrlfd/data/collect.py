@@ -87,6 +87,8 @@ class CollectOptions:
         expert: Expert policy file for Adroit tasks (a DAPG pickle or an rrlfd state policy).
         append: Add the episodes to an existing dataset of the same task, image size, views, expert and
             camera.
+        resume: Continue an interrupted collection into the same `--out`: keep its episodes and record from
+            after its last seed until it holds `--episodes` (nothing when it does).
         max_attempts: Give up after this many attempts (default: 10 per requested episode, plus 10).
         max_episode_steps: Override the task's horizon while recording (default: the registry's).
         camera: Camera: UR5 `mime` (the paper's) or `workspace` (closer, for low resolutions); Adroit a
@@ -102,6 +104,7 @@ class CollectOptions:
     workers: int = 1
     expert: Path | None = None
     append: bool = False
+    resume: bool = False
     max_attempts: int | None = None
     max_episode_steps: int | None = None
     camera: str | None = None
@@ -597,6 +600,29 @@ def _give_up(config: CollectConfig, tally: _Tally, first_seed: int, created_here
     )
 
 
+def _resumed(config: CollectConfig) -> CollectConfig | None:
+    """What is left of an interrupted collection: the missing episodes, appended (``None``: nothing)."""
+    with open_dataset(config.out, task=config.spec.name) as reader:
+        have = len(reader)
+    if have >= config.episodes:
+        return None
+    # With episodes kept, the next seed follows the largest (``_existing``); without, the collection's own.
+    seed = config.seed if have == 0 else None
+    return dataclasses.replace(config, episodes=config.episodes - have, append=True, resume=False, seed=seed)
+
+
+def _already_complete(config: CollectConfig, start: float) -> CollectSummary:
+    """The summary of a resumed collection that had every episode: nothing recorded."""
+    with open_dataset(config.out, task=config.spec.name) as reader:
+        info, have = reader.info, len(reader)
+        last_seed = int(reader.episode_attrs(have - 1)["seed"])
+    return CollectSummary(
+        task=config.spec.name, file=str(config.out), episodes=0, steps=0, skipped=0, attempts=0,
+        first_seed=last_seed + 1, last_seed=last_seed, image_size=info.image_size, num_views=info.num_views,
+        total_episodes=have, seconds=round(time.perf_counter() - start, 3),
+    )  # fmt: skip
+
+
 def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSummary:
     """Record ``config.episodes`` successful expert episodes into ``config.out``.
 
@@ -615,6 +641,11 @@ def collect_demos(config: CollectConfig, *, progress: bool = True) -> CollectSum
     """
     start = time.perf_counter()
     out = Path(config.out)
+    if config.resume and out.exists():
+        resumed = _resumed(config)
+        if resumed is None:
+            return _already_complete(config, start)
+        config = resumed
     if out.exists() and not config.append:
         raise DataError(
             f"{out} already exists; pass `--append` to add episodes to it or choose another `--out` "

@@ -73,7 +73,6 @@ class Cell:
         seed: the seed (``None`` for demos).
         budgets: the frame counts its evaluations stand for (RL cells).
         episodes: the held-out episodes of each of its evaluations.
-        fresh: whether an unfinished attempt is deleted before the next (a dataset is not resumable).
     """
 
     id: str
@@ -87,7 +86,6 @@ class Cell:
     seed: int | None = None
     budgets: tuple[int, ...] = ()
     episodes: int = 0
-    fresh: bool = False
 
 
 def flag_args(flags: Mapping[str, Any]) -> list[str]:
@@ -146,11 +144,9 @@ def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell 
     if spec.dataset(task) is not None:
         return None
     run = f"data/{task}" if seed is None else f"data/{task}/seed{seed}"
-    command = ("collect", "--task", task, "--out", str(out / run / "demos.h5"), "--no-progress")
+    command = ("collect", "--task", task, "--out", str(out / run / "demos.h5"), "--resume", "--no-progress")
     command += tuple(flag_args(spec.collect_flags(task, seed)))
-    return Cell(
-        id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data", fresh=True
-    )
+    return Cell(id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data")
 
 
 def _bc_cell(spec: SweepSpec, task: str, seed: int, data: Path, out: Path, data_cell: Cell | None) -> Cell:
@@ -361,10 +357,6 @@ class _Sweep:
 
     def start(self, cell: Cell) -> None:
         record = self.read_record(cell)
-        if cell.fresh and (self.out / cell.run).exists():
-            import shutil
-
-            shutil.rmtree(self.out / cell.run)  # an unfinished dataset: collect it again from its first seed
         runs.write_json(self.record_path(cell), {
             **record, "status": "running", "attempts": record.get("attempts", 0) + 1,
             "commands": self.stored_commands(cell),
@@ -442,6 +434,11 @@ def _schedule(sweep: _Sweep, backend: Any, slots: int) -> None:
             sweep.finish(cell, outcome)
 
 
+def cell_threads(threads: int, slots: int) -> int:
+    """The cores each cell gets: ``threads``, or this machine's divided among the slots (0)."""
+    return threads or max(1, len(os.sched_getaffinity(0)) // slots)
+
+
 def run_sweep(
     spec: SweepSpec,
     out: Path,
@@ -469,7 +466,7 @@ def run_sweep(
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}.")
     out = out.resolve()
-    threads = threads or max(1, len(os.sched_getaffinity(0)) // slots)
+    threads = cell_threads(threads, slots)
     started = time.perf_counter()
     with _exclusive(out):
         runs.write_yaml(out / SPEC_FILE, dataclasses.asdict(spec))
