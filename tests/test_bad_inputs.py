@@ -157,6 +157,8 @@ CASES = [
     ("sweep spec not YAML", "sweep {ws}/bad.yaml --out {new}/s", "not valid YAML"),
     ("missing sweep spec", "sweep {ws}/none.yaml --out {new}/s", "does not exist"),
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
+    ("read-only output folder", "train-bc --data {ws}/pick.h5 --out /proc/rrlfd/bc", "is not writable"),
+    ("output under a file", "collect --task pick --episodes 1 --out {ws}/notes.txt/a.h5", "is a file"),
     ("quickstart Adroit without an expert", "quickstart --task door --out {new}/q", "expert"),
 ]
 

@@ -39,3 +39,30 @@ def test_state_round_trip_and_damage(tmp_path):
         load_state(tmp_path / "state.pt")
     with pytest.raises(MissingFileError):
         load_state(tmp_path / "missing.pt")
+
+
+def test_a_damaged_state_falls_back_to_the_previous_one(tmp_path):
+    path = tmp_path / "state.pt"
+    save_state(path, {"step": 7})
+    save_state(path, {"step": 8})
+    assert load_state(path)["step"] == 8
+    path.write_bytes(b"\x80\x04truncated")  # what a disk error would leave
+    with pytest.warns(UserWarning, match="resuming from the previous state"):
+        assert load_state(path)["step"] == 7
+    (tmp_path / "state.prev.pt").write_bytes(b"")
+    with pytest.raises(DataError, match="unreadable"):
+        load_state(path)
+
+
+def test_a_write_that_fails_midway_leaves_the_old_file_and_no_temporary(tmp_path):
+    from rrlfd.utils import atomic_write
+
+    path = atomic_write(tmp_path / "a.json", lambda tmp: tmp.write_text("old"))
+
+    def fail(tmp):
+        tmp.write_text("half")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write(path, fail)
+    assert path.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.json"]

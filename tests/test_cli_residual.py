@@ -1,9 +1,12 @@
 """`rrlfd train-residual`: nested config flags over presets, short aliases, `--config` round trips, bases."""
 
+import csv
 import json
 from dataclasses import replace
 from pathlib import Path
 
+import imageio.v3 as iio
+import numpy as np
 import pytest
 
 from rrlfd.cli import _expand_aliases, _parse, main
@@ -74,10 +77,36 @@ def test_a_scripted_base_trains_from_the_command_line_and_its_config_reproduces_
     assert (second / "metrics.csv").read_text().splitlines()[0] == first_rows[0]
 
     # The run's policy evaluates from its directory: the scripted base is rebuilt from `base_run`.
-    assert main(["eval", "--policy", str(second), "--episodes", "1", "--workers", "1", "--no-progress"]) == 0
+    videos = tmp_path / "videos"
+    argv = ["eval", "--policy", str(second), "--episodes", "2", "--workers", "1", "--video", str(videos)]
+    assert main([*argv, "--no-progress"]) == 0
     evaluated = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert evaluated["episodes"] == 1 and evaluated["kind"] == "residual" and evaluated["learner"] == "dmpo"
+    assert evaluated["kind"] == "residual" and evaluated["learner"] == "dmpo"
     assert evaluated["residual_inputs"] == "base action + robot state"
+    _check_evaluation_files(evaluated, second / "eval" / "seed5000_n2")
+
+
+def _check_evaluation_files(printed: dict, eval_dir: Path) -> None:
+    """Check that `rrlfd eval`'s line is what it wrote: summary.json, a row and a video per episode."""
+    written = json.loads((eval_dir / "summary.json").read_text())
+    shown = {key: value for key, value in written.items() if key != "per_seed_success"}
+    assert {key: printed[key] for key in shown} == shown
+    assert printed["episodes_csv"] == str(eval_dir / "episodes.csv")
+    with (eval_dir / "episodes.csv").open() as f:
+        episodes = list(csv.DictReader(f))
+    assert [int(e["seed"]) for e in episodes] == [5000, 5001] and printed["episodes"] == 2
+    successes, lengths = [e["success"] == "1" for e in episodes], [int(e["length"]) for e in episodes]
+    assert written["per_seed_success"] == {"5000": successes[0], "5001": successes[1]}
+    assert printed["success_rate"] == sum(successes) / 2 and printed["mean_length"] == sum(lengths) / 2
+    # One video per episode (both are filmed: `--num-videos` is 5), named by its seed and outcome: the
+    # frame after the reset, then one per step, at the render size of a state-only UR5 env (240 px).
+    tags = ["success" if s else "failure" for s in successes]
+    names = [f"seed{e['seed']}_{tag}.mp4" for e, tag in zip(episodes, tags, strict=True)]
+    assert [Path(v).name for v in printed["videos"]] == names
+    for video, length in zip(printed["videos"], lengths, strict=True):
+        frames = iio.imread(video)
+        assert frames.shape == (length + 1, 240, 240, 3) and frames.dtype == np.uint8
+        assert frames.std() > 0  # a picture, not a blank frame
 
 
 @pytest.mark.parametrize(

@@ -60,3 +60,17 @@ def test_ignored_keys_may_differ(run: RunDir) -> None:
         check_same_run(
             run, {"kind": "residual", "config": {"frames": 100, "dmpo": {"lr": 0.1}}}, ignore=("x",)
         )
+
+
+def test_a_full_disk_is_refused_before_any_work(tmp_path, monkeypatch):
+    import shutil
+
+    from rrlfd.errors import ConfigError
+    from rrlfd.runs import MIN_FREE_BYTES, check_writable
+
+    check_writable(tmp_path / "new" / "run")  # a writable folder with room
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(shutil, "disk_usage", lambda _: usage._replace(free=MIN_FREE_BYTES // 2))
+    with pytest.raises(ConfigError, match="only 128 MiB free on the disk of"):
+        check_writable(tmp_path / "new" / "run")
+    assert not (tmp_path / "new").exists()

@@ -10,27 +10,16 @@ half-written checkpoint behind.
 from __future__ import annotations
 
 import json
-import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from rrlfd.errors import DataError, MissingFileError
-from rrlfd.utils import to_jsonable
+from rrlfd.utils import atomic_write, previous_path, to_jsonable
 
 CHECKPOINT_FORMAT_VERSION = 1
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def save_weights(stem: Path, state_dict: dict[str, torch.Tensor], metadata: dict[str, Any]) -> Path:
@@ -50,8 +39,8 @@ def save_weights(stem: Path, state_dict: dict[str, torch.Tensor], metadata: dict
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in state_dict.items()}
     weights = stem.with_suffix(".safetensors")
     meta = {"format_version": CHECKPOINT_FORMAT_VERSION, **to_jsonable(metadata)}
-    _atomic_write(weights, lambda p: save_file(tensors, str(p)))
-    _atomic_write(stem.with_suffix(".json"), lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
+    atomic_write(weights, lambda p: save_file(tensors, str(p)))
+    atomic_write(stem.with_suffix(".json"), lambda p: p.write_text(json.dumps(meta, indent=2) + "\n"))
     return weights
 
 
@@ -97,23 +86,37 @@ def load_weights(stem: Path, device: str = "cpu") -> tuple[dict[str, torch.Tenso
 
 
 def save_state(path: Path, state: dict[str, Any]) -> Path:
-    """Atomically ``torch.save`` training state (optimizers, replay, counters) for resuming."""
-    path = Path(path)
-    _atomic_write(path, lambda p: torch.save(state, p))
-    return path
+    """Atomically ``torch.save`` training state (optimizers, replay, counters) for resuming.
+
+    The state it replaces stays beside it (``utils.previous_path``) for ``load_state`` to fall back on.
+    """
+    return atomic_write(Path(path), lambda p: torch.save(state, p), keep_previous=True)
 
 
 def load_state(path: Path, device: str = "cpu") -> dict[str, Any]:
     """Load training state written by :func:`save_state` (trusted files of our own runs only).
 
+    A damaged file is reported and the previous state, if it loads, is used instead (resuming from there).
+
     Raises:
         MissingFileError: the file is missing.
-        DataError: the file is damaged.
+        DataError: the file is damaged and there is no loadable previous state.
     """
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(f"training state {path} does not exist; start a new run instead of resuming.")
     try:
+        return _torch_load(path, device)
+    except DataError as err:
+        previous = previous_path(path)
+        if not previous.is_file():
+            raise DataError(f"{err}; delete it to start afresh.") from err
+        warnings.warn(f"{err}; resuming from the previous state {previous} instead.", stacklevel=2)
+        return _torch_load(previous, device)
+
+
+def _torch_load(path: Path, device: str) -> dict[str, Any]:
+    try:
         return torch.load(path, map_location=device, weights_only=False)
     except Exception as err:  # torch raises many kinds (EOFError, RuntimeError, UnpicklingError)
-        raise DataError(f"training state {path} is unreadable ({err}); delete it to start afresh.") from err
+        raise DataError(f"training state {path} is unreadable ({err})") from err

@@ -147,7 +147,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops a command as Ctrl-C does
     module = importlib.import_module(f"rrlfd.commands.{module_name}")
     try:
-        module.run(_parse(module, rest, prog))
+        args = _parse(module, rest, prog)
+        if isinstance(getattr(args, "out", None), Path):
+            from rrlfd.runs import check_writable
+
+            check_writable(args.out)
+        module.run(args)
     except RrlfdError as err:
         print("error: " + " ".join(str(err).split()), file=sys.stderr)  # one line, whatever the message holds
         return 2

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 from rrlfd.errors import DataError
+from rrlfd.utils import atomic_write
 
 
 class MetricsLogger:
@@ -64,13 +64,13 @@ class MetricsLogger:
             self._rows = [row for row in reader if int(row[self.step_key]) <= resume_after]
 
     def _rewrite(self) -> None:
-        self.csv_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.csv_path.with_name(f".{self.csv_path.name}.tmp-{os.getpid()}")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=self._columns)
-            writer.writeheader()
-            writer.writerows(self._rows)
-        os.replace(tmp, self.csv_path)
+        def write(tmp: Path) -> None:
+            with tmp.open("w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=self._columns)
+                writer.writeheader()
+                writer.writerows(self._rows)
+
+        atomic_write(self.csv_path, write)
 
     @property
     def rows(self) -> list[dict[str, str]]:

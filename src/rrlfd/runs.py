@@ -9,13 +9,12 @@ A run directory ``runs/<name>/`` holds (DESIGN.md "Run directories"):
 - ``checkpoints/NAME.safetensors`` + ``NAME.json``: weights and their description (``rrlfd.checkpoint``);
 - ``train_state.pt``: optimizer, RNG and counters for resuming; ``split.json``: the train/validation split.
 
-Every JSON and YAML file is written atomically (temporary name, then rename).
+Every JSON and YAML file is written atomically (temporary name, fsync, rename: ``utils.atomic_write``).
 """
 
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -24,7 +23,7 @@ from typing import Any
 import yaml
 
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.utils import to_jsonable
+from rrlfd.utils import atomic_write, to_jsonable
 
 CONFIG_FILE = "config.yaml"
 RUN_FILE = "run.json"
@@ -93,11 +92,7 @@ class RunDir:
 
 
 def _atomic_write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-    return path
+    return atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> Path:
@@ -177,6 +172,40 @@ def describe_differences(stored: Mapping[str, Any], current: Mapping[str, Any]) 
         for key in keys
         if old.get(key, missing) != new.get(key, missing)
     ]
+
+
+MIN_FREE_BYTES = 256 * 2**20
+"""A command refuses to start writing with less free disk than this (a checkpoint or a dataset chunk)."""
+
+
+def check_writable(path: Path, min_free: int = MIN_FREE_BYTES) -> None:
+    """Refuse an output path this process cannot write, or on a disk that is (almost) full, before any work.
+
+    Raises:
+        ConfigError: the nearest existing folder of ``path`` is read-only, not a folder, or its disk has less
+            than ``min_free`` bytes free.
+    """
+    import shutil
+    import tempfile
+
+    path = Path(path).absolute()
+    folder = path.parent if path.is_file() else path  # an existing output file: the command decides about it
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ConfigError(f"cannot write {path}: {folder} is a file, not a folder; pass another `--out`.")
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise ConfigError(
+            f"cannot write {path}: {folder} is not writable ({err.strerror}); pass another `--out`."
+        ) from err
+    free = shutil.disk_usage(folder).free
+    if free < min_free:
+        raise ConfigError(
+            f"only {free / 2**20:.0f} MiB free on the disk of {path}; free space or pass another `--out`."
+        )
 
 
 _OFF = (False, 0, None)

@@ -6,6 +6,7 @@ import json
 import os
 import random
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -72,3 +73,41 @@ def print_json_line(summary: dict[str, Any], path: Path | None = None) -> None:
         path.write_text(json.dumps(data, indent=2) + "\n")
     sys.stdout.write(json.dumps(data) + "\n")
     sys.stdout.flush()
+
+
+def previous_path(path: Path) -> Path:
+    """Where ``atomic_write(..., keep_previous=True)`` keeps the file it replaced (``NAME.prev.SUFFIX``)."""
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def atomic_write(path: Path, write: Callable[[Path], Any], keep_previous: bool = False) -> Path:
+    """Write ``path`` through ``write(tmp)``, fsync and rename: a crash leaves the old file or the new one.
+
+    Args:
+        path: the file to (re)write.
+        write: writes the content to the temporary path it is given (same folder, so the rename is atomic).
+        keep_previous: keep the replaced file as ``previous_path(path)`` (a hard link, so ``path`` is whole at
+            every moment), for a reader that finds the new one damaged.
+
+    Returns:
+        ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        write(tmp)
+        with tmp.open("rb+") as f:
+            os.fsync(f.fileno())
+        if keep_previous and path.exists():
+            previous_path(path).unlink(missing_ok=True)
+            os.link(path, previous_path(path))
+        os.replace(tmp, path)
+        directory = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(directory)  # the rename itself survives a power loss
+        finally:
+            os.close(directory)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path

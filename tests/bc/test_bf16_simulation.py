@@ -82,7 +82,9 @@ def test_is_much_closer_to_real_bf16_autocast_than_fp32_is(
     real_out, real_grad = forward_backward(net, batch, lambda: torch.autocast("cpu", dtype=torch.bfloat16))
     sim_out, sim_grad = forward_backward(net, batch, SimulatedBf16)
     fp32_out, fp32_grad = forward_backward(net, batch, contextlib.nullcontext)
-    # Measured: 0.0024 vs 0.0071 at the output, 0.008 vs 0.072 in the gradient (torch 2.13, AVX2 CPU).
+    # Measured on an AMD EPYC (AVX2), torch 2.13: 0.0024 vs 0.0071 at the output, 0.008 vs 0.072 in the
+    # gradient; a regression test: the factors 0.5 and 0.25 keep a margin over these measurements, they are
+    # not a bound the simulation guarantees on other CPUs or torch versions.
     assert relative(sim_out, real_out) < 0.5 * relative(fp32_out, real_out)
     assert relative(sim_grad, real_grad) < 0.25 * relative(fp32_grad, real_grad)
 

@@ -23,7 +23,8 @@ from rrlfd.errors import ConfigError, DataError
 
 S = 24
 # With a 100-step horizon the Pick script (95-126 steps) is cut short on some seeds: seeds 0 and 2 still lift
-# the cube in time, seed 1 does not (measured; the UR5 episodes are pure functions of the seed).
+# the cube in time, seed 1 does not. Measured on PyBullet 3.2.7 (the UR5 episodes are pure functions of the
+# seed); a regression test: the seed numbers and counts below follow from it, not from a specification.
 HORIZON = 100
 PICK = CollectConfig(
     task="pick", episodes=2, out=Path("unused.h5"), image_size=S, viewpoints=3, max_episode_steps=HORIZON
@@ -38,7 +39,7 @@ def read_all(path: Path) -> tuple[dict, list]:
 def test_collect_keeps_successes_records_views_and_is_reproducible(tmp_path: Path) -> None:
     out = tmp_path / "pick.h5"
     summary = collect_demos(replace(PICK, out=out), progress=False)
-    assert (summary.episodes, summary.skipped, summary.attempts) == (2, 1, 3)
+    assert (summary.episodes, summary.skipped, summary.attempts) == (2, 1, 3)  # measured (see HORIZON)
     assert (summary.first_seed, summary.last_seed, summary.num_views, summary.image_size) == (0, 2, 3, S)
     assert summary.success_rate == pytest.approx(2 / 3)
     line = summary.to_dict()

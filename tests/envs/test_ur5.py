@@ -18,6 +18,8 @@ from rrlfd.envs.ur5 import (
     Viewpoint,
     depth_to_uint8,
     sample_viewpoints,
+    scene,
+    tasks,
 )
 from rrlfd.envs.ur5 import robot as R
 from rrlfd.envs.ur5.kinematics import UR5Kinematics, quaternion_matrix
@@ -198,6 +200,72 @@ def test_reset_randomizes_the_scene_within_the_spec_ranges():
         assert gap > env.bowl_geometry.diameter / 2 + env.cube_size / 2  # placed without overlap
     assert min(sizes) >= 0.04 and max(sizes) <= 0.065 and np.ptp(sizes) > 0.005
     assert min(scales) >= 0.2 - 1e-9 and max(scales) <= 0.26 + 1e-9
+    env.close()
+
+
+def _record_cages(monkeypatch) -> list[tuple[float, np.ndarray, list[np.ndarray]]]:
+    """Record each reset's cage: the drawn scale and origin, and the corners [C, 3] of each wall it built.
+
+    PyBullet does not give a visual mesh's vertices back, so they are read where the walls hand them over.
+    """
+    cages = []
+    create_visual = p.createVisualShape
+
+    def recording_add_cage(client, rng):
+        walls = []
+
+        def recording_create_visual(shape_type, *args, **kwargs):
+            walls.append(np.array(kwargs["vertices"]))
+            return create_visual(shape_type, *args, **kwargs)
+
+        with monkeypatch.context() as inner:
+            inner.setattr(p, "createVisualShape", recording_create_visual)
+            scale, origin = scene.add_cage(client, rng)
+        cages.append((scale, origin, walls))
+        return scale, origin
+
+    monkeypatch.setattr(tasks, "add_cage", recording_add_cage)
+    return cages
+
+
+def _visual_only_bodies(env) -> list[int]:
+    client = env.client
+    bodies = [
+        p.getBodyUniqueId(i, physicsClientId=client) for i in range(p.getNumBodies(physicsClientId=client))
+    ]
+    return [b for b in bodies if not p.getCollisionShapeData(b, -1, physicsClientId=client)]
+
+
+def test_the_cage_walls_are_drawn_from_the_reset_seed_within_the_spec_ranges(monkeypatch):
+    cages = _record_cages(monkeypatch)
+    env = PickEnv(image_size=None)
+    for seed in (*range(8), 3):
+        env.reset(seed=seed)
+        # The three walls are in the scene, visual only (nothing collides with them).
+        assert len(_visual_only_bodies(env)) == 3
+    assert len(cages) == 9
+    scales = np.array([scale for scale, _, _ in cages])
+    origins = np.stack([origin for _, origin, _ in cages])
+    # docs/original.md §3.1.3: scale U[0.45, 0.7], origin U[0, 0.05]^3 + (0, 0, 0.2).
+    assert np.all((0.45 <= scales) & (scales <= 0.7)) and np.ptp(scales) > 0.1
+    low, high = np.array([0.0, 0.0, 0.2]), np.array([0.05, 0.05, 0.25])
+    assert np.all((low <= origins) & (origins <= high)) and np.all(np.ptp(origins, axis=0) > 0.02)
+    for scale, origin, walls in cages:
+        # Walls at +-scale from the origin: the back one at x = origin_x - scale, the sides at
+        # y = origin_y -+ scale (the fourth, between the camera and the robot, is never drawn).
+        assert len(walls) == 3
+        planes = set()
+        for corners in walls:
+            axis = next(a for a in (0, 1) if np.ptp(corners[:, a]) < 1e-12)
+            planes.add((axis, round(float(corners[0, axis]), 9)))
+        expected = {(0, origin[0] - scale), (1, origin[1] - scale), (1, origin[1] + scale)}
+        assert planes == {(axis, round(float(value), 9)) for axis, value in expected}
+    # Each seed draws its own cage, and the same seed the same one after other seeds.
+    assert len(set(scales[:8])) == 8
+    assert scales[8] == scales[3]
+    np.testing.assert_array_equal(origins[8], origins[3])
+    for before, again in zip(cages[3][2], cages[8][2], strict=True):
+        np.testing.assert_array_equal(before, again)
     env.close()
 
 

@@ -9,6 +9,8 @@ from rrlfd.errors import ConfigError
 from rrlfd.experts import make_expert
 from rrlfd.experts.scripted import ScriptedExpert, make_scripted_expert, trapezoidal_velocities
 
+_MOVE_TOLERANCE = 1e-3  # metres
+
 
 @pytest.mark.parametrize(
     "displacement", [np.array([0.3, -0.1, 0.05]), np.array([0.0, 0.0, 0.01]), np.array([0.02, 0.0, 0.0])]
@@ -18,9 +20,11 @@ def test_trapezoidal_profile(displacement):
     velocities = trapezoidal_velocities(displacement, speed, dt)
     norms = np.linalg.norm(velocities, axis=1)
     assert norms.max() <= speed + 1e-12 and norms[-1] == pytest.approx(0.0, abs=1e-12)
-    # Every velocity points along the displacement, and the profile moves the tool (nearly) all the way.
+    # Every velocity points along the displacement, and the profile moves the tool all the way but for the
+    # sampling of the ramps: measured 0, 0.63 and 0.31 mm short on these three moves. 1 mm still catches a
+    # lost cruise step (7.5 mm) and any lost step of the two short moves (at least 1.25 mm short then).
     np.testing.assert_allclose(np.cross(velocities, displacement), 0.0, atol=1e-12)
-    np.testing.assert_allclose(velocities.sum(axis=0) * dt, displacement, atol=speed * dt)
+    np.testing.assert_allclose(velocities.sum(axis=0) * dt, displacement, rtol=0, atol=_MOVE_TOLERANCE)
     t_dec = np.linalg.norm(displacement) / speed
     assert len(velocities) == int(np.ceil((t_dec + min(1.0, t_dec)) / dt - 1e-9))
     assert np.all(np.diff(norms[: len(norms) // 2]) >= -1e-12)  # ramps up, then cruises

@@ -81,8 +81,11 @@ def test_initial_residual_is_near_zero_so_the_agent_starts_as_its_base():
     reference = ScriptedBase("pick")
     reference.reset(env)
     expected = reference.base_outputs({k: np.asarray(v)[None] for k, v in obs.items()}).env_action[0].numpy()
-    # The mean head starts with VarianceScaling(1e-4) weights: residual means of order 1e-2 residual units.
-    np.testing.assert_allclose(agent.act(obs), expected, atol=2e-2)
+    # The mean head starts with VarianceScaling(1e-4) weights: residual means of a few 1e-3 residual units
+    # (measured: at most 5.2e-3 here, 7e-3 over torch seeds 0-5), where a default-initialized mean head
+    # gives 0.07-0.4. Compared in residual units, (env action - base action) / (c·σ), with c = 1.
+    residual_units = (agent.act(obs) - expected) / SIGMA
+    assert np.abs(residual_units).max() < 1e-2
     env.close()
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd.errors import DataError
+from rrlfd.utils import atomic_write
 
 RESULTS_FILE = "results.csv"
 
@@ -173,12 +174,12 @@ def append_rows(path: Path, rows: Iterable[ResultRow]) -> int:
 
 
 def write_rows(path: Path, rows: Iterable[ResultRow]) -> Path:
-    """Write a whole table atomically (temporary name, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS)
-        writer.writeheader()
-        writer.writerows(_csv_record(row) for row in rows)
-    os.replace(tmp, path)
-    return path
+    """Write a whole table atomically (``utils.atomic_write``)."""
+
+    def write(tmp: Path) -> None:
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=COLUMNS)
+            writer.writeheader()
+            writer.writerows(_csv_record(row) for row in rows)
+
+    return atomic_write(path, write)

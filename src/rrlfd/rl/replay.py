@@ -11,7 +11,6 @@ by γ again; the product is the same.
 from __future__ import annotations
 
 import json
-import os
 from collections import deque
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -21,7 +20,7 @@ import torch
 from torch import Tensor
 
 from rrlfd.errors import DataError, MissingFileError
-from rrlfd.utils import check_shape
+from rrlfd.utils import atomic_write, check_shape
 
 _STATE_VERSION = 1
 _ARRAY_KEYS = ("o_tm1", "a_tm1", "r_t", "discount_t", "o_t")
@@ -343,14 +342,12 @@ class ReplayBuffer:
 
     def save(self, path: Path) -> None:
         """Write ``state_dict()`` to an ``.npz`` file (atomically: an interrupted save keeps the old file)."""
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        try:
+
+        def write(tmp: Path) -> None:
             with tmp.open("wb") as f:
                 np.savez(f, **self.state_dict())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+
+        atomic_write(path, write)
 
     def load(self, path: Path) -> None:
         """Restore the buffer from a file written by ``save``.
