@@ -157,6 +157,17 @@ CASES = [
     ("sweep spec not YAML", "sweep {ws}/bad.yaml --out {new}/s", "not valid YAML"),
     ("missing sweep spec", "sweep {ws}/none.yaml --out {new}/s", "does not exist"),
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
+    (
+        "residual into a BC run",
+        "train-residual --base scripted --task pick --out {ws}/bc --preset tiny",
+        "different",
+    ),
+    (
+        "residual into another task's run",
+        "train-residual --base scripted --task push --out {ws}/res --preset tiny",
+        "different",
+    ),  # fmt: skip
+    ("BC into a residual run", "train-bc --data {ws}/pick.h5 --out {ws}/res --preset tiny", "different"),
     ("read-only output folder", "train-bc --data {ws}/pick.h5 --out /proc/rrlfd/bc", "is not writable"),
     ("output under a file", "collect --task pick --episodes 1 --out {ws}/notes.txt/a.h5", "is a file"),
     ("quickstart Adroit without an expert", "quickstart --task door --out {new}/q", "expert"),
