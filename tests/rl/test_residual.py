@@ -244,3 +244,16 @@ def test_a_run_resumes_with_a_larger_budget_and_evaluates_at_given_frames(tmp_pa
     assert [e["frames"] for e in history] == [60, 130, 200, 260]
     with pytest.raises(ConfigError, match="eval_frames"):
         ResidualConfig(eval_frames=(0,))
+
+
+@pytest.mark.parametrize("reward", ["sparse", "dense"])
+def test_the_training_reward_is_the_one_asked_for(tmp_path, reward):
+    # The noisy script fails its 60-frame episode: a sparse run stores only zero rewards, a dense one the
+    # env's shaped reward (the replay's n-step returns).
+    _trainer(tmp_path / "run", 60, reward=reward, eval_at_start=False).train(progress=False)
+    rewards = np.load(tmp_path / "run" / "replay.npz")["r_t"]
+    assert len(rewards) > 0
+    if reward == "sparse":
+        assert np.all(rewards == 0.0)
+    else:
+        assert np.all(rewards != 0.0) and len(np.unique(rewards)) > 1

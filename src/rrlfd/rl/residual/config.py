@@ -65,6 +65,10 @@ class ResidualConfig:
     """Env steps to train for."""
     train_seed: int = 1_000_000
     """Seed of the first training episode (episode i uses train_seed + i; far from the 5000+ test seeds)."""
+    reward: Literal["sparse", "dense"] = "sparse"
+    """The training reward: `sparse` (the paper's RRLfD: 1 on task success) or `dense` (the env's shaped
+    reward beside the success bonus, the paper's dense-reward comparison; DMPO's critic support may need
+    widening for it). Evaluation counts successes either way."""
     end_on_success: bool = True
     """Adroit: end training episodes at the first DAPG success, so returns stay in the critic's [0, 1]."""
     bootstrap_time_limit: bool = True

@@ -254,6 +254,8 @@ class ResidualTrainer:
 
     def _train_env_kwargs(self) -> dict[str, Any]:
         kwargs = dict(self.env_kwargs)
+        if self.cfg.reward != "sparse":  # the envs' default; a sparse run's envs stay as its base's
+            kwargs["reward"] = self.cfg.reward
         if get_task(self.task).suite == "adroit":
             kwargs["end_on_success"] = self.cfg.end_on_success
         return kwargs
