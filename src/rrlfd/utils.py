@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
+import signal
 import sys
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -111,3 +114,36 @@ def atomic_write(path: Path, write: Callable[[Path], Any], keep_previous: bool =
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+class StopRequest:
+    """Set when the user asked the process to stop (Ctrl-C or SIGTERM), for a loop to stop at a safe point."""
+
+    requested: bool = False
+
+
+@contextlib.contextmanager
+def stop_at_a_safe_point() -> Iterator[StopRequest]:
+    """Turn the first Ctrl-C or SIGTERM into a request that the caller's loop honours between steps.
+
+    The loop saves its state and stops; a second signal interrupts at once (the previous handlers are back).
+    Outside the main thread, where signals cannot be caught, nothing changes.
+    """
+    stop = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def request(signum: int, frame: Any) -> None:
+        stop.requested = True
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    for sig in previous:
+        signal.signal(sig, request)
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

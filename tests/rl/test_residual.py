@@ -257,3 +257,23 @@ def test_the_training_reward_is_the_one_asked_for(tmp_path, reward):
         assert np.all(rewards == 0.0)
     else:
         assert np.all(rewards != 0.0) and len(np.unique(rewards)) > 1
+
+
+def test_sigterm_stops_at_a_step_with_the_state_saved_and_the_run_resumes(tmp_path):
+    # SIGTERM (as `kill` sends it) arrives mid-run: the trainer saves its state at the next step boundary
+    # and stops; the next call continues from that frame, not from the last scheduled checkpoint.
+    import os
+    import signal
+    import threading
+
+    trainer = _trainer(tmp_path / "run", 400, eval_at_start=False, checkpoint_every=1000, eval_every=1000)
+    timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGTERM))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train(progress=False)
+    timer.cancel()
+    stopped_at = trainer.frames
+    assert 0 < stopped_at < 400
+    resumed = _trainer(tmp_path / "run", 400, eval_at_start=False, checkpoint_every=1000, eval_every=1000)
+    assert resumed.frames == stopped_at
+    assert resumed.train(progress=False)["frames"] == 400

@@ -50,6 +50,7 @@ from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
 from rrlfd.rl.residual.config import ResidualConfig, describe_inputs
 from rrlfd.rl.residual.demos import demo_transitions
+from rrlfd.utils import StopRequest, stop_at_a_safe_point
 
 _STATE_VERSION = 2  # 2: the actor's state (sampler, seed, per-env adders) in one entry
 REPLAY_FILE = "replay.npz"
@@ -366,7 +367,8 @@ class ResidualTrainer:
         try:
             if not self.evaluations and self.frames == 0 and self.cfg.eval_at_start:
                 self.evaluate_and_log(bar)
-            self._run_frames(bar)
+            with stop_at_a_safe_point() as stop:
+                self._run_frames(bar, stop)
         except BaseException:
             self.actor.close()  # the env workers and Ray actors end with the run
             raise
@@ -380,8 +382,8 @@ class ResidualTrainer:
         summary["train_frames_per_s"] = round(summary["frames_this_call"] / max(self.train_seconds, 1e-9), 1)
         return summary
 
-    def _run_frames(self, bar: Any) -> None:
-        """Act, learn, log, evaluate and checkpoint on schedule until the frame budget is spent."""
+    def _run_frames(self, bar: Any, stop: StopRequest) -> None:
+        """Act, learn, log, evaluate and checkpoint on schedule until the budget is spent or ``stop``."""
         cfg = self.cfg
         next_eval, next_log = self._next_eval(), _every(self.frames, cfg.log_every)
         next_checkpoint = _every(self.frames, cfg.checkpoint_every)
@@ -410,6 +412,9 @@ class ResidualTrainer:
             if self.frames >= next_checkpoint and (finished or self.actor.num_envs > 1):
                 self._save_state()
                 next_checkpoint = _every(self.frames, cfg.checkpoint_every)
+            if stop.requested:  # Ctrl-C or SIGTERM: keep every step taken, then stop
+                self._save_state()
+                raise KeyboardInterrupt
 
     def _next_eval(self) -> int:
         """The frame count of the next evaluation: the next of ``eval_frames``, else of ``eval_every``."""
