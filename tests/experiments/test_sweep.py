@@ -227,3 +227,25 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
         common = set(first) & set(second)
         assert any("/bc/" in cell for cell in common)
         assert all(first[cell] == second[cell] for cell in common)
+
+
+@pytest.mark.slow
+def test_sigterm_stops_the_sweep_and_its_running_command_promptly(tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(
+        yaml.safe_dump({**yaml.safe_load(TINY.read_text()), "tasks": ["pick"], "seeds": [0], "methods": {}})
+    )
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "rrlfd.cli", "sweep", str(spec), "--out", str(out), "--threads", "1"]
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while _status(out).get("cells/pick/bc/default/seed0") != "running" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(1.0)  # the BC command is importing or training
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 130
+    assert "interrupted" in proc.stderr.read()
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(out) not in ps  # no command of the sweep left running
+    again = run_sweep(SweepSpec.from_file(spec), out, threads=1, say=lambda line: None)
+    assert (again["reused"], again["ran"], again["failed"]) == (1, 1, 0)

@@ -48,6 +48,7 @@ from rrlfd.experiments.table import (
     row_from_evaluation,
     write_rows,
 )
+from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
 
 CELL_FILE = "cell.json"
 LOG_FILE = "log.txt"
@@ -203,8 +204,6 @@ def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[Result
         summary = runs.read_json(default_eval_dir(run, DEFAULT_EVAL_SEED, cell.episodes) / SUMMARY_FILE)
         evaluations = [{**summary, "frames": 0}]
     else:
-        from rrlfd.rl.residual import EVAL_HISTORY_FILE
-
         evaluations = runs.read_json(run / EVAL_HISTORY_FILE)["evaluations"]
     assert cell.seed is not None
     return [
@@ -266,13 +265,22 @@ def execute_cell(commands: tuple[tuple[str, ...], ...], log: Path, threads: int)
         with log.open("a") as f:
             f.write(f"$ rrlfd {' '.join(command)}\n")
             f.flush()
-            code = subprocess.call(
+            proc = subprocess.Popen(
                 [sys.executable, "-m", "rrlfd.cli", *command], stdout=f, stderr=subprocess.STDOUT, env=env,
                 preexec_fn=_die_with_parent,
             )  # fmt: skip
+            _LIVE.add(proc)
+            try:
+                code = proc.wait()
+            finally:
+                _LIVE.discard(proc)
         if code != 0:
             return Outcome(False, time.perf_counter() - started, f"exit {code}: {_last_error(log)}")
     return Outcome(True, time.perf_counter() - started)
+
+
+_LIVE: set[subprocess.Popen] = set()
+"""The commands running in this process's cells (a stopped sweep stops them)."""
 
 
 class _LocalBackend:
@@ -284,7 +292,10 @@ class _LocalBackend:
     def submit(self, cell: Cell, log: Path, threads: int) -> cf.Future:
         return self.pool.submit(execute_cell, cell.commands, log, threads)
 
-    def close(self) -> None:
+    def close(self, stop: bool = False) -> None:
+        if stop:  # Ctrl-C or SIGTERM: each command saves what it can and stops (its cell resumes next time)
+            for proc in list(_LIVE):
+                proc.terminate()
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -306,7 +317,7 @@ class _RayBackend:
         task = self.ray.remote(num_cpus=threads)(execute_cell)
         return task.remote(cell.commands, log, threads).future()
 
-    def close(self) -> None:
+    def close(self, stop: bool = False) -> None:
         pass
 
 
@@ -369,7 +380,7 @@ class _Sweep:
         if outcome.ok:
             try:
                 rows = cell_rows(cell, self.out, seconds, self.machine)
-            except (OSError, KeyError, ValueError) as err:  # the command succeeded but left no evaluation
+            except Exception as err:  # the command succeeded but left no evaluation: this cell failed
                 status, error = "failed", f"no results in {cell.run}: {err}"
         runs.write_json(self.record_path(cell), {
             **record, "status": status, "error": error, "seconds": round(seconds, 1), "machine": self.machine,
@@ -480,8 +491,10 @@ def run_sweep(
         runner = BACKENDS[backend](slots)
         try:
             _schedule(sweep, runner, slots)
-        finally:
-            runner.close()
+        except BaseException:
+            runner.close(stop=True)
+            raise
+        runner.close()
         table = _canonical_table(out / RESULTS_FILE, list(sweep.rows()))
     sweep.summary.seconds = round(time.perf_counter() - started, 1)
     return {"spec": spec.name, "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
