@@ -368,9 +368,14 @@ class _Sweep:
 
     def start(self, cell: Cell) -> None:
         record = self.read_record(cell)
+        seconds = record.get("seconds", 0.0)
+        log = self.out / cell.id / LOG_FILE
+        if record.get("status") == "running" and "started_at" in record and log.is_file():
+            # The last attempt died with its sweep: it ran until its log's last line.
+            seconds += max(0.0, log.stat().st_mtime - record["started_at"])
         runs.write_json(self.record_path(cell), {
             **record, "status": "running", "attempts": record.get("attempts", 0) + 1,
-            "commands": self.stored_commands(cell),
+            "commands": self.stored_commands(cell), "seconds": round(seconds, 1), "started_at": time.time(),
         })  # fmt: skip
 
     def finish(self, cell: Cell, outcome: Outcome) -> None:
