@@ -145,8 +145,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         module_name = target
     os.environ.setdefault("MUJOCO_GL", "egl")
     signal.signal(signal.SIGTERM, _interrupt)  # `kill` stops a command as Ctrl-C does
-    module = importlib.import_module(f"rrlfd.commands.{module_name}")
     try:
+        module = importlib.import_module(f"rrlfd.commands.{module_name}")
         args = _parse(module, rest, prog)
         if isinstance(getattr(args, "out", None), Path):
             from rrlfd.runs import check_writable

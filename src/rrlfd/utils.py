@@ -83,6 +83,24 @@ def previous_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 
 
+def _remove_stale_temporaries(path: Path) -> None:
+    """Delete the temporaries of ``path`` that killed writers left (their process is gone)."""
+    for tmp in path.parent.glob(f".{path.name}.tmp-*"):
+        pid = tmp.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def atomic_write(path: Path, write: Callable[[Path], Any], keep_previous: bool = False) -> Path:
     """Write ``path`` through ``write(tmp)``, fsync and rename: a crash leaves the old file or the new one.
 
@@ -97,6 +115,7 @@ def atomic_write(path: Path, write: Callable[[Path], Any], keep_previous: bool =
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         write(tmp)

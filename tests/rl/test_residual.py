@@ -259,21 +259,27 @@ def test_the_training_reward_is_the_one_asked_for(tmp_path, reward):
         assert np.all(rewards != 0.0) and len(np.unique(rewards)) > 1
 
 
-def test_sigterm_stops_at_a_step_with_the_state_saved_and_the_run_resumes(tmp_path):
-    # SIGTERM (as `kill` sends it) arrives mid-run: the trainer saves its state at the next step boundary
-    # and stops; the next call continues from that frame, not from the last scheduled checkpoint.
+def test_sigterm_stops_at_the_episode_end_with_the_state_saved_and_the_run_resumes_exactly(tmp_path):
+    # SIGTERM (as `kill` sends it) arrives mid-episode: with one env the trainer goes on to the episode's
+    # end (200 steps: the noisy script runs to the horizon), saves and stops; the next call continues from
+    # there to the weights of an uninterrupted run, though no checkpoint was scheduled before the end.
     import os
     import signal
     import threading
 
-    trainer = _trainer(tmp_path / "run", 400, eval_at_start=False, checkpoint_every=1000, eval_every=1000)
-    timer = threading.Timer(3.0, os.kill, (os.getpid(), signal.SIGTERM))
+    settings = dict(eval_at_start=False, checkpoint_every=10_000, eval_every=10_000)
+    straight = _trainer(tmp_path / "a", 800, **settings)
+    straight.train(progress=False)
+    trainer = _trainer(tmp_path / "b", 800, **settings)
+    timer = threading.Timer(2.0, os.kill, (os.getpid(), signal.SIGTERM))
     timer.start()
     with pytest.raises(KeyboardInterrupt):
         trainer.train(progress=False)
     timer.cancel()
-    stopped_at = trainer.frames
-    assert 0 < stopped_at < 400
-    resumed = _trainer(tmp_path / "run", 400, eval_at_start=False, checkpoint_every=1000, eval_every=1000)
-    assert resumed.frames == stopped_at
-    assert resumed.train(progress=False)["frames"] == 400
+    assert trainer.frames in (200, 400, 600)
+    resumed = _trainer(tmp_path / "b", 800, **settings)
+    assert resumed.frames == trainer.frames
+    resumed.train(progress=False)
+    for key, value in straight.learner.policy.state_dict().items():
+        torch.testing.assert_close(resumed.learner.policy.state_dict()[key], value, rtol=0, atol=0)
+    assert resumed.episodes == straight.episodes

@@ -412,7 +412,9 @@ class ResidualTrainer:
             if self.frames >= next_checkpoint and (finished or self.actor.num_envs > 1):
                 self._save_state()
                 next_checkpoint = _every(self.frames, cfg.checkpoint_every)
-            if stop.requested:  # Ctrl-C or SIGTERM: keep every step taken, then stop
+            # Ctrl-C or SIGTERM: save and stop where a checkpoint may be (one env: its episode's end, a few
+            # seconds on, so that the run resumes exactly; a second signal stops at once).
+            if stop.requested and (finished or self.actor.num_envs > 1):
                 self._save_state()
                 raise KeyboardInterrupt
 
