@@ -48,7 +48,7 @@ from rrlfd.data import EpisodeData, open_dataset
 from rrlfd.errors import DataError, RrlfdError
 from rrlfd.experiments.table import machine_name, read_rows
 
-COMMANDS = ("collect", "train-bc", "train-residual", "sweep")
+COMMANDS = ("collect", "train-bc", "train-residual", "train-residual-4envs", "sweep")
 SIGNALS = {"KILL": signal.SIGKILL, "TERM": signal.SIGTERM, "INT": signal.SIGINT}
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 INTERRUPTED_EXIT = 130
@@ -370,11 +370,11 @@ def _bc_argv(data: Path, work: Path) -> list[str]:
     ]  # fmt: skip
 
 
-def _residual_argv(work: Path) -> list[str]:
+def _residual_argv(work: Path, *loop: str) -> list[str]:
     return [
         "train-residual", "--base", "scripted", "--task", "pick", "--out", str(work / "res"),
         "--preset", "tiny", "--frames", str(_RESIDUAL_FRAMES), "--residual.eval-every", "200",
-        "--residual.checkpoint-every", "100", "--residual.eval-workers", "1", "--no-progress",
+        "--residual.checkpoint-every", "100", "--residual.eval-workers", "1", "--no-progress", *loop,
     ]  # fmt: skip
 
 
@@ -397,6 +397,13 @@ def make_cases(out: Path) -> dict[str, Case]:
         "train-residual": Case(
             "train-residual",
             _residual_argv,
+            lambda w, r: check_run_dir(w / "res", r / "res", {"frames": _RESIDUAL_FRAMES}),
+        ),
+        # The fast loop's vector actor: its running episodes end as truncations on resume (by design), so
+        # its weights need not equal the reference's; nothing written may be lost.
+        "train-residual-4envs": Case(
+            "train-residual-4envs",
+            lambda w: _residual_argv(w, "--num-envs", "4"),
             lambda w, r: check_run_dir(w / "res", r / "res", {"frames": _RESIDUAL_FRAMES}),
         ),
         "sweep": Case("sweep", functools.partial(_sweep_argv, spec), check_sweep),
@@ -624,7 +631,7 @@ def run_case(case: Case, out: Path, kills: int, signal_name: str, seed: int) -> 
     reference = start_once(case.argv(ref), logs / "reference.log", _UNLIMITED_S)
     if reference.code != 0:
         raise RuntimeError(f"the reference run of {case.name} failed: {_tail(logs / 'reference.log')}")
-    low = _STARTUP_FRACTION * startup_seconds(case.name)
+    low = _STARTUP_FRACTION * startup_seconds(case.argv(base)[0])
     grace = max(_MIN_GRACE_S, _GRACE_T * reference.seconds)
     rng = random.Random(f"{seed}/{case.name}/{signal_name}")
     starts: list[Start] = []

@@ -63,7 +63,12 @@ def build_workspace(ws: Path) -> Path:
         "        out = super().base_outputs(obs)\n"
         "        nan = torch.full_like(out.env_action, float('nan'))\n"
         "        return out._replace(base_action=nan, env_action=nan)\n\n"
-        "def factory(task):\n    return NanBase(task)\n"
+        "def factory(task):\n    return NanBase(task)\n\n"
+        "class FlatBase(ScriptedBase):\n"
+        "    def base_outputs(self, obs):\n"
+        "        out = super().base_outputs(obs)\n"
+        "        return out._replace(base_action=out.base_action[0], env_action=out.env_action[0])\n\n"
+        "def flat(task):\n    return FlatBase(task)\n"
     )
     return ws
 
@@ -146,6 +151,12 @@ CASES = [
         "train-residual --base python:nan_base:factory --task pick --out {new}/r --preset tiny --frames 20 "
         "--residual.eval-workers 1 --no-progress",
         "non-finite",
+    ),
+    (
+        "wrong-shape base actions",
+        "train-residual --base python:nan_base:flat --task pick --out {new}/r --preset tiny --frames 20 "
+        "--residual.eval-workers 1 --no-progress",
+        "of shape [4]",
     ),
     (
         "pickle that runs code",
