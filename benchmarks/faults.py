@@ -48,7 +48,10 @@ from rrlfd.data import EpisodeData, open_dataset
 from rrlfd.errors import DataError, RrlfdError
 from rrlfd.experiments.table import machine_name, read_rows
 
-COMMANDS = ("collect", "train-bc", "train-residual", "train-residual-4envs", "sweep")
+COMMANDS = (
+    "collect", "train-bc", "train-residual", "train-residual-4envs", "train-residual-learner-thread",
+    "train-residual-ray", "sweep",
+)  # fmt: skip
 SIGNALS = {"KILL": signal.SIGKILL, "TERM": signal.SIGTERM, "INT": signal.SIGINT}
 CHILD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 INTERRUPTED_EXIT = 130
@@ -404,6 +407,16 @@ def make_cases(out: Path) -> dict[str, Case]:
         "train-residual-4envs": Case(
             "train-residual-4envs",
             lambda w: _residual_argv(w, "--num-envs", "4"),
+            lambda w, r: check_run_dir(w / "res", r / "res", {"frames": _RESIDUAL_FRAMES}),
+        ),
+        "train-residual-learner-thread": Case(
+            "train-residual-learner-thread",
+            lambda w: _residual_argv(w, "--residual.learner-thread"),
+            lambda w, r: check_run_dir(w / "res", r / "res", {"frames": _RESIDUAL_FRAMES}),
+        ),
+        "train-residual-ray": Case(
+            "train-residual-ray",
+            lambda w: _residual_argv(w, "--backend", "ray", "--actors", "2"),
             lambda w, r: check_run_dir(w / "res", r / "res", {"frames": _RESIDUAL_FRAMES}),
         ),
         "sweep": Case("sweep", functools.partial(_sweep_argv, spec), check_sweep),
