@@ -1,6 +1,6 @@
 """N-step transition adder and a uniform FIFO replay buffer for flat observations.
 
-Shapes: B batch, F observation features, D action dims.
+Shapes: B batch, F observation features, D action dims, P pixel columns of an observation (``pixel_slice``).
 
 Transitions are (o_tm1, a_tm1, r_t, discount_t, o_t), as in Acme's ``NStepTransitionAdder`` (docs/original.md
 §6.6), with one difference in bookkeeping: ``discount_t`` here is the **full bootstrap factor** γ^m·Π d (m ≤ n
@@ -22,8 +22,11 @@ from torch import Tensor
 from rrlfd.errors import DataError, MissingFileError
 from rrlfd.utils import atomic_write, check_shape
 
-_STATE_VERSION = 1
+_STATE_VERSION = 1  # the format of a buffer without pixels
+_PIXEL_STATE_VERSION = 2  # with ``pixel_slice``: adds the uint8 pixel arrays and the slice
 _ARRAY_KEYS = ("o_tm1", "a_tm1", "r_t", "discount_t", "o_t")
+_PIXEL_KEYS = ("o_tm1_pixels", "o_t_pixels")
+_MAX_PIXEL = 255
 
 
 class Transition(NamedTuple):
@@ -191,21 +194,69 @@ class TransitionBuffer:
         return {k: np.concatenate([c[k] for c in chunks]) for k in _ARRAY_KEYS}
 
 
+def _checked_pixel_slice(pixel_slice: tuple[int, int] | None, obs_dim: int) -> tuple[int, int] | None:
+    """``pixel_slice`` as a tuple of two ints, checked against F = ``obs_dim`` (``None`` stays ``None``)."""
+    if pixel_slice is None:
+        return None
+    values = tuple(pixel_slice)
+    ints = all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in values)
+    if len(values) != 2 or not ints or not 0 <= values[0] < values[1] <= obs_dim:
+        raise ValueError(
+            f"pixel_slice must be (a, b) with integers 0 <= a < b <= obs_dim ({obs_dim}), the observation "
+            f"columns [a, b) that hold pixels; got {pixel_slice!r}."
+        )
+    return int(values[0]), int(values[1])
+
+
+def replay_nbytes(
+    obs_dim: int, action_dim: int, capacity: int, pixel_slice: tuple[int, int] | None = None
+) -> int:
+    """Bytes a full ``ReplayBuffer`` of these sizes takes in its arrays.
+
+    With P = b − a pixel columns (P = 0 without ``pixel_slice``) it is capacity × (4·(2(F − P) + D + 2) + 2P):
+    float32 o_tm1, o_t [F − P], a_tm1 [D], r_t, discount_t, and uint8 o_tm1_pixels, o_t_pixels [P].
+
+    Args:
+        obs_dim: F.
+        action_dim: D.
+        capacity: the number of transitions.
+        pixel_slice: the observation columns [a, b) stored as uint8, or ``None``.
+
+    Raises:
+        ValueError: if ``pixel_slice`` is not 0 <= a < b <= F.
+    """
+    checked = _checked_pixel_slice(pixel_slice, obs_dim)
+    num_pixels = 0 if checked is None else checked[1] - checked[0]
+    float_bytes = np.dtype(np.float32).itemsize * (2 * (obs_dim - num_pixels) + action_dim + 2)
+    return capacity * (float_bytes + np.dtype(np.uint8).itemsize * 2 * num_pixels)
+
+
 class ReplayBuffer:
     """Uniform-sampling FIFO replay of flat float32 transitions, in preallocated NumPy arrays.
 
-    Memory is capacity × (2F + D + 2) × 4 bytes (NumPy allocates pages only when they are written). Sampling
-    draws indices with replacement from the buffer's own generator, like Reverb's uniform sampler.
+    Memory is capacity × (4·(2(F − P) + D + 2) + 2P) bytes, P = b − a the pixel columns of ``pixel_slice``
+    (P = 0 without it: capacity × (2F + D + 2) × 4); see ``replay_nbytes`` and ``nbytes``. NumPy allocates
+    pages only when they are written. Sampling draws indices with replacement from the buffer's own
+    generator, like Reverb's uniform sampler.
+
+    With ``pixel_slice=(a, b)``, columns [a, b) of every observation are pixel values (integers in 0..255
+    carried as float32). They are kept as uint8 in ``o_tm1_pixels`` and ``o_t_pixels``, 4× less memory, and
+    ``o_tm1``/``o_t`` keep the other columns, in order; ``sample`` puts the pixels back in their columns, so
+    it returns exactly what was added.
 
     Args:
         obs_dim: F.
         action_dim: D.
         capacity: maximum number of transitions; the oldest is overwritten first.
         seed: seed of the sampling generator.
+        pixel_slice: the observation columns [a, b) that hold pixels, or ``None`` (all float32).
+
+    Raises:
+        ValueError: if a size is not positive or ``pixel_slice`` is not 0 <= a < b <= F.
     """
 
     o_tm1: np.ndarray
-    """float32 [capacity, F]."""
+    """float32 [capacity, F − P] (the columns outside ``pixel_slice``; [capacity, F] without it)."""
     a_tm1: np.ndarray
     """float32 [capacity, D]."""
     r_t: np.ndarray
@@ -213,20 +264,39 @@ class ReplayBuffer:
     discount_t: np.ndarray
     """float32 [capacity]."""
     o_t: np.ndarray
-    """float32 [capacity, F]."""
+    """float32 [capacity, F − P]."""
+    o_tm1_pixels: np.ndarray | None
+    """uint8 [capacity, P], the ``pixel_slice`` columns of o_tm1 (``None`` without a ``pixel_slice``)."""
+    o_t_pixels: np.ndarray | None
+    """uint8 [capacity, P], the ``pixel_slice`` columns of o_t."""
+    pixel_slice: tuple[int, int] | None
+    """(a, b): observation columns [a, b) stored as uint8, or ``None``."""
 
-    def __init__(self, obs_dim: int, action_dim: int, capacity: int = 1_000_000, seed: int = 0) -> None:
+    def __init__(
+        self,
+        obs_dim: int,
+        action_dim: int,
+        capacity: int = 1_000_000,
+        seed: int = 0,
+        pixel_slice: tuple[int, int] | None = None,
+    ) -> None:
         if capacity < 1 or obs_dim < 1 or action_dim < 1:
             raise ValueError(
                 f"replay needs positive sizes, got capacity={capacity}, obs_dim={obs_dim}, "
                 f"action_dim={action_dim}."
             )
         self.obs_dim, self.action_dim, self.capacity = obs_dim, action_dim, capacity
-        self.o_tm1 = np.zeros((capacity, obs_dim), np.float32)
+        self.pixel_slice = _checked_pixel_slice(pixel_slice, obs_dim)
+        num_pixels = 0 if self.pixel_slice is None else self.pixel_slice[1] - self.pixel_slice[0]
+        self.o_tm1 = np.zeros((capacity, obs_dim - num_pixels), np.float32)
         self.a_tm1 = np.zeros((capacity, action_dim), np.float32)
         self.r_t = np.zeros(capacity, np.float32)
         self.discount_t = np.zeros(capacity, np.float32)
-        self.o_t = np.zeros((capacity, obs_dim), np.float32)
+        self.o_t = np.zeros((capacity, obs_dim - num_pixels), np.float32)
+        self.o_tm1_pixels = self.o_t_pixels = None
+        if num_pixels:
+            self.o_tm1_pixels = np.zeros((capacity, num_pixels), np.uint8)
+            self.o_t_pixels = np.zeros((capacity, num_pixels), np.uint8)
         self._next = 0
         self._size = 0
         self._num_added = 0
@@ -240,6 +310,52 @@ class ReplayBuffer:
     def num_added(self) -> int:
         """Transitions added since creation (overwritten ones included)."""
         return self._num_added
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes the arrays take, ``replay_nbytes`` of this buffer's sizes (pages are allocated on write)."""
+        return sum(getattr(self, k).nbytes for k in self._stored_keys())
+
+    def _stored_keys(self) -> tuple[str, ...]:
+        return _ARRAY_KEYS if self.pixel_slice is None else _ARRAY_KEYS + _PIXEL_KEYS
+
+    def _check_pixels(self, obs: np.ndarray, name: str) -> None:
+        """Raise ``DataError`` unless the ``pixel_slice`` columns of ``obs`` [..., F] are in 0..255, whole."""
+        if self.pixel_slice is None:
+            return
+        pixels = np.asarray(obs)[..., self.pixel_slice[0] : self.pixel_slice[1]]
+        if pixels.size == 0:
+            return
+        low, high = pixels.min(), pixels.max()
+        if not (low >= 0 and high <= _MAX_PIXEL and np.array_equal(pixels, np.round(pixels))):
+            raise DataError(
+                f"replay {name} columns {list(self.pixel_slice)} (pixel_slice) must hold integers in "
+                f"0..{_MAX_PIXEL}, got values in [{low:g}, {high:g}] or fractions; pass raw pixel values, "
+                "not normalised ones, or build the replay without `pixel_slice`."
+            )
+
+    def _write_obs(self, key: str, index: int | np.ndarray, obs: np.ndarray) -> None:
+        """Write ``obs`` ([F] at slot ``index``, or [M, F] at slots [M]) into ``key`` and its pixel array."""
+        target = getattr(self, key)
+        if self.pixel_slice is None:
+            target[index] = obs
+            return
+        a, b = self.pixel_slice
+        target[index, :a] = obs[..., :a]
+        target[index, a:] = obs[..., b:]
+        getattr(self, f"{key}_pixels")[index] = obs[..., a:b]  # exact: checked to be integers in 0..255
+
+    def _read_obs(self, key: str, idx: np.ndarray) -> np.ndarray:
+        """Rows ``idx`` [B] of observation ``key`` as float32 [B, F], pixels put back in their columns."""
+        floats = getattr(self, key)[idx]  # [B, F - P]
+        if self.pixel_slice is None:
+            return floats
+        a, b = self.pixel_slice
+        obs = np.empty((len(idx), self.obs_dim), np.float32)  # [B, F]
+        obs[:, :a] = floats[:, :a]
+        obs[:, a:b] = np.take(getattr(self, f"{key}_pixels"), idx, axis=0)  # uint8 rows gathered, cast once
+        obs[:, b:] = floats[:, a:]
+        return obs
 
     def add(
         self, o_tm1: np.ndarray, a_tm1: np.ndarray, r_t: float, discount_t: float, o_t: np.ndarray
@@ -255,26 +371,39 @@ class ReplayBuffer:
 
         Raises:
             ValueError: if a shape does not match the buffer's.
+            DataError: if the ``pixel_slice`` columns are not integers in 0..255 (nothing is stored).
         """
         check_shape(o_tm1, (self.obs_dim,), "replay o_tm1")
         check_shape(a_tm1, (self.action_dim,), "replay a_tm1")
         check_shape(o_t, (self.obs_dim,), "replay o_t")
+        self._check_pixels(o_tm1, "o_tm1")
+        self._check_pixels(o_t, "o_t")
         i = self._next
-        self.o_tm1[i], self.a_tm1[i], self.o_t[i] = o_tm1, a_tm1, o_t
-        self.r_t[i], self.discount_t[i] = r_t, discount_t
+        self._write_obs("o_tm1", i, np.asarray(o_tm1))
+        self._write_obs("o_t", i, np.asarray(o_t))
+        self.a_tm1[i], self.r_t[i], self.discount_t[i] = a_tm1, r_t, discount_t
         self._next = (i + 1) % self.capacity
         self._size = min(self._size + 1, self.capacity)
         self._num_added += 1
 
     def add_batch(self, batch: dict[str, np.ndarray]) -> None:
-        """Store M transitions in order (``TransitionBuffer.drain``'s arrays), as M calls of ``add`` would."""
+        """Store M transitions in order (``TransitionBuffer.drain``'s arrays), as M calls of ``add`` would.
+
+        Raises:
+            ValueError: if a shape does not match the buffer's.
+            DataError: if the ``pixel_slice`` columns are not integers in 0..255 (nothing is stored).
+        """
         count = len(batch["r_t"])
         check_shape(batch["o_tm1"], (count, self.obs_dim), "replay o_tm1")
         check_shape(batch["a_tm1"], (count, self.action_dim), "replay a_tm1")
         check_shape(batch["o_t"], (count, self.obs_dim), "replay o_t")
+        self._check_pixels(batch["o_tm1"], "o_tm1")
+        self._check_pixels(batch["o_t"], "o_t")
         skip = max(0, count - self.capacity)  # rows the batch itself would overwrite
         idx = (self._next + np.arange(skip, count)) % self.capacity  # [M - skip]
-        for key in _ARRAY_KEYS:
+        for key in ("o_tm1", "o_t"):
+            self._write_obs(key, idx, np.asarray(batch[key])[skip:])
+        for key in ("a_tm1", "r_t", "discount_t"):
             getattr(self, key)[idx] = batch[key][skip:]
         self._next = int((self._next + count) % self.capacity)
         self._size = min(self._size + count, self.capacity)
@@ -288,7 +417,7 @@ class ReplayBuffer:
             device: where the returned tensors live.
 
         Returns:
-            The batch.
+            The batch, float32 (observations [B, F], pixels in their columns).
 
         Raises:
             ValueError: if the buffer is empty.
@@ -296,13 +425,21 @@ class ReplayBuffer:
         if self._size == 0:
             raise ValueError("cannot sample from an empty replay buffer; add transitions first.")
         idx = self.rng.integers(0, self._size, size=batch_size)  # [B]
-        return Transition(*(torch.from_numpy(getattr(self, k)[idx]).to(device) for k in _ARRAY_KEYS))
+        arrays = {k: getattr(self, k)[idx] for k in ("a_tm1", "r_t", "discount_t")}
+        arrays.update(o_tm1=self._read_obs("o_tm1", idx), o_t=self._read_obs("o_t", idx))
+        return Transition(*(torch.from_numpy(arrays[k]).to(device) for k in _ARRAY_KEYS))
 
     def state_dict(self) -> dict[str, Any]:
-        """Everything needed to resume: the filled part of the arrays, the write position, the RNG state."""
-        state: dict[str, Any] = {k: getattr(self, k)[: self._size].copy() for k in _ARRAY_KEYS}
+        """Everything needed to resume: the filled part of the arrays, the write position, the RNG state.
+
+        A buffer without ``pixel_slice`` writes format version 1 (as before pixels existed); one with it
+        writes version 2, which adds ``o_tm1_pixels``, ``o_t_pixels`` and ``pixel_slice`` [2].
+        """
+        state: dict[str, Any] = {k: getattr(self, k)[: self._size].copy() for k in self._stored_keys()}
+        if self.pixel_slice is not None:
+            state["pixel_slice"] = np.array(self.pixel_slice, np.int64)
         state.update(
-            version=_STATE_VERSION,
+            version=self._state_version(),
             capacity=self.capacity,
             next=self._next,
             size=self._size,
@@ -311,34 +448,58 @@ class ReplayBuffer:
         )
         return state
 
+    def _state_version(self) -> int:
+        return _STATE_VERSION if self.pixel_slice is None else _PIXEL_STATE_VERSION
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore a ``state_dict()`` of a buffer with the same sizes and capacity.
+        """Restore a ``state_dict()`` of a buffer with the same sizes, capacity and ``pixel_slice``.
 
         A state of a smaller buffer that was never filled past loads too (a run whose frame budget grows).
+        Everything is checked before anything is written, so a refused state leaves the buffer as it was.
 
         Raises:
             DataError: if the state does not fit this buffer.
         """
-        size, same_capacity = int(state["size"]), int(state["capacity"]) == self.capacity
+        size = self._check_state(state)
+        for k in self._stored_keys():
+            getattr(self, k)[:size] = np.asarray(state[k])
+        same_capacity = int(state["capacity"]) == self.capacity
+        self._next = int(state["next"]) if same_capacity else size % self.capacity
+        self._size, self._num_added = size, int(state["num_added"])
+        self.rng.bit_generator.state = json.loads(str(state["rng_state"]))
+
+    def _check_state(self, state: dict[str, Any]) -> int:
+        """The size of ``state`` after checking that it fits this buffer (``DataError`` otherwise)."""
+        version, capacity = int(state["version"]), int(state["capacity"])
+        size = int(state["size"])
         grows = int(state["num_added"]) == size <= self.capacity  # nothing was overwritten yet
-        if int(state["version"]) != _STATE_VERSION or not (same_capacity or grows):
+        if version not in (_STATE_VERSION, _PIXEL_STATE_VERSION) or not (capacity == self.capacity or grows):
             raise DataError(
-                f"replay state (version {int(state['version'])}, capacity {int(state['capacity'])}) does "
-                f"not fit this buffer (version {_STATE_VERSION}, capacity {self.capacity}); build the buffer "
-                "with the capacity it was saved with."
+                f"replay state (version {version}, capacity {capacity}) does not fit this buffer (version "
+                f"{self._state_version()}, capacity {self.capacity}); build the buffer with the capacity it "
+                "was saved with."
             )
-        for k in _ARRAY_KEYS:
-            array = np.asarray(state[k])
-            target = getattr(self, k)
+        saved_slice = None
+        if version == _PIXEL_STATE_VERSION:
+            saved_slice = tuple(int(v) for v in np.asarray(state["pixel_slice"]).reshape(-1))
+        if saved_slice != self.pixel_slice:
+            raise DataError(
+                f"replay state was saved with pixel_slice {saved_slice}, but this buffer has "
+                f"{self.pixel_slice}; build the buffer with the `pixel_slice` it was saved with."
+            )
+        for k in self._stored_keys():
+            array, target = np.asarray(state[k]), getattr(self, k)
             if array.shape != (size, *target.shape[1:]):
                 raise DataError(
                     f"replay state array {k} has shape {list(array.shape)}, expected "
                     f"{[size, *target.shape[1:]]}; it was saved from a buffer of other sizes."
                 )
-            target[:size] = array
-        self._next = int(state["next"]) if same_capacity else size % self.capacity
-        self._size, self._num_added = size, int(state["num_added"])
-        self.rng.bit_generator.state = json.loads(str(state["rng_state"]))
+            if k in _PIXEL_KEYS and array.dtype != np.uint8:
+                raise DataError(
+                    f"replay state array {k} has dtype {array.dtype}, expected uint8; the file is not a "
+                    "replay state written by `ReplayBuffer.save`."
+                )
+        return size
 
     def save(self, path: Path) -> None:
         """Write ``state_dict()`` to an ``.npz`` file (atomically: an interrupted save keeps the old file)."""
@@ -384,8 +545,11 @@ class MixedReplay:
 
     Raises:
         ValueError: ``demo_fraction`` is outside [0, 1), the demo buffer is empty while f > 0, or the two
-            buffers' sizes F, D differ.
+            buffers' sizes F, D or their ``pixel_slice`` differ.
     """
+
+    pixel_slice: tuple[int, int] | None
+    """The observation columns [a, b) both buffers keep as uint8 (``ReplayBuffer.pixel_slice``)."""
 
     def __init__(self, online: ReplayBuffer, demos: ReplayBuffer, demo_fraction: float) -> None:
         if isinstance(demo_fraction, bool) or not 0.0 <= demo_fraction < 1.0:
@@ -402,7 +566,13 @@ class MixedReplay:
                 f"online replay has {online.obs_dim} and {online.action_dim}; replay the demos through the "
                 "training base."
             )
+        if demos.pixel_slice != online.pixel_slice:
+            raise ValueError(
+                f"demo replay has pixel_slice {demos.pixel_slice}, but the online replay has "
+                f"{online.pixel_slice}; build both buffers with the same `pixel_slice`."
+            )
         self.online, self.demos, self.demo_fraction = online, demos, float(demo_fraction)
+        self.pixel_slice = online.pixel_slice
 
     @property
     def obs_dim(self) -> int:
@@ -418,6 +588,11 @@ class MixedReplay:
     def capacity(self) -> int:
         """The online buffer's capacity."""
         return self.online.capacity
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes both buffers' arrays take (``ReplayBuffer.nbytes`` of each)."""
+        return self.online.nbytes + self.demos.nbytes
 
     def __len__(self) -> int:
         """Online transitions held (the demo ones are not counted)."""
