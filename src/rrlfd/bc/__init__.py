@@ -1,6 +1,16 @@
 """The BC base policy: network, loss, config and presets, trainer, and the trained policy with its loader."""
 
-from rrlfd.bc.config import BC_PRESETS, DEFAULT_PRESET, BCConfig, PresetName, cpu_has_native_bf16
+from rrlfd.bc.config import (
+    BC_INPUTS,
+    BC_PRESETS,
+    DEFAULT_INPUTS,
+    DEFAULT_PRESET,
+    BCConfig,
+    BCInputs,
+    PresetName,
+    bc_input_keys,
+    cpu_has_native_bf16,
+)
 from rrlfd.bc.loss import BCLossStats, bc_loss
 from rrlfd.bc.network import BCNetwork, BCOutput
 from rrlfd.bc.policy import (
@@ -14,10 +24,13 @@ from rrlfd.bc.policy import (
 from rrlfd.bc.trainer import BCTrainer, rebuild_norm_stats, train_bc
 
 __all__ = [
+    "BC_INPUTS",
     "BC_PRESETS",
+    "DEFAULT_INPUTS",
     "DEFAULT_PRESET",
     "ActionSpec",
     "BCConfig",
+    "BCInputs",
     "BCLossStats",
     "BCNetwork",
     "BCOutput",
@@ -25,6 +38,7 @@ __all__ = [
     "BCTrainer",
     "ObservationSpec",
     "PresetName",
+    "bc_input_keys",
     "bc_loss",
     "cpu_has_native_bf16",
     "load_bc_checkpoint",

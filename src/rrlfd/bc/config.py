@@ -11,6 +11,11 @@ Proprioception dimensions that never vary in the demos are only centred (``propr
 ``rrlfd.data.stats``). Its speeds, with and without bf16, are in ``benchmarks/bc_train_speed.md``.
 
 ``tiny`` is for tests: a couple of epochs of a few small batches, fp32, any image size.
+
+Every preset feeds the network the robot proprioception beside the frames (``data.inputs`` = ``robot``, the
+paper); ``none`` (images only) and ``full`` (robot proprioception and the task's full state) are the paper's
+BC input ablations (Alakuijala et al. 2021: proprioception helps BC on the UR5 tasks, not on Adroit), keyed
+by ``bc_input_keys``.
 """
 
 from __future__ import annotations
@@ -23,9 +28,21 @@ from typing import Any, Literal
 from rrlfd.bc.loss import DEFAULT_L2_WEIGHT
 from rrlfd.bc.network import EncoderName, HeadName
 from rrlfd.data import BCDataConfig
+from rrlfd.data.bc_dataset import BC_INPUTS, DEFAULT_INPUTS, BCInputs, bc_input_keys
 from rrlfd.errors import ConfigError
 
 PresetName = Literal["paper", "cpu", "tiny"]
+__all__ = [  # the input settings are defined with the data pipeline, which loads their keys
+    "BC_INPUTS",
+    "BC_PRESETS",
+    "DEFAULT_INPUTS",
+    "DEFAULT_PRESET",
+    "BCConfig",
+    "BCInputs",
+    "PresetName",
+    "bc_input_keys",
+    "cpu_has_native_bf16",
+]
 
 ORIGINAL_IMAGE_SIZES = {"ur5": 240, "adroit": 128}
 """The original's frame size for each suite (docs/original.md §1.4), used by ``image_size="original"``."""

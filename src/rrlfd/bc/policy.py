@@ -5,8 +5,9 @@ and the base policy the residual learner builds on (``rrlfd.base_policy.BasePoli
 ``action_std``, ``feature_dim``; STYLE rule 20). It applies exactly the
 training-time preprocessing without augmentation (docs/original.md §4.1, §4.4): the ``FrameStack`` frames [T,
 S, S(, 3)] are fused early, centre-cropped with the training crop margin and scaled to [-1, 1]
-(``preprocess_frames``, the same code as the validation samples); the proprioception keys are normalized and
-concatenated in the task's order with the training statistics. The network runs in eval mode (BatchNorm moving
+(``preprocess_frames``, the same code as the validation samples); the proprioception keys of the checkpoint
+(the run's ``inputs``: robot, none or robot + full state, ``bc_input_keys``) are normalized and concatenated
+in that order with the training statistics. The network runs in eval mode (BatchNorm moving
 statistics), in fp32 with channels_last (the fastest batch-1 mode here, benchmarks/bc_network_speed.md),
 without gradients. The env action is the offset-0 prediction denormalized: the gripper command ±2
 unnormalized, the continuous components n·σ + μ, then clipped to the env's action bounds.
@@ -34,6 +35,7 @@ import torch
 from torch import Tensor
 
 from rrlfd.base_policy import BaseOutput
+from rrlfd.bc.config import BC_INPUTS, bc_input_keys
 from rrlfd.bc.network import BCNetwork
 from rrlfd.checkpoint import load_weights, save_weights
 from rrlfd.data import Normalizer, NormStats, channels_per_frame, preprocess_frames
@@ -200,6 +202,12 @@ class BCPolicy:
         """[D] σ of each action dim (1 for the unnormalized gripper): residual·σ is the ``centered`` rule."""
         affine = self.normalizer.action
         return torch.where(affine.normalized, affine.std, torch.ones_like(affine.std))
+
+    @property
+    def action_mean(self) -> Tensor:
+        """[D] μ of each action dim (0 for the raw gripper): a normalized action of 0 in env units."""
+        affine = self.normalizer.action
+        return torch.where(affine.normalized, affine.mean, torch.zeros_like(affine.mean)).cpu()
 
     def reset(self, env: gym.Env) -> None:
         """Check, at the start of an episode, that ``env`` gives the observations the policy was trained on.
@@ -423,11 +431,13 @@ def _check_matches(
             f"{task!r} or switch to task {trained_task!r}."
         )
     spec = get_task(trained_task)
-    if observation.image_key != spec.image_key or observation.proprio_keys != spec.proprio_keys:
+    known = [bc_input_keys(spec, inputs) for inputs in BC_INPUTS]
+    if observation.image_key != spec.image_key or observation.proprio_keys not in known:
+        choices = " or ".join(str(list(keys)) for keys in known)
         raise DataError(
             f"checkpoint {stem} observes {observation.image_key!r} and proprioception "
             f"{list(observation.proprio_keys)}, but task {trained_task!r} gives {spec.image_key!r} and "
-            f"{list(spec.proprio_keys)}; retrain the policy on a current dataset."
+            f"{choices}; retrain the policy on a current dataset."
         )
     if action.dim != spec.action_dim or action.gripper_index != spec.gripper_index:
         raise DataError(

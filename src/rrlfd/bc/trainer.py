@@ -42,12 +42,13 @@ from torch.utils.data import DataLoader
 from rrlfd import __version__
 from rrlfd import keys as rk
 from rrlfd.bc.bf16_simulation import SimulatedBf16
-from rrlfd.bc.config import BCConfig, cpu_has_native_bf16
+from rrlfd.bc.config import DEFAULT_INPUTS, BCConfig, bc_input_keys, cpu_has_native_bf16
 from rrlfd.bc.loss import bc_loss
 from rrlfd.bc.network import BCNetwork
 from rrlfd.bc.policy import ActionSpec, ObservationSpec, save_bc_checkpoint
 from rrlfd.checkpoint import load_state, save_state
 from rrlfd.data import (
+    BCDataConfig,
     DatasetInfo,
     DataSplit,
     DemoArrays,
@@ -70,6 +71,9 @@ LAST = "last"
 _POSTFIX_EVERY = 10
 """Update the progress bar's loss every this many batches (the only `.item()` inside an epoch)."""
 _TERMS = ("loss", "l2", "ce", "grip_accuracy")
+_IDENTITY_DEFAULTS = {"config": {"data": {"inputs": DEFAULT_INPUTS}}}
+"""Identity values of options added after runs were written: a run that lacks one did this
+(``check_same_run``)."""
 
 
 class BCTrainer:
@@ -268,13 +272,18 @@ def _identity(cfg: BCConfig, info: DatasetInfo, data: Path) -> dict[str, Any]:
     }
 
 
+def _input_dims(data_cfg: BCDataConfig, spec: TaskSpec, stats: NormStats) -> tuple[int, ...]:
+    """The size of each non-image input key (``bc_input_keys``), from the statistics computed on them."""
+    return tuple(len(stats.proprio[key].mean) for key in bc_input_keys(spec, data_cfg.inputs))
+
+
 def _network_kwargs(
     cfg: BCConfig, spec: TaskSpec, stats: NormStats, margin: int, size: int
 ) -> dict[str, Any]:
     return {
         "encoder": cfg.encoder,
         "in_channels": cfg.data.num_frames * channels_per_frame(spec.image_key),
-        "proprio_dim": sum(len(stats.proprio[key].mean) for key in spec.proprio_keys),
+        "proprio_dim": sum(_input_dims(cfg.data, spec, stats)),
         "action_dim": spec.action_dim,
         "num_offsets": len(cfg.data.target_offsets),
         "gripper_index": spec.gripper_index,
@@ -395,7 +404,8 @@ def train_bc(
     Raises:
         MissingFileError: if ``data`` does not exist.
         DataError: if the dataset is damaged or of another task than ``task``.
-        ConfigError: if the image size does not match, or ``out`` holds something other than this run.
+        ConfigError: if the image size does not match, ``cfg.data.inputs`` is ``full`` on a dataset without
+            the full-state keys, or ``out`` holds something other than this run.
     """
     data, run = Path(data), RunDir(Path(out))
     opened = _open_run(cfg, data, run, task, resume, max_epochs_this_call)
@@ -424,7 +434,7 @@ def _open_run(
     spec = get_task(info.task)
     cfg = _resolve_image_size(cfg, info, spec, data)
     identity = _identity(cfg, info, data)
-    existing = check_same_run(run, identity)
+    existing = check_same_run(run, identity, defaults=_IDENTITY_DEFAULTS)
     finished_summary = None
     if existing and run.summary.is_file():
         stored = read_json(run.summary)
@@ -471,8 +481,8 @@ def _build_or_resume(
         image_size=info.image_size,
         crop_margin=margin,
         num_frames=cfg.data.num_frames,
-        proprio_keys=spec.proprio_keys,
-        proprio_dims=tuple(len(stats.proprio[key].mean) for key in spec.proprio_keys),
+        proprio_keys=bc_input_keys(spec, cfg.data.inputs),
+        proprio_dims=_input_dims(cfg.data, spec, stats),
     )
     policy = {
         "task": spec.name,
@@ -576,5 +586,5 @@ def rebuild_norm_stats(run_dir: Path, data: Path | None = None) -> NormStats:
     spec = get_task(stored["task"])
     data_split = DataSplit.from_dict(read_json(run.split))
     with open_dataset(Path(data or stored["data"]["path"]), task=spec.name) as reader:
-        arrays = DemoArrays.from_reader(reader, spec, cfg.data.max_episodes)
-    return compute_bc_stats(arrays, spec, data_split, cfg.data.proprio_std_floor)
+        arrays = DemoArrays.from_reader(reader, spec, cfg.data.max_episodes, cfg.data.inputs)
+    return compute_bc_stats(arrays, spec, data_split, cfg.data.proprio_std_floor, cfg.data.inputs)

@@ -5,7 +5,9 @@ A sample for step t (docs/original.md §4.1–4.2) holds, under the ``rrlfd.keys
 - ``BATCH_IMAGE`` float32 [T·C, h, w]: frames t − 2, t − 1, t of one viewpoint (a random one per sample in
   training when V > 1, view 0 otherwise), augmented and randomly cropped in training, centre-cropped
   otherwise (``rrlfd.data.augment``), scaled to [-1, 1];
-- ``BATCH_PROPRIO`` float32 [P]: the proprioception of step t, concatenated in the task's order, normalized;
+- ``BATCH_PROPRIO`` float32 [P]: the non-image inputs of step t chosen by ``BCDataConfig.inputs``
+  (``bc_input_keys``: the robot proprioception, nothing, or the robot proprioception and the full state),
+  concatenated in that order, normalized; absent when there are none;
 - ``BATCH_ACTION`` float32 [K, Dc]: the normalized actions at indices min(t + o, T − 1) for the K offsets,
   without the gripper column;
 - ``BATCH_GRIP_LABEL`` int64 [K] (tasks with a gripper): 1 = close, 0 = open (``rrlfd.data.targets``);
@@ -59,6 +61,57 @@ from rrlfd.errors import ConfigError, DataError
 
 _SEED_BOUND = 2**63 - 1
 
+BCInputs = Literal["robot", "none", "full"]
+BC_INPUTS: tuple[BCInputs, ...] = ("robot", "none", "full")
+"""The settings of ``BCDataConfig.inputs`` (the paper's BC input ablations, Alakuijala et al. 2021)."""
+DEFAULT_INPUTS: BCInputs = "robot"
+"""The paper's BC inputs, and what a config or run written before ``inputs`` existed used."""
+
+
+def check_inputs(inputs: str) -> None:
+    """Raise ``ConfigError`` unless ``inputs`` is one of ``BC_INPUTS``."""
+    if inputs not in BC_INPUTS:
+        raise ConfigError(f"`inputs` must be one of {BC_INPUTS}; got {inputs!r}.")
+
+
+def bc_input_keys(spec: TaskSpec, inputs: str = DEFAULT_INPUTS) -> tuple[str, ...]:
+    """The non-image observation keys BC feeds its network, in concatenation order.
+
+    Args:
+        spec: the task.
+        inputs: ``robot`` (the task's proprioception keys, the paper), ``none`` (images only) or ``full``
+            (the proprioception keys followed by ``spec.full_state_keys``: object positions on UR5, the
+            ``full_state`` vector on Adroit).
+
+    Raises:
+        ConfigError: for an unknown ``inputs``.
+    """
+    check_inputs(inputs)
+    if inputs == "none":
+        return ()
+    if inputs == "full":
+        return (*spec.proprio_keys, *spec.full_state_keys)
+    return spec.proprio_keys
+
+
+def _loaded_keys(spec: TaskSpec, inputs: str) -> tuple[str, ...]:
+    """The keys ``DemoArrays`` loads: the inputs, plus ``grip_velocity`` for the gripper labels."""
+    keys = bc_input_keys(spec, inputs)
+    labels_from_state = spec.gripper_index is not None and rk.GRIP_VELOCITY in spec.proprio_keys
+    return (*keys, rk.GRIP_VELOCITY) if labels_from_state and rk.GRIP_VELOCITY not in keys else keys
+
+
+def _missing_inputs_error(
+    source: str, spec: TaskSpec, inputs: str, missing: Sequence[str]
+) -> ConfigError | DataError:
+    """The error for demos without some input keys: a ConfigError for full-state keys, else a DataError."""
+    if inputs == "full" and set(missing) <= set(spec.full_state_keys):
+        return ConfigError(
+            f"{source} has no full-state key {', '.join(f'`{k}`' for k in missing)}, which `inputs` 'full' "
+            "needs; re-collect the demos with a current rrlfd or use `inputs` 'robot'."
+        )
+    return DataError(f"{source} has no observation key `{missing[0]}`.")
+
 
 @dataclass(frozen=True)
 class BCDataConfig:
@@ -102,11 +155,16 @@ class BCDataConfig:
     split_seed: int | None = None
     """Seed of the split; none takes the last timesteps or episodes, as the original."""
 
+    # Inputs.
+    inputs: BCInputs = DEFAULT_INPUTS
+    """Non-image inputs: `robot` proprioception (the paper), `none` (images only), `full` (+ full state)."""
+
     # Normalization.
     proprio_std_floor: float | None = None
     """Proprioception dimensions whose std is below this are only centred (std 1); none: the original."""
 
     def __post_init__(self) -> None:
+        check_inputs(self.inputs)
         if self.num_frames < 1:
             raise ConfigError(f"`num_frames` must be at least 1; got {self.num_frames}.")
         if self.crop_margin is not None and self.crop_margin < 0:
@@ -133,7 +191,8 @@ class DemoArrays:
     Args:
         image_key: ``depth`` or ``rgb``.
         frames: uint8 [N, V, S, S] or [N, V, S, S, 3].
-        proprio: key -> float32 [N, n], in the task's concatenation order.
+        proprio: key -> float32 [N, n] of the loaded keys: the inputs (``bc_input_keys``) in concatenation
+            order, and ``grip_velocity`` for the gripper labels.
         actions: float32 [N, D] recorded actions.
         episode_lengths: T of each episode (they sum to N).
     """
@@ -145,14 +204,19 @@ class DemoArrays:
     episode_lengths: tuple[int, ...]
 
     @classmethod
-    def from_episodes(cls, episodes: Sequence[EpisodeData], spec: TaskSpec) -> DemoArrays:
-        """Concatenate in-memory episodes (frames [T, V, S, S(, 3)])."""
+    def from_episodes(
+        cls, episodes: Sequence[EpisodeData], spec: TaskSpec, inputs: str = DEFAULT_INPUTS
+    ) -> DemoArrays:
+        """Concatenate in-memory episodes (frames [T, V, S, S(, 3)]) with the keys of ``inputs``."""
         if not episodes:
             raise DataError("no episodes to train on; collect or ingest demonstrations first.")
+        keys = _loaded_keys(spec, inputs)
         for index, episode in enumerate(episodes):
-            missing = [key for key in (spec.image_key, *spec.proprio_keys) if key not in episode.obs]
+            if spec.image_key not in episode.obs:
+                raise DataError(f"episode {index} has no observation key `{spec.image_key}`.")
+            missing = [key for key in keys if key not in episode.obs]
             if missing:
-                raise DataError(f"episode {index} has no observation key `{missing[0]}`.")
+                raise _missing_inputs_error(f"episode {index}", spec, inputs, missing)
             frame_ndim = 4 if spec.image_key == rk.DEPTH else 5
             if episode.obs[spec.image_key].ndim != frame_ndim:
                 shape = list(episode.obs[spec.image_key].shape)
@@ -160,23 +224,38 @@ class DemoArrays:
         return cls(
             spec.image_key,
             np.concatenate([e.obs[spec.image_key] for e in episodes]),
-            {k: np.concatenate([e.obs[k] for e in episodes]).astype(np.float32) for k in spec.proprio_keys},
+            {k: np.concatenate([e.obs[k] for e in episodes]).astype(np.float32) for k in keys},
             np.concatenate([e.actions for e in episodes]).astype(np.float32),
             tuple(e.length for e in episodes),
         )
 
     @classmethod
     def from_reader(
-        cls, reader: DatasetReader, spec: TaskSpec, max_episodes: int | None = None
+        cls,
+        reader: DatasetReader,
+        spec: TaskSpec,
+        max_episodes: int | None = None,
+        inputs: str = DEFAULT_INPUTS,
     ) -> DemoArrays:
-        """Load the first ``max_episodes`` episodes (all by default) of a dataset, one at a time."""
+        """Load the first ``max_episodes`` episodes (all by default) of a dataset, one at a time.
+
+        ``inputs`` (``BCDataConfig.inputs``) picks the keys loaded beside the frames (``bc_input_keys``).
+
+        Raises:
+            ConfigError: for ``inputs`` ``full`` on a dataset without the task's full-state keys.
+            DataError: for a dataset of another task, without episodes, or without some other key.
+        """
         if reader.info.task != spec.name:
             raise DataError(f"{reader.path} holds task {reader.info.task!r}, not {spec.name!r}.")
         count = len(reader) if max_episodes is None else min(max_episodes, len(reader))
         if count == 0:
             raise DataError(f"{reader.path} has no episodes; collect demonstrations into it first.")
         lengths = reader.episode_lengths[:count]
-        keys = (spec.image_key, *spec.proprio_keys)
+        proprio_keys = _loaded_keys(spec, inputs)
+        missing = [key for key in proprio_keys if key not in reader.info.obs_keys]
+        if missing:
+            raise _missing_inputs_error(str(reader.path), spec, inputs, missing)
+        keys = (spec.image_key, *proprio_keys)
         frames = proprio = actions = None
         start = 0
         for index in range(count):
@@ -184,14 +263,12 @@ class DemoArrays:
             if frames is None:  # preallocate, so RAM peaks at the dataset plus one episode
                 total = sum(lengths)
                 frames = np.empty((total, *episode.obs[spec.image_key].shape[1:]), dtype=np.uint8)
-                proprio = {
-                    k: np.empty((total, episode.obs[k].shape[1]), np.float32) for k in spec.proprio_keys
-                }
+                proprio = {k: np.empty((total, episode.obs[k].shape[1]), np.float32) for k in proprio_keys}
                 actions = np.empty((total, episode.actions.shape[1]), dtype=np.float32)
             assert proprio is not None and actions is not None
             stop = start + episode.length
             frames[start:stop] = episode.obs[spec.image_key]
-            for key in spec.proprio_keys:
+            for key in proprio_keys:
                 proprio[key][start:stop] = episode.obs[key]
             actions[start:stop] = episode.actions
             start = stop
@@ -209,16 +286,33 @@ class DemoArrays:
         return int(self.frames.shape[2])
 
 
+def _input_arrays(arrays: DemoArrays, spec: TaskSpec, inputs: str) -> dict[str, np.ndarray]:
+    """The [N, n] arrays of the ``inputs`` keys, in concatenation order."""
+    keys = bc_input_keys(spec, inputs)
+    missing = [key for key in keys if key not in arrays.proprio]
+    if missing:
+        raise DataError(
+            f"the loaded demos lack `{missing[0]}` of `inputs` {inputs!r}; load them with "
+            f"`DemoArrays.from_reader(..., inputs={inputs!r})`."
+        )
+    return {key: arrays.proprio[key] for key in keys}
+
+
 def compute_bc_stats(
-    arrays: DemoArrays, spec: TaskSpec, data_split: DataSplit, proprio_std_floor: float | None = None
+    arrays: DemoArrays,
+    spec: TaskSpec,
+    data_split: DataSplit,
+    proprio_std_floor: float | None = None,
+    inputs: str = DEFAULT_INPUTS,
 ) -> NormStats:
     """Compute the normalization statistics of the training timesteps of ``data_split``.
 
-    ``proprio_std_floor`` is ``BCDataConfig.proprio_std_floor`` (see ``compute_norm_stats``).
+    ``proprio_std_floor`` is ``BCDataConfig.proprio_std_floor`` (see ``compute_norm_stats``); ``inputs``
+    (``BCDataConfig.inputs``) picks the proprioception keys the statistics cover (``bc_input_keys``).
     """
     data_split.check_matches(arrays.episode_lengths, "the dataset")
     rows = data_split.indices("train")
-    proprio = {key: arrays.proprio[key][rows] for key in spec.proprio_keys}
+    proprio = {key: values[rows] for key, values in _input_arrays(arrays, spec, inputs).items()}
     return compute_norm_stats(
         arrays.actions[rows], proprio, spec.gripper_index, proprio_std_floor=proprio_std_floor
     )
@@ -246,14 +340,19 @@ def _collate(samples: list[dict[str, Tensor]]) -> dict[str, Tensor]:
 
 
 def _as_arrays(
-    source: DatasetReader | Sequence[EpisodeData] | DemoArrays, spec: TaskSpec, max_episodes: int | None
+    source: DatasetReader | Sequence[EpisodeData] | DemoArrays,
+    spec: TaskSpec,
+    max_episodes: int | None,
+    inputs: str,
 ) -> DemoArrays:
     if isinstance(source, DemoArrays):
         return source
     if isinstance(source, DatasetReader):
-        return DemoArrays.from_reader(source, spec, max_episodes)
+        return DemoArrays.from_reader(source, spec, max_episodes, inputs)
     episodes = list(source)
-    return DemoArrays.from_episodes(episodes if max_episodes is None else episodes[:max_episodes], spec)
+    return DemoArrays.from_episodes(
+        episodes if max_episodes is None else episodes[:max_episodes], spec, inputs
+    )
 
 
 class BCDataset(Dataset[dict[str, Tensor]]):
@@ -265,7 +364,7 @@ class BCDataset(Dataset[dict[str, Tensor]]):
     Args:
         source: a reader, in-memory episodes, or ``DemoArrays`` (share one between train and val datasets
             to hold the frames once).
-        task_spec: the task (image and proprioception keys, gripper index).
+        task_spec: the task (image and proprioception keys, gripper index); ``cfg.inputs`` picks the keys.
         cfg: the data options.
         split: ``"train"`` or ``"val"``.
         stats: the normalization statistics (default: computed from the training part).
@@ -283,7 +382,7 @@ class BCDataset(Dataset[dict[str, Tensor]]):
     ) -> None:
         if split not in ("train", "val"):
             raise ValueError(f"`split` must be 'train' or 'val'; got {split!r}.")
-        arrays = _as_arrays(source, task_spec, cfg.max_episodes)
+        arrays = _as_arrays(source, task_spec, cfg.max_episodes, cfg.inputs)
         if data_split is None:
             data_split = make_split(
                 arrays.episode_lengths, val_size=cfg.val_size, by=cfg.split_by, seed=cfg.split_seed
@@ -297,7 +396,7 @@ class BCDataset(Dataset[dict[str, Tensor]]):
             data_split,
         )
         if stats is None:
-            stats = compute_bc_stats(arrays, task_spec, data_split, cfg.proprio_std_floor)
+            stats = compute_bc_stats(arrays, task_spec, data_split, cfg.proprio_std_floor, cfg.inputs)
         self.stats = stats
         self.margin = crop_margin(arrays.image_size, cfg.crop_margin)
         self.indices = data_split.indices(split)
@@ -309,7 +408,8 @@ class BCDataset(Dataset[dict[str, Tensor]]):
         """Normalize proprioception and action targets, and make the gripper labels, for every timestep."""
         arrays, spec, cfg = self.arrays, self.spec, self.cfg
         with torch.no_grad(), _one_torch_thread():
-            proprio = {key: torch.from_numpy(arrays.proprio[key]) for key in spec.proprio_keys}
+            inputs = _input_arrays(arrays, spec, cfg.inputs)
+            proprio = {key: torch.from_numpy(values) for key, values in inputs.items()}
             self._proprio = normalizer.normalize_proprio(proprio).numpy() if proprio else None  # [N, P]
             actions = normalizer.normalize_action(torch.from_numpy(arrays.actions)).numpy()  # [N, D]
         starts = np.concatenate([[0], np.cumsum(arrays.episode_lengths)[:-1]]).astype(np.int64)
@@ -443,6 +543,7 @@ def make_bc_dataloaders(
 
     Raises:
         MissingFileError, DataError: for a missing, damaged or mismatched dataset.
+        ConfigError: for ``cfg.inputs`` ``full`` on a dataset without the task's full-state keys.
     """
     if batch_size < 1 or num_workers < 0:
         raise ConfigError(
@@ -450,13 +551,13 @@ def make_bc_dataloaders(
         )
     spec = get_task(task)
     with open_dataset(path, task=task, image_size=image_size) as reader:
-        arrays = DemoArrays.from_reader(reader, spec, cfg.max_episodes)
+        arrays = DemoArrays.from_reader(reader, spec, cfg.max_episodes, cfg.inputs)
     if data_split is None:
         data_split = make_split(
             arrays.episode_lengths, val_size=cfg.val_size, by=cfg.split_by, seed=cfg.split_seed
         )
     data_split.check_matches(arrays.episode_lengths, str(path))
-    stats = compute_bc_stats(arrays, spec, data_split, cfg.proprio_std_floor)
+    stats = compute_bc_stats(arrays, spec, data_split, cfg.proprio_std_floor, cfg.inputs)
     train = BCDataset(arrays, spec, cfg, "train", stats, data_split)
     val = BCDataset(arrays, spec, cfg, "val", stats, data_split)
     train_loader = DataLoader(
