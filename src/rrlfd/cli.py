@@ -35,6 +35,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "train-bc": "train_bc",
     "eval": "evaluate",
     "train-residual": "train_residual",
+    "train-rl": "train_rl",
     "quickstart": "quickstart",
     "sweep": "sweep",
     "results": "results",
@@ -49,6 +50,7 @@ _SUMMARIES = {
     "train-bc": "train the BC base policy on a dataset",
     "eval": "evaluate a BC or residual run on the fixed held-out initial states",
     "train-residual": "train a residual policy with DMPO on a frozen base (a BC run, a script, any base)",
+    "train-rl": "train the residual or a baseline (fine-tuning BC, RL from scratch) with the same learner",
     "quickstart": "run the whole pipeline (demos, BC, residual, report) at small scale",
     "sweep": "run a grid of tasks x methods x seeds from a spec file, resumably, into one results table",
     "results": "aggregate a results table over seeds (rliable) into results.md and an HTML page with plots",
@@ -103,8 +105,10 @@ def _parse(module: Any, argv: list[str], prog: str) -> Any:
         config = _flag_value(argv, "--config")
         # An unknown preset falls back to the default one; tyro then rejects the `--preset` value.
         presets = typing.get_args(module.PresetName)
+        # A module's PREPARSED flags (`--method`) pick defaults too: `default_args(..., method=VALUE)`.
+        early = {f.lstrip("-"): _flag_value(argv, f) for f in getattr(module, "PREPARSED", ())}
         kwargs["default"] = default_args(
-            preset if preset in presets else module.DEFAULT_PRESET, config and Path(config)
+            preset if preset in presets else module.DEFAULT_PRESET, config and Path(config), **early
         )
     printed = io.StringIO()
     try:

@@ -9,7 +9,8 @@ A base spec names the frozen policy a residual corrects:
 - ``scripted`` or ``scripted:NOISE``: the UR5 task's scripted expert, with Gaussian noise of σ = NOISE
   (in units of the speed limit) on its linear velocity;
 - ``python:package.module:factory``: ``factory(task)`` returns any ``rrlfd.base_policy.BasePolicy``; its
-  ``env_kwargs`` attribute, if it has one, holds the ``make_env`` keyword arguments it needs.
+  ``env_kwargs`` attribute, if it has one, holds the ``make_env`` keyword arguments it needs;
+- ``none`` or ``none:SIZE``: no base (RL from scratch), without a camera or with one of SIZE px.
 
 Every factory returned here is picklable, so evaluation workers rebuild the same base.
 """
@@ -38,6 +39,7 @@ from rrlfd.rl.residual import (
     load_residual_policy,
     read_residual_metadata,
 )
+from rrlfd.rl.scratch import NONE_BASE, NullBase, null_env_kwargs
 
 BC_PREFIX = "bc:"
 SCRIPTED = "scripted"
@@ -134,8 +136,18 @@ def _python_source(spec: str, task: str) -> BaseSource:
     return BaseSource(spec, task, factory, dict(getattr(factory(), "env_kwargs", {})))
 
 
+def _none_source(spec: str, task: str) -> BaseSource:
+    size_text = spec[len(NONE_BASE) :].removeprefix(":")
+    if size_text and not size_text.isdigit():
+        raise ConfigError(
+            f"`--base {spec}`: the camera size must be a whole number of pixels, as in `none:64`."
+        )
+    factory = functools.partial(NullBase, task, int(size_text) if size_text else None)
+    return BaseSource(spec, task, factory, null_env_kwargs(int(size_text) if size_text else None))
+
+
 def _names_a_script_or_factory(spec: str) -> bool:
-    return spec == SCRIPTED or spec.startswith((SCRIPTED + ":", PYTHON_PREFIX))
+    return spec in (SCRIPTED, NONE_BASE) or spec.startswith((SCRIPTED + ":", PYTHON_PREFIX, NONE_BASE + ":"))
 
 
 def parse_base(spec: str, task: str | None = None) -> BaseSource:
@@ -148,17 +160,19 @@ def parse_base(spec: str, task: str | None = None) -> BaseSource:
     if spec.startswith(BC_PREFIX):
         return _bc_source(Path(spec[len(BC_PREFIX) :]), task)
     if _names_a_script_or_factory(spec):
-        is_scripted = not spec.startswith(PYTHON_PREFIX)
         if task is None:
             raise ConfigError(f"`--base {spec}` needs `--task`.")
         name = get_task(task).name
-        return _scripted_source(spec, name) if is_scripted else _python_source(spec, name)
+        if spec.split(":")[0] == NONE_BASE:
+            return _none_source(spec, name)
+        return _python_source(spec, name) if spec.startswith(PYTHON_PREFIX) else _scripted_source(spec, name)
     if Path(spec).is_dir():
         return _bc_source(Path(spec), task)
     if "/" in spec:  # a path (`--bc RUN_DIR`) that is not there
         raise ConfigError(f"no BC run at {spec}; pass the directory of a `rrlfd train-bc` run.")
     raise ConfigError(
-        f"unknown base {spec!r}; pass `bc:RUN_DIR`, `scripted[:NOISE]` or `python:package.module:factory`."
+        f"unknown base {spec!r}; pass `bc:RUN_DIR`, `scripted[:NOISE]`, `none[:SIZE]` or "
+        "`python:package.module:factory`."
     )
 
 

@@ -21,7 +21,7 @@ from rrlfd.rl.residual import (
     load_residual_policy,
     residual_observation,
 )
-from rrlfd.rl.residual.visible_state import ResidualInputsBase, with_residual_inputs
+from rrlfd.rl.residual.visible_state import PolicyInputs, ResidualInputsBase, with_residual_inputs
 from tests.bc.test_policy import ARTIFACT, ARTIFACT_SIZE
 
 
@@ -31,7 +31,7 @@ def _batch(obs):
 
 def test_robot_leaves_the_base_as_it_is():
     base = ScriptedBase("pick")
-    assert with_residual_inputs(base, "pick", "robot") is base
+    assert with_residual_inputs(base, "pick", PolicyInputs("robot")) is base
 
 
 @pytest.mark.parametrize(
@@ -40,7 +40,7 @@ def test_robot_leaves_the_base_as_it_is():
 def test_full_appends_the_object_positions_after_the_proprioception(task, keys):
     env = make_env(task, image_size=None)
     obs, _ = env.reset(seed=3)
-    plain, full = ScriptedBase(task), with_residual_inputs(ScriptedBase(task), task, "full")
+    plain, full = ScriptedBase(task), with_residual_inputs(ScriptedBase(task), task, PolicyInputs("full"))
     plain.reset(env)
     full.reset(env)
     a, b = plain.base_outputs(_batch(obs)), full.base_outputs(_batch(obs))
@@ -57,7 +57,7 @@ def test_positions_use_the_tool_position_statistics_of_a_bc_base():
     tool = ArrayStats((0.5, 0.0, 0.1), (0.1, 0.2, 0.05), (True, True, True))
     inner = ScriptedBase("pick")
     inner.stats = SimpleNamespace(proprio={rk.TOOL_POSITION: tool})  # what a BCPolicy carries
-    base = with_residual_inputs(inner, "pick", "full")
+    base = with_residual_inputs(inner, "pick", PolicyInputs("full"))
     assert isinstance(base, ResidualInputsBase)
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=4)
@@ -76,8 +76,8 @@ def test_without_base_features_the_residual_sees_the_base_action_and_the_state_o
     inputs = dict(np.load(ARTIFACT / "inputs.npz"))
     batch = len(inputs[rk.TOOL_POSITION])
     inputs[rk.CUBE_POSITION] = np.random.default_rng(0).normal(size=(batch, 3)).astype(np.float32)
-    with_features = with_residual_inputs(bc, "pick", visible_state).base_outputs(inputs)
-    base = with_residual_inputs(bc, "pick", visible_state, base_features=False)
+    with_features = with_residual_inputs(bc, "pick", PolicyInputs(visible_state)).base_outputs(inputs)
+    base = with_residual_inputs(bc, "pick", PolicyInputs(visible_state, base_features=False))
     out = base.base_outputs(inputs)
     assert base.feature_dim == 0 and bc.feature_dim > 0
     assert out.features.shape == (batch, 0) and with_features.features.shape == (batch, bc.feature_dim)
@@ -90,8 +90,8 @@ def test_without_base_features_the_residual_sees_the_base_action_and_the_state_o
 def test_bad_settings_are_refused():
     with pytest.raises(ConfigError, match="visible_state"):
         ResidualConfig(visible_state="objects")
-    with pytest.raises(ConfigError, match="UR5 tasks only"):
-        with_residual_inputs(ScriptedBase("pick"), "door", "full")
+    with pytest.raises(ConfigError, match="action_mean"):  # acting alone needs the base's action mean
+        with_residual_inputs(SimpleNamespace(), "pick", PolicyInputs(predict_residual=False))
 
 
 @pytest.mark.parametrize("base_features", [True, False])
@@ -111,7 +111,7 @@ def test_a_full_state_run_saves_and_reloads_with_the_object_positions(tmp_path, 
     assert meta["visible_state"] == "full" and meta["policy"]["obs_dim"] == 4 + 8 + 3
     assert meta["base_features"] is base_features
     policy = load_residual_policy(tmp_path / "run", factory)
-    assert isinstance(policy.base, ResidualInputsBase) and policy.base.base_features is base_features
+    assert isinstance(policy.base, ResidualInputsBase) and policy.base.inputs.base_features is base_features
     env = make_env("pick", image_size=None)
     obs, _ = env.reset(seed=0)
     policy.reset(env)

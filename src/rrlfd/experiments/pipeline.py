@@ -14,10 +14,14 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd.base_policy import BasePolicy
+from rrlfd.envs import get_task
+from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import EvalConfig, evaluate_to_dir
-from rrlfd.policies import BaseSource, base_source
+from rrlfd.policies import BaseSource, base_source, parse_base
 from rrlfd.rl.dmpo.config import DMPOConfig
+from rrlfd.rl.methods import get_method
 from rrlfd.rl.residual import RESIDUAL_PRESETS, Evaluator, ResidualConfig, ResidualTrainer
+from rrlfd.rl.scratch import NONE_BASE
 from rrlfd.rl.td3.config import TD3Config
 
 
@@ -25,6 +29,40 @@ def make_evaluator(task: str, env_kwargs: Mapping[str, Any], cfg: ResidualConfig
     """The evaluation protocol on ``cfg``'s held-out seeds, episodes and workers: the trainer's callable."""
     eval_cfg = EvalConfig(episodes=cfg.eval_episodes, seed=cfg.eval_seed, workers=cfg.eval_workers)
     return functools.partial(evaluate_to_dir, task, dict(env_kwargs), eval_cfg)
+
+
+DEFAULT_SCRATCH_IMAGE_SIZE = {"ur5": 64, "adroit": 84}
+"""The camera of RL from images without a BC run to copy it from (the quickstart's BC sizes)."""
+
+
+def rl_base_source(method: str, task: str | None, bc: str | None, image_size: int | None) -> BaseSource:
+    """The base method ``method`` starts from: the BC run ``bc``, or no base (with the camera it needs).
+
+    RL from images without a base takes the BC run's camera settings when ``bc`` is given, so that it sees
+    the frames the BC policy saw.
+
+    Raises:
+        ConfigError: a BC method without ``bc``, a from-scratch method without ``task``, or an image size
+            where none is used.
+    """
+    spec = get_method(method)
+    if spec.base == "bc":
+        if bc is None:
+            raise ConfigError(f"`--method {method}` starts from a BC run; pass `--bc RUN_DIR`.")
+        if image_size is not None:
+            raise ConfigError("`--image-size` is for `scratch-image`; the BC run fixes the camera here.")
+        return parse_base(bc if bc.startswith("bc:") else f"bc:{bc}", task)
+    if task is None and bc is not None:
+        task = parse_base(bc if bc.startswith("bc:") else f"bc:{bc}").task
+    if task is None:
+        raise ConfigError(f"`--method {method}` needs `--task` (or a `--bc` run to take it from).")
+    task = get_task(task).name
+    if not spec.camera:
+        return parse_base(NONE_BASE, task)
+    env_kwargs = dict(parse_base(bc if bc.startswith("bc:") else f"bc:{bc}", task).env_kwargs) if bc else {}
+    size = env_kwargs.get("image_size") or image_size or DEFAULT_SCRATCH_IMAGE_SIZE[get_task(task).suite]
+    source = parse_base(f"{NONE_BASE}:{int(size)}", task)
+    return dataclasses.replace(source, env_kwargs={**source.env_kwargs, **env_kwargs})
 
 
 def train_residual(

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from rrlfd.rl.dmpo.learner import DMPOLearner
+from rrlfd.rl.encoders import ObservationNet
 from rrlfd.rl.learners import LearnerConfig, build_learner
 from rrlfd.rl.replay import MixedReplay, NStepTransitionAdder, ReplayBuffer
 from rrlfd.rl.schedule import UpdateSchedule
@@ -82,6 +83,7 @@ class LearningStack:
         device: torch.device | str = "cpu",
         action_low: float | np.ndarray = -1.0,
         action_high: float | np.ndarray = 1.0,
+        observation: Callable[[], ObservationNet] | None = None,
     ) -> LearningStack:
         """Seed everything from ``seed`` and build the stack for ``frames`` env steps.
 
@@ -94,13 +96,20 @@ class LearningStack:
             device: where the learner runs.
             action_low: [D] (or a scalar) lower bounds of the actions DMPO's critic sees.
             action_high: [D] upper bounds.
+            observation: builds the trainable encoder of the pixel columns, after the seeding (None: flat
+                features); the replay then keeps those columns as uint8.
         """
         seed_everything(seed)
+        encoder = None if observation is None else observation()
         learner = build_learner(
-            cfg, obs_dim, action_dim, device=device, seed=seed, action_low=action_low, action_high=action_high
-        )
+            cfg, obs_dim, action_dim, device=device, seed=seed, action_low=action_low,
+            action_high=action_high, observation=encoder,
+        )  # fmt: skip
         capacity = min(cfg.max_replay_size, frames)
-        replay = ReplayBuffer(obs_dim, action_dim, capacity=capacity, seed=seed + _REPLAY_SEED_OFFSET)
+        pixels = None if encoder is None else encoder.layout.columns
+        replay = ReplayBuffer(
+            obs_dim, action_dim, capacity=capacity, seed=seed + _REPLAY_SEED_OFFSET, pixel_slice=pixels
+        )
         adder = NStepTransitionAdder(replay, cfg.n_step, cfg.discount)
         schedule = UpdateSchedule(cfg.min_observations, cfg.observations_per_step)
         return cls(cfg, learner, replay, adder, schedule)

@@ -23,6 +23,7 @@ from rrlfd import keys as rk
 from rrlfd.envs.rollout import EpisodeResult, run_episode
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo.learner import DMPOLearner
+from rrlfd.rl.encoders import ObservationNet
 from rrlfd.rl.learners import LearnerConfig, sample_actions
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
 from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
@@ -201,6 +202,7 @@ def train_dmpo(
     device: torch.device | str = "cpu",
     log_fn: LogFn | None = None,
     log_every: int = 100,
+    observation: Callable[[], ObservationNet] | None = None,
 ) -> TrainResult:
     """Train DMPO (or TD3, given a ``TD3Config``) on one env with flat observations, on Acme's schedule.
 
@@ -216,6 +218,7 @@ def train_dmpo(
         device: where the learner runs.
         log_fn: called as ``log_fn(learner_step, metrics)`` with float metrics every ``log_every`` updates.
         log_every: learner steps between calls of ``log_fn``.
+        observation: builds a trainable encoder of the observation's pixel columns (``rrlfd.rl.encoders``).
 
     Returns:
         The actor, learner, replay and training statistics.
@@ -230,7 +233,9 @@ def train_dmpo(
     scaler = ActionScaler.from_space(env.action_space)
     action_dim = scaler.low.shape[0]
 
-    stack = LearningStack.build(cfg, obs_dim, action_dim, frames=num_steps, seed=seed, device=device)
+    stack = LearningStack.build(
+        cfg, obs_dim, action_dim, frames=num_steps, seed=seed, device=device, observation=observation
+    )
     actor = DMPOActor(stack.learner.policy, stack.adder, seed=seed + ACTOR_SEED_OFFSET)
     result = TrainResult(actor=actor, learner=stack.learner, replay=stack.replay)
     update_log = _UpdateLog(result, log_fn, log_every)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 from rrlfd.errors import require
 from rrlfd.rl.schedule import ReplaySettings
@@ -37,7 +37,10 @@ class DMPOConfig(ReplaySettings):
 
     # Networks.
     policy_hidden_sizes: tuple[int, ...] = (256, 256, 256)
-    """Layer sizes of the policy's LayerNormMLP torso."""
+    """Layer sizes of the policy's torso (none: the Gaussian head alone, the fine-tuning baseline's)."""
+    policy_torso: Literal["layernorm", "tanh"] = "layernorm"
+    """``layernorm``: Acme's LayerNormMLP; ``tanh``: Linear → tanh layers, the shape of the hand_vil BC head's
+    hidden layer (fine-tuning a BC policy with that head)."""
     critic_hidden_sizes: tuple[int, ...] = (512, 512, 512)
     """Layer sizes of the critic's LayerNormMLP torso."""
     policy_init_std: float = 0.1
@@ -102,12 +105,20 @@ class DMPOConfig(ReplaySettings):
 
     def __post_init__(self) -> None:
         """Check every field; raises ``ConfigError`` naming the field and the value received."""
-        for name in ("policy_hidden_sizes", "critic_hidden_sizes"):
-            sizes = getattr(self, name)
-            require(
-                len(sizes) > 0 and all(s >= 1 for s in sizes),
-                f"`{name}` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
-            )
+        require(
+            all(s >= 1 for s in self.policy_hidden_sizes),
+            f"`policy_hidden_sizes` must be positive layer sizes (none: a linear head), got "
+            f"{list(self.policy_hidden_sizes)}.",
+        )
+        require(
+            self.policy_torso in ("layernorm", "tanh"),
+            f"`policy_torso` must be layernorm or tanh, got {self.policy_torso!r}.",
+        )
+        sizes = self.critic_hidden_sizes
+        require(
+            len(sizes) > 0 and all(s >= 1 for s in sizes),
+            f"`critic_hidden_sizes` must be a non-empty list of positive layer sizes, got {list(sizes)}.",
+        )
         self._require_each(_POSITIVE_FIELDS, lambda value: value > 0, "> 0")
         self._require_each(("policy_min_std", "critic_warmup_steps"), lambda value: value >= 0, ">= 0")
         self._require_each(("num_atoms",), lambda value: value >= 2, "at least 2")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, NamedTuple
 
 import torch
@@ -21,6 +21,9 @@ from rrlfd.rl.optim import NonfiniteGuard, adam, clip_gradients, cpu_state
 from rrlfd.rl.replay import Transition, checked_batch
 
 _STATE_VERSION = 1
+
+Augment = Callable[[Tensor, torch.Generator], Tensor]
+"""[B, F] observations and a generator → [B, F] augmented observations."""
 
 
 class _Targets(NamedTuple):
@@ -90,15 +93,22 @@ class DMPOLearner:
         networks: the online policy and critic (moved to ``device``).
         device: where the networks and the update run (``cpu`` or ``cuda``).
         seed: seed of the learner's own generator for the sampled actions.
+        augment: applied to o_tm1 and o_t of every batch, drawing from the learner's generator (DrQ's random
+            shift of the pixel columns, ``rrlfd.rl.encoders.random_shift``); None: no augmentation.
     """
 
     def __init__(
-        self, cfg: DMPOConfig, networks: DMPONetworks, device: torch.device | str = "cpu", seed: int = 0
+        self,
+        cfg: DMPOConfig,
+        networks: DMPONetworks,
+        device: torch.device | str = "cpu",
+        seed: int = 0,
+        augment: Augment | None = None,
     ) -> None:
-        self.cfg = cfg
+        self.cfg, self.augment = cfg, augment
         self.device = torch.device(device)
-        self.policy: GaussianPolicy = networks.policy.to(self.device)
-        self.critic: CategoricalCritic = networks.critic.to(self.device)
+        self.policy: GaussianPolicy = networks.policy.to(self.device)  # or an EncodedPolicy (pixels)
+        self.critic: CategoricalCritic = networks.critic.to(self.device)  # or an EncodedCritic
         self.target_policy: GaussianPolicy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic: CategoricalCritic = copy.deepcopy(self.critic).requires_grad_(False)
         self.duals = DualVariables(self.policy.action_dim, cfg).to(self.device)
@@ -132,6 +142,8 @@ class DMPOLearner:
             TrainingError: on the ``cfg.max_nonfinite_updates``-th update in a row with a skipped step.
         """
         o_tm1, a_tm1, r_t, discount_t, o_t = self._check_batch(batch)
+        if self.augment is not None:
+            o_tm1, o_t = self.augment(o_tm1, self.generator), self.augment(o_t, self.generator)
         train_policy = self.num_steps >= self.cfg.critic_warmup_steps  # a burn-in holds the policy and duals
         targets = self._targets(o_t)
         critic = self._critic_step(o_tm1, a_tm1, r_t, discount_t, targets)

@@ -46,21 +46,29 @@ class GaussianPolicy(nn.Module):
     Args:
         obs_dim: F.
         action_dim: D.
-        hidden_sizes: torso layer sizes.
+        hidden_sizes: torso layer sizes (none: the head alone).
         init_std: σ₀.
         min_std: σ_min.
+        torso: ``layernorm`` (Acme's LayerNormMLP) or ``tanh`` (Linear → tanh layers).
     """
 
     sample_bound: float | None = None
     """Actors store the sample unclipped (the critic clips it to the action bounds; pitfall 17)."""
 
     def __init__(
-        self, obs_dim: int, action_dim: int, hidden_sizes: Sequence[int], init_std: float, min_std: float
+        self,
+        obs_dim: int,
+        action_dim: int,
+        hidden_sizes: Sequence[int],
+        init_std: float,
+        min_std: float,
+        torso: str = "layernorm",
     ) -> None:
         super().__init__()
-        self.torso = LayerNormMLP(obs_dim, hidden_sizes)
-        self.mean_head = nn.Linear(self.torso.output_dim, action_dim)
-        self.std_head = nn.Linear(self.torso.output_dim, action_dim)
+        self.torso = _policy_torso(obs_dim, hidden_sizes, torso)
+        torso_dim = hidden_sizes[-1] if hidden_sizes else obs_dim
+        self.mean_head = nn.Linear(torso_dim, action_dim)
+        self.std_head = nn.Linear(torso_dim, action_dim)
         for head in (self.mean_head, self.std_head):
             variance_scaling_(head.weight, HEAD_INIT_SCALE)
             nn.init.zeros_(head.bias)
@@ -81,6 +89,18 @@ class GaussianPolicy(nn.Module):
         std_pre = self.std_head(h).to(obs.dtype)
         std = F.softplus(std_pre) * (self.init_std / _SOFTPLUS_ZERO) + self.min_std
         return mean, std
+
+
+def _policy_torso(obs_dim: int, hidden_sizes: Sequence[int], kind: str) -> nn.Module:
+    """The policy's torso; with no hidden layer the head alone (the fine-tuning copy of a linear BC head)."""
+    if not hidden_sizes:
+        return nn.Identity()
+    if kind == "layernorm":
+        return LayerNormMLP(obs_dim, hidden_sizes)
+    layers: list[nn.Module] = []
+    for size_in, size_out in zip([obs_dim, *hidden_sizes[:-1]], hidden_sizes, strict=True):
+        layers += [nn.Linear(size_in, size_out), nn.Tanh()]
+    return nn.Sequential(*layers)
 
 
 class CategoricalCritic(nn.Module):
@@ -263,7 +283,12 @@ def make_dmpo_networks(
         The networks, on the CPU, in float32.
     """
     policy = GaussianPolicy(
-        obs_dim, action_dim, cfg.policy_hidden_sizes, cfg.policy_init_std, cfg.policy_min_std
+        obs_dim,
+        action_dim,
+        cfg.policy_hidden_sizes,
+        cfg.policy_init_std,
+        cfg.policy_min_std,
+        cfg.policy_torso,
     )
     critic = CategoricalCritic(
         obs_dim,

@@ -28,7 +28,7 @@ from rrlfd.envs.vector import EnvPool, PerEnv, SpacesView, StepBatch
 from rrlfd.rl.learners import sample_actions
 from rrlfd.rl.replay import NStepTransitionAdder, TransitionSink
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
-from rrlfd.rl.residual.visible_state import with_residual_inputs
+from rrlfd.rl.residual.visible_state import PolicyInputs, with_residual_inputs
 
 ACTOR_SEED_STRIDE = 1_000
 """Actor k of several (Ray) samples with seed + k·stride."""
@@ -246,11 +246,9 @@ class ResidualActor:
         self._to_start = list(range(self.num_envs))
 
 
-def residual_base(
-    base_factory: Callable[[], BasePolicy], task: str, visible_state: str, features: bool
-) -> BasePolicy:
-    """The base as the residual sees it (``with_residual_inputs`` of ``base_factory()``)."""
-    return with_residual_inputs(base_factory(), task, visible_state, features)
+def residual_base(base_factory: Callable[[], BasePolicy], task: str, inputs: PolicyInputs) -> BasePolicy:
+    """The base as the RL policy sees it (``with_residual_inputs`` of ``base_factory()``)."""
+    return with_residual_inputs(base_factory(), task, inputs)
 
 
 def make_pool(
@@ -269,8 +267,7 @@ class ActorSpec:
         task: the task.
         env_kwargs: ``make_env`` keyword arguments of the training envs.
         base_factory: builds the frozen base (before ``residual_base``'s wrapping).
-        visible_state: ``ResidualConfig.visible_state``.
-        base_features: ``ResidualConfig.base_features``.
+        inputs: what the policy sees (``residual.config.policy_inputs``).
         num_envs: N.
         env_runner: ``ResidualConfig.env_runner``.
         action_map: residual → env action.
@@ -286,8 +283,7 @@ class ActorSpec:
     task: str
     env_kwargs: dict[str, Any]
     base_factory: Callable[[], BasePolicy]
-    visible_state: str
-    base_features: bool
+    inputs: PolicyInputs
     num_envs: int
     env_runner: str
     action_map: ResidualActionMap
@@ -301,7 +297,7 @@ class ActorSpec:
 
     def make_base(self) -> BasePolicy:
         """One base as the residual sees it."""
-        return residual_base(self.base_factory, self.task, self.visible_state, self.base_features)
+        return residual_base(self.base_factory, self.task, self.inputs)
 
     def make_pool(self, stateless: bool) -> EnvPool:
         """The N training envs."""

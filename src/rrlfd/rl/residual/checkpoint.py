@@ -21,11 +21,12 @@ from rrlfd.base_policy import BasePolicy
 from rrlfd.errors import DataError, MissingFileError
 from rrlfd.rl.learners import LearnerConfig, learner_name, policy_from_spec, policy_spec
 from rrlfd.rl.residual.agent import ResidualActionMap, ResidualPolicy
-from rrlfd.rl.residual.visible_state import with_residual_inputs
+from rrlfd.rl.residual.visible_state import PolicyInputs, with_residual_inputs
 
 RESIDUAL_KIND = "residual"
 RESIDUAL_FORMAT_VERSION = 1
 _DEFAULT_CHECKPOINTS = ("final", "latest")
+_PAPER_INPUTS = PolicyInputs()
 
 
 def save_residual_checkpoint(
@@ -37,8 +38,7 @@ def save_residual_checkpoint(
     task: str,
     base_run: str | Path | None,
     frames: int,
-    visible_state: str = "robot",
-    base_features: bool = True,
+    inputs: PolicyInputs = _PAPER_INPUTS,
     residual_inputs: str | None = None,
 ) -> Path:
     """Write the residual policy's weights and what is needed to rebuild the agent around them."""
@@ -48,8 +48,9 @@ def save_residual_checkpoint(
         "task": task,
         "base_run": None if base_run is None else str(base_run),
         "frames": frames,
-        "visible_state": visible_state,
-        "base_features": base_features,
+        "visible_state": inputs.visible_state,
+        "base_features": inputs.base_features,
+        "inputs": inputs.to_dict(),
         "residual_inputs": residual_inputs,
         "learner": learner_name(learner),
         "policy": policy_spec(learner, policy),
@@ -62,6 +63,13 @@ def save_residual_checkpoint(
         },
     }
     return ckpt.save_weights(stem, policy.state_dict(), metadata)
+
+
+def checkpoint_inputs(meta: dict[str, Any]) -> PolicyInputs:
+    """What the checkpoint's policy saw (written before the options existed: the robot and the features)."""
+    if "inputs" in meta:
+        return PolicyInputs.from_dict(meta["inputs"])
+    return PolicyInputs(meta.get("visible_state", "robot"), bool(meta.get("base_features", True)))
 
 
 def _checkpoint_stem(run_dir: Path, checkpoint: str | None) -> Path:
@@ -112,12 +120,10 @@ def load_residual_policy(
     import torch
 
     state, meta = _load_checked(run_dir, checkpoint)
-    base = base_factory()
-    # Checkpoints written before the options existed saw the robot only, and the features.
-    base = with_residual_inputs(
-        base, meta["task"], meta.get("visible_state", "robot"), bool(meta.get("base_features", True))
-    )
-    policy = policy_from_spec(meta.get("learner", "dmpo"), meta["policy"])
+    frozen = base_factory()
+    base = with_residual_inputs(frozen, meta["task"], checkpoint_inputs(meta))
+    bc_encoder = getattr(getattr(frozen, "network", None), "encoder", None)
+    policy = policy_from_spec(meta.get("learner", "dmpo"), meta["policy"], bc_encoder)
     try:
         policy.load_state_dict(state)
     except RuntimeError as err:

@@ -15,8 +15,10 @@ from typing import Literal
 from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.errors import ConfigError
 from rrlfd.rl.dmpo.config import DMPO_PRESETS, DMPOConfig
+from rrlfd.rl.encoders import ENCODERS
 from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig
-from rrlfd.rl.residual.visible_state import check_visible_state
+from rrlfd.rl.residual.visible_state import PolicyInputs, check_visible_state
+from rrlfd.rl.scratch import NONE_BASE
 from rrlfd.rl.td3.config import TD3_PRESETS, TD3Config
 
 RRLFD_LEARNING_RATE = 3.3e-4
@@ -35,10 +37,25 @@ class ResidualConfig:
     residual_scale: float = 1.0
     """c: env action = base + [r_grip, c·σ·r_continuous] (the original: 1, `residual_action_norm_scale`)."""
 
+    # What the policy is (the baselines of the paper are these flags; `rrlfd train-rl --method` names them).
+    predict_residual: bool = True
+    """The policy corrects the base action, which it sees (the paper). False: it outputs the action itself,
+    around the base's action mean (the fine-tuning and from-scratch baselines; the original's flag)."""
+    init_from_bc: bool = False
+    """The policy starts as the BC network's policy: its layers take the BC head's shape (the policy's
+    hidden sizes are set from the BC run) and weights, the encoder's too with `encoder bc` (the fine-tuning
+    baseline; needs `predict_residual` off and a BC base)."""
+    encoder: Literal["frozen", "drq", "resnet18_narrow", "bc"] = "frozen"
+    """``frozen``: the policy sees the base's features as they are (cached in the replay; the paper). A
+    trainable encoder on the camera frames, kept as uint8 in the replay and trained by the critic's loss
+    with DrQ's random shift: ``drq`` (DrQ's conv net), ``resnet18_narrow`` (the original's from-scratch
+    network), ``bc`` (a copy of the BC network's encoder, with its weights)."""
+
     # Observation.
-    visible_state: Literal["robot", "full"] = "robot"
-    """What state the residual sees beside the base action (and features): ``robot`` (proprioception, the
-    paper) or ``full`` (also the object positions; UR5 only; the original's `residual_visible_state`)."""
+    visible_state: Literal["robot", "full", "none"] = "robot"
+    """What state the policy sees beside the base action (and features): ``robot`` (proprioception, the
+    paper), ``full`` (also the object positions, Adroit's full state; the original's
+    `residual_visible_state`) or ``none`` (the paper's ablation without the robot state)."""
     base_features: bool = True
     """The residual sees the frozen BC features (the paper). False: the base action and ``visible_state``
     only; with ``full``, the original's full-state residual (`include_base_feats=False`)."""
@@ -148,6 +165,7 @@ class ResidualConfig:
             ("env_runner", ("auto", "inline", "process")),
             ("backend", ("local", "ray")),
             ("learner", tuple(LEARNER_CONFIGS)),
+            ("encoder", ("frozen", *ENCODERS)),
         )
         for name, allowed in choices:
             value = getattr(self, name)
@@ -157,6 +175,12 @@ class ResidualConfig:
             raise ConfigError(
                 f"`rate_error_steps` and `learner_threads` must be >= 0; got {self.rate_error_steps} and "
                 f"{self.learner_threads}."
+            )
+        if self.init_from_bc and self.predict_residual:
+            raise ConfigError("`init_from_bc` starts a policy that acts alone; turn `predict_residual` off.")
+        if self.encoder != "frozen" and self.learner != "dmpo":
+            raise ConfigError(
+                f"a trainable `encoder` ({self.encoder}) trains with DMPO; pass `--learner dmpo`."
             )
         if not 0 <= self.demo_fraction < 1 or (self.demo_episodes is not None and self.demo_episodes < 1):
             raise ConfigError(
@@ -169,20 +193,39 @@ class ResidualConfig:
             raise ConfigError(f"`eval_workers` must be >= 0 (0 = one per core); got {self.eval_workers}.")
 
 
+def policy_inputs(cfg: ResidualConfig) -> PolicyInputs:
+    """What the policy of ``cfg`` sees of the base and the env."""
+    return PolicyInputs(cfg.visible_state, cfg.base_features, cfg.encoder != "frozen", cfg.predict_residual)
+
+
+def method_name(cfg: ResidualConfig, base_id: str | None) -> str:
+    """The method a run's settings amount to (``direct`` for a policy acting alone on a base's inputs)."""
+    if cfg.predict_residual:
+        return "residual"
+    if cfg.init_from_bc:
+        return "finetune-full" if cfg.encoder == "bc" else "finetune-frozen"
+    if str(base_id).split(":")[0] == NONE_BASE:
+        return "scratch-image" if cfg.encoder != "frozen" else "scratch-state"
+    return "direct"
+
+
 def describe_inputs(cfg: ResidualConfig, feature_dim: int | None = None) -> str:
-    """What the residual policy sees, in words (for summaries and reports).
+    """What the RL policy sees, in words (for summaries and reports).
 
     Args:
         cfg: the residual settings.
         feature_dim: F of the base (0: a black box without features; ``None``: not known here).
     """
-    parts = ["base action"]
-    if cfg.base_features and feature_dim != 0:
+    parts = ["base action"] if cfg.predict_residual else []
+    if cfg.encoder != "frozen":
+        parts.append(f"camera frames ({cfg.encoder} encoder, trained)")
+    elif cfg.base_features and feature_dim != 0:
         parts.append("base features" + (f" ({feature_dim}-d)" if feature_dim else ""))
-    parts.append("robot state")
+    if cfg.visible_state != "none":
+        parts.append("robot state")
     if cfg.visible_state == "full":
         parts.append("object positions (privileged)")
-    return " + ".join(parts)
+    return " + ".join(parts) or "nothing"
 
 
 @dataclass(frozen=True)

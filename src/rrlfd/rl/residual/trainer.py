@@ -19,7 +19,7 @@ import functools
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,8 @@ from rrlfd.envs import Policy, get_task
 from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.metrics import MetricsLogger
+from rrlfd.rl.encoders import ObservationNet, PixelLayout, make_encoder
+from rrlfd.rl.finetune import bc_network_of, bc_policy_shape, init_policy_from_bc
 from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner
 from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig, learner_name
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
@@ -48,7 +50,7 @@ from rrlfd.rl.residual.actor import (
 )
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.checkpoint import RESIDUAL_KIND, load_residual_policy, save_residual_checkpoint
-from rrlfd.rl.residual.config import ResidualConfig, describe_inputs
+from rrlfd.rl.residual.config import ResidualConfig, describe_inputs, method_name, policy_inputs
 from rrlfd.rl.residual.demos import demo_transitions
 from rrlfd.utils import StopRequest, stop_at_a_safe_point
 
@@ -138,6 +140,8 @@ class ResidualTrainer:
                 f"`learner` is {cfg.learner!r} but the learner settings are a {type(learner_cfg).__name__}; "
                 f"pass the {LEARNER_CONFIGS[cfg.learner].__name__} of the {cfg.learner} learner."
             )
+        if cfg.init_from_bc:  # the policy's layers are the BC head's, to copy it in
+            learner_cfg = replace(learner_cfg, **bc_policy_shape(bc_network_of(base_factory())))
         self.task, self.cfg, self.learner_cfg = get_task(task).name, cfg, learner_cfg
         self.env_kwargs, self.base_factory, self._evaluate = dict(env_kwargs), base_factory, evaluate
         self.base_id, self.preset = base_id, preset
@@ -159,9 +163,8 @@ class ResidualTrainer:
         """The envs, the base (as the residual sees it), the learning stack and the actor(s) feeding it."""
         cfg = self.cfg
         remote, env_kwargs = cfg.backend == "ray", self._train_env_kwargs()
-        make_base = functools.partial(
-            residual_base, self.base_factory, self.task, cfg.visible_state, cfg.base_features
-        )
+        self.inputs = policy_inputs(cfg)
+        make_base = functools.partial(residual_base, self.base_factory, self.task, self.inputs)
         # Local: the actor's own bases and envs; Ray: a one-env probe of the shapes, closed once known.
         num_envs = 1 if remote else cfg.num_envs
         bases = BaseBatch(make_base, num_envs)
@@ -179,10 +182,16 @@ class ResidualTrainer:
         )
         low, high = self.action_map.critic_bounds()
         obs_dim = _residual_obs_dim(bases, pool, cfg.train_seed)
+        observation = self._observation_net(pool, obs_dim)
         self.stack = LearningStack.build(
             self.learner_cfg, obs_dim, int(space.shape[0]), frames=cfg.frames, seed=cfg.seed,
-            device=cfg.device, action_low=low, action_high=high,
+            device=cfg.device, action_low=low, action_high=high, observation=observation,
         )  # fmt: skip
+        if cfg.init_from_bc:
+            inner = getattr(self.stack.learner.policy, "inner", self.stack.learner.policy)
+            init_policy_from_bc(inner, bc_network_of(self.base))
+            self.stack.learner.sync_targets()
+        self.replay_bytes = int(self.stack.replay.nbytes)
         if cfg.demos is not None:
             self.stack.replay = self._demo_replay(make_base, env_kwargs)
         self.learner, self.replay = self.stack.learner, self.stack.replay
@@ -190,7 +199,7 @@ class ResidualTrainer:
         actors = cfg.actors if remote else 1  # each actor gates by its own frames: its share of the run's
         gate = ResidualGate(cfg.base_only_frames // actors, cfg.exploration_ramp_frames // actors)
         spec = ActorSpec(
-            self.task, env_kwargs, self.base_factory, cfg.visible_state, cfg.base_features, cfg.num_envs,
+            self.task, env_kwargs, self.base_factory, self.inputs, cfg.num_envs,
             cfg.env_runner, self.action_map, self.learner.policy, self.learner_cfg.n_step,
             self.learner_cfg.discount, cfg.seed + ACTOR_SEED_OFFSET, cfg.train_seed, cfg.bootstrap_time_limit,
             gate,
@@ -202,6 +211,32 @@ class ResidualTrainer:
             self.actor: ResidualActor | RayActors = RayActors(spec, cfg.actors, self.buffer)
         else:
             self.actor = spec.build(self.buffer, bases, pool)
+
+    def _observation_net(self, pool: EnvPool, obs_dim: int) -> Callable[[], ObservationNet] | None:
+        """Builds the trainable encoder of the camera frames the policy sees (None: ``frozen``)."""
+        if self.cfg.encoder == "frozen":
+            return None
+        image_key = get_task(self.task).image_key
+        space = pool.observation_space.spaces.get(image_key)
+        if space is None:
+            raise ConfigError(
+                f"`encoder {self.cfg.encoder}` learns from camera frames, but the envs have no "
+                f"`{image_key}`; give the run a camera (a BC base's, or `--image-size` for RL from scratch)."
+            )
+        bc_encoder = None
+        margin = 0
+        if self.cfg.encoder == "bc":
+            network = bc_network_of(self.base)
+            bc_encoder = network.encoder
+            margin = int(getattr(self.base, "base", self.base).observation.crop_margin)
+        start = self.action_map.action_std.shape[0] if self.cfg.predict_residual else 0
+        layout = PixelLayout(start, tuple(space.shape), image_key, margin)
+        name = self.cfg.encoder
+
+        def build() -> ObservationNet:  # after the stack's seeding, so that the run is its seed's
+            return ObservationNet(layout, obs_dim, make_encoder(name, layout, bc_encoder), name)
+
+        return build
 
     def _demo_replay(self, make_base: Callable[[], BasePolicy], env_kwargs: dict[str, Any]) -> MixedReplay:
         """The online replay with ``demo_fraction`` of each batch from the demos replayed through the base."""
@@ -310,8 +345,7 @@ class ResidualTrainer:
             task=self.task,
             base_run=self.base_id,
             frames=self.frames,
-            visible_state=self.cfg.visible_state,
-            base_features=self.cfg.base_features,
+            inputs=self.inputs,
             residual_inputs=describe_inputs(self.cfg, self._feature_dim),
         )
 
@@ -452,8 +486,9 @@ class ResidualTrainer:
         best = max(self.evaluations, key=lambda e: e["success_rate"])
         return {
             "task": self.task,
-            "method": "residual",
+            "method": method_name(self.cfg, self.base_id),
             "residual_inputs": describe_inputs(self.cfg, self._feature_dim),
+            "replay_bytes": self.replay_bytes,
             "learner": self.cfg.learner,
             "preset": self.preset,
             "backend": self.cfg.backend,

@@ -17,6 +17,7 @@ Shapes: B batch, F features (0 without them), P proprioception dims, Q = 3 · ob
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import gymnasium as gym
@@ -28,8 +29,8 @@ from rrlfd.base_policy import BaseOutput, BasePolicy
 from rrlfd.envs import get_task
 from rrlfd.errors import ConfigError, DataError
 
-VISIBLE_STATES = ("robot", "full")
-"""The values of ``ResidualConfig.visible_state``."""
+VISIBLE_STATES = ("robot", "full", "none")
+"""The values of ``ResidualConfig.visible_state`` (``none``: no robot state, the paper's input ablation)."""
 
 
 def check_visible_state(visible_state: str) -> None:
@@ -40,33 +41,82 @@ def check_visible_state(visible_state: str) -> None:
         )
 
 
-class ResidualInputsBase:
-    """A base whose outputs are what the residual sees: object positions added, features dropped.
+@dataclass(frozen=True)
+class PolicyInputs:
+    """What the RL policy sees of the base and the env, and whether it corrects the base or acts alone.
 
-    Its ``proprio`` is the base's followed by the normalized object positions; its ``features`` are the
-    base's, or none ([B, 0]).
+    Args:
+        visible_state: ``robot`` (the base's proprioception), ``full`` (and the object positions, or Adroit's
+            full state) or ``none``.
+        base_features: the base's frozen features.
+        pixels: the camera frames, flattened, for a trainable encoder (the base's features are then left out).
+        predict_residual: the policy's output corrects the base action, which it sees (the paper); False:
+            the output is the action itself, denormalized around the base's action mean (the fine-tuning and
+            from-scratch baselines), the base's gripper command kept under it.
+    """
+
+    visible_state: str = "robot"
+    base_features: bool = True
+    pixels: bool = False
+    predict_residual: bool = True
+
+    def __post_init__(self) -> None:
+        check_visible_state(self.visible_state)
+
+    @property
+    def plain(self) -> bool:
+        """Whether the base's outputs are the policy's inputs as they are (the paper's residual)."""
+        return self == PolicyInputs()
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (checkpoint metadata)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PolicyInputs:
+        """Read ``to_dict``'s fields; checkpoints written before a field existed get its default."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{key: value for key, value in data.items() if key in names})
+
+
+class ResidualInputsBase:
+    """A base whose outputs are what the RL policy sees (``PolicyInputs``).
+
+    Its ``proprio`` is the base's (or none) followed by the object positions; its ``features`` are the base's,
+    the flattened camera frames (``pixels``) or none; without ``predict_residual`` its ``base_action`` is
+    empty ([B, 0]) and its ``env_action`` the point the policy's output is added to: the base's action mean,
+    with the base's gripper command.
 
     Args:
         base: the frozen base.
+        inputs: what the policy sees.
         keys: the object-position observation keys, in order (none: the robot state only).
-        mean: [3] subtracted from each position.
+        mean: [3] subtracted from each UR5 object position (``None``: the values stay raw, Adroit's state).
         std: [3] each position is divided by it.
-        base_features: pass the base's features on (False: the residual sees none).
+        image_key: the camera frames' observation key (with ``pixels``).
     """
 
     def __init__(
         self,
         base: BasePolicy,
+        inputs: PolicyInputs,
         keys: tuple[str, ...],
-        mean: np.ndarray,
-        std: np.ndarray,
-        base_features: bool = True,
+        mean: np.ndarray | None,
+        std: np.ndarray | None,
+        image_key: str,
     ) -> None:
-        self.base = base
-        self.keys = keys
-        self.base_features = base_features
-        self._mean = torch.as_tensor(np.asarray(mean, np.float32))  # [3]
-        self._std = torch.as_tensor(np.asarray(std, np.float32))  # [3]
+        self.base, self.inputs, self.keys, self.image_key = base, inputs, keys, image_key
+        self._shift = None if mean is None else torch.as_tensor(np.asarray(mean, np.float32))  # [3]
+        self._scale = None if std is None else torch.as_tensor(np.asarray(std, np.float32))  # [3]
+        self._zero_point: torch.Tensor | None = None
+        if not inputs.predict_residual:
+            mean_action = getattr(base, "action_mean", None)
+            if mean_action is None:
+                raise ConfigError(
+                    "a policy that acts without the base (`predict_residual` off) needs the base's "
+                    "`action_mean`; this base has none."
+                )
+            self._zero_point = torch.as_tensor(np.asarray(torch.as_tensor(mean_action).cpu(), np.float32))
 
     @property
     def action_std(self) -> Any:
@@ -80,26 +130,53 @@ class ResidualInputsBase:
 
     @property
     def feature_dim(self) -> int:
-        """F, the base's feature size, or 0 when the residual does not see them."""
-        return self.base.feature_dim if self.base_features else 0
+        """F, the base's feature size, or 0 when the policy does not see them."""
+        return self.base.feature_dim if self.inputs.base_features and not self.inputs.pixels else 0
 
     def reset(self, env: gym.Env) -> None:
         """Start an episode (the base's checks)."""
         self.base.reset(env)
 
     def base_outputs(self, obs: Mapping[str, Any]) -> BaseOutput:
-        """The base's outputs with [B, P + Q] proprioception and [B, F] features."""
+        """The base's outputs as the policy sees them (see the class docstring)."""
         out = self.base.base_outputs(obs)
+        proprio = out.proprio.float() if self.inputs.visible_state != "none" else out.proprio[:, :0].float()
+        features = out.features if self.feature_dim else out.features[:, :0]
+        if self.inputs.pixels:
+            features = self._frames(obs)
+        out = out._replace(proprio=torch.cat([proprio, *self._positions(obs)], dim=-1), features=features)
+        if self._zero_point is None:
+            return out
+        return out._replace(base_action=out.base_action[:, :0], env_action=self._direct_point(out.env_action))
+
+    def _positions(self, obs: Mapping[str, Any]) -> list[torch.Tensor]:
         positions = []
         for key in self.keys:
             if key not in obs:
                 raise DataError(f"observation has no object position `{key}`; it has {sorted(obs)}.")
-            values = torch.as_tensor(np.asarray(obs[key]), dtype=torch.float32)  # [B, 3]
-            if values.ndim != 2 or values.shape[-1] != 3:
+            values = torch.as_tensor(np.asarray(obs[key]), dtype=torch.float32)  # [B, 3] (Adroit: [B, n])
+            if values.ndim != 2 or (self._shift is not None and values.shape[-1] != 3):
                 raise DataError(f"observation `{key}` has shape {list(values.shape)}; expected [B, 3].")
-            positions.append((values - self._mean) / self._std)
-        features = out.features if self.base_features else out.features[:, :0]
-        return out._replace(proprio=torch.cat([out.proprio.float(), *positions], dim=-1), features=features)
+            positions.append(values if self._shift is None else (values - self._shift) / self._scale)
+        return positions
+
+    def _frames(self, obs: Mapping[str, Any]) -> torch.Tensor:
+        """[B, K] the stacked frames as float32 pixel values."""
+        if self.image_key not in obs:
+            raise DataError(f"observation has no camera frames `{self.image_key}`; it has {sorted(obs)}.")
+        frames = torch.as_tensor(np.asarray(obs[self.image_key]))
+        return frames.reshape(frames.shape[0], -1).to(torch.float32)
+
+    def _direct_point(self, env_action: torch.Tensor) -> torch.Tensor:
+        """[B, D]: the action mean, with the base's gripper command in its column."""
+        assert self._zero_point is not None
+        point = self._zero_point.expand_as(env_action).clone()
+        gripper = getattr(self.base, "gripper_index", None)
+        if gripper is None:
+            gripper = getattr(getattr(self.base, "action", None), "gripper_index", None)
+        if gripper is not None:
+            point[:, gripper] = env_action[:, gripper]
+        return point
 
 
 def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
@@ -112,28 +189,18 @@ def _tool_position_stats(base: BasePolicy) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tool.mean, np.float32), np.where(std > 1e-6, std, 1.0).astype(np.float32)
 
 
-def with_residual_inputs(
-    base: BasePolicy, task: str, visible_state: str, base_features: bool = True
-) -> BasePolicy:
-    """The base as the residual sees it: as it is for ``robot`` with the features, else wrapped.
+def with_residual_inputs(base: BasePolicy, task: str, inputs: PolicyInputs) -> BasePolicy:
+    """The base as the RL policy sees it: as it is for the paper's residual inputs, else wrapped.
 
-    The ``ResidualInputsBase`` wrapper adds the object positions (``full``) or drops the features.
-
-    Raises:
-        ConfigError: an unknown ``visible_state``, or ``full`` on a task that is not a UR5 one.
+    With ``full`` the UR5 object positions are normalized with the base's tool-position statistics; Adroit's
+    ``full_state`` vector is passed raw.
     """
-    check_visible_state(visible_state)
-    keys: tuple[str, ...] = ()
-    mean, std = np.zeros(3, np.float32), np.ones(3, np.float32)
-    if visible_state == "full":
-        spec = get_task(task)
-        if spec.suite != "ur5":
-            raise ConfigError(
-                f"visible_state 'full' (object positions) exists for the UR5 tasks only; {task!r} is "
-                f"{spec.suite}. Use 'robot'."
-            )
-        keys = tuple(spec.full_state_keys)
-        mean, std = _tool_position_stats(base)
-    if not keys and base_features:
+    spec = get_task(task)
+    if inputs.plain:
         return base
-    return ResidualInputsBase(base, keys, mean, std, base_features)
+    keys: tuple[str, ...] = tuple(spec.full_state_keys) if inputs.visible_state == "full" else ()
+    mean: np.ndarray | None = None
+    std: np.ndarray | None = None
+    if keys and spec.suite == "ur5":
+        mean, std = _tool_position_stats(base)
+    return ResidualInputsBase(base, inputs, keys, mean, std, spec.image_key)
