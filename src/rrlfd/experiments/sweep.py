@@ -25,6 +25,7 @@ import contextlib
 import ctypes
 import dataclasses
 import fcntl
+import functools
 import os
 import signal
 import subprocess
@@ -48,6 +49,7 @@ from rrlfd.experiments.table import (
     row_from_evaluation,
     write_rows,
 )
+from rrlfd.rl.methods import METHODS
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
 
 CELL_FILE = "cell.json"
@@ -191,8 +193,19 @@ def _residual_command(
     )  # fmt: skip
 
 
-_RL_COMMANDS: dict[str, Callable[..., tuple[str, ...]]] = {"residual": _residual_command}
-"""Method -> its command on a BC base (``rrlfd.experiments.spec.RL_METHODS`` names the same methods)."""
+def _train_rl_command(
+    name: str, *, base_run: Path, run: Path, seed: int, method: MethodSpec, episodes: int
+) -> tuple[str, ...]:
+    """``rrlfd train-rl --method NAME`` on the cell's BC run (from scratch: only its task and camera)."""
+    residual = _residual_command(base_run=base_run, run=run, seed=seed, method=method, episodes=episodes)
+    return ("train-rl", "--method", name, "--bc", str(base_run), *residual[3:])
+
+
+_RL_COMMANDS: dict[str, Callable[..., tuple[str, ...]]] = {
+    "residual": _residual_command,
+    **{name: functools.partial(_train_rl_command, name) for name in METHODS if name != "residual"},
+}
+"""Method -> its command on the cell's BC run (the residual's stays ``train-residual``, as cells recorded)."""
 
 
 def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[ResultRow]:
