@@ -20,8 +20,8 @@ import torch
 from rrlfd.envs import get_task
 from rrlfd.envs.vector import EnvPool
 from rrlfd.policies import base_source
+from rrlfd.rl.adders import NStepTransitionAdder, TransitionBuffer
 from rrlfd.rl.dmpo import DMPO_PRESETS, make_dmpo_networks
-from rrlfd.rl.replay import NStepTransitionAdder, TransitionBuffer
 from rrlfd.rl.residual.actor import BaseBatch, ResidualActor, make_pool, residual_base
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 

@@ -5,9 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner, RateLimiter
 from rrlfd.rl.learning import LearningStack
-from rrlfd.rl.replay import TransitionBuffer
 from rrlfd.rl.residual import RESIDUAL_PRESETS
 from rrlfd.rl.schedule import UpdateSchedule
 

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from rrlfd.errors import DataError, MissingFileError
-from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.adders import NStepTransitionAdder
+from rrlfd.rl.replay import ReplayBuffer
 
 GAMMA = 0.5
 

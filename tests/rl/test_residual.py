@@ -10,8 +10,8 @@ from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import ConfigError
 from rrlfd.experiments.pipeline import make_evaluator
+from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.networks import GaussianPolicy
-from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.rl.residual import (
     RESIDUAL_PRESETS,
     ResidualActionMap,

@@ -11,8 +11,8 @@ from rrlfd.base_policy import BaseOutput
 from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool
 from rrlfd.experiments.pipeline import make_evaluator
+from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.networks import GaussianPolicy
-from rrlfd.rl.replay import NStepTransitionAdder
 from rrlfd.rl.residual import RESIDUAL_PRESETS, ResidualActionMap, ResidualTrainer, ScriptedBase
 from rrlfd.rl.residual.actor import BaseBatch, ResidualActor
 from tests.rl.interrupt import train_until_interrupted

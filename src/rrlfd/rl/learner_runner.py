@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import torch
 
 from rrlfd.errors import RrlfdError
+from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.learning import LearningStack
-from rrlfd.rl.replay import TransitionBuffer
 from rrlfd.rl.schedule import UpdateSchedule
 
 WeightsCallback = Callable[[dict[str, torch.Tensor]], None]

@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.learner import DMPOLearner
 from rrlfd.rl.encoders import ObservationNet
 from rrlfd.rl.learners import LearnerConfig, build_learner
-from rrlfd.rl.replay import MixedReplay, NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.replay import MixedReplay, ReplayBuffer
 from rrlfd.rl.schedule import UpdateSchedule
 from rrlfd.rl.td3.learner import TD3Learner
 from rrlfd.utils import seed_everything

@@ -22,11 +22,12 @@ import torch
 from rrlfd import keys as rk
 from rrlfd.envs.rollout import EpisodeResult, run_episode
 from rrlfd.errors import ConfigError
+from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.learner import DMPOLearner
 from rrlfd.rl.encoders import ObservationNet
 from rrlfd.rl.learners import LearnerConfig, sample_actions
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
-from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer
+from rrlfd.rl.replay import ReplayBuffer
 from rrlfd.rl.td3.learner import TD3Learner
 from rrlfd.utils import check_shape
 

@@ -25,8 +25,8 @@ from rrlfd import keys as rk
 from rrlfd.base_policy import BaseOutput, BasePolicy, checked
 from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool, PerEnv, SpacesView, StepBatch
+from rrlfd.rl.adders import NStepTransitionAdder, TransitionSink
 from rrlfd.rl.learners import sample_actions
-from rrlfd.rl.replay import NStepTransitionAdder, TransitionSink
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 from rrlfd.rl.residual.visible_state import PolicyInputs, with_residual_inputs
 

@@ -35,7 +35,8 @@ from rrlfd.data.hdf5 import EpisodeData, open_dataset
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.envs.vector import stack_observations
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.rl.replay import NStepTransitionAdder, ReplayBuffer, TransitionBuffer
+from rrlfd.rl.adders import NStepTransitionAdder, TransitionBuffer
+from rrlfd.rl.replay import ReplayBuffer
 from rrlfd.rl.residual.actor import BaseBatch
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 

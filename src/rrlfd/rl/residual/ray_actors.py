@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from rrlfd.errors import ConfigError
-from rrlfd.rl.replay import TransitionBuffer
+from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.residual.actor import ActorSpec, EpisodeStats, ResidualActor
 
 

@@ -33,12 +33,13 @@ from rrlfd.envs import Policy, get_task
 from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.metrics import MetricsLogger
+from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.encoders import ObservationNet, PixelLayout, make_encoder
 from rrlfd.rl.finetune import bc_network_of, bc_policy_shape, init_policy_from_bc
 from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner
 from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig, learner_name
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
-from rrlfd.rl.replay import MixedReplay, TransitionBuffer
+from rrlfd.rl.replay import MixedReplay
 from rrlfd.rl.residual.actor import (
     ActorSpec,
     BaseBatch,
