@@ -8,6 +8,8 @@ exit code, the message and whether any file of the workspace changed.
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import tempfile
 from pathlib import Path
 
@@ -30,7 +32,8 @@ stop the run with one line that says what to lower or check.
 def main() -> None:
     rows, handled = [], 0
     with tempfile.TemporaryDirectory() as tmp:
-        ws = build_workspace(Path(tmp) / "ws")
+        with contextlib.redirect_stdout(sys.stderr):  # the workspace's commands print their JSON lines
+            ws = build_workspace(Path(tmp) / "ws")
         for number, (name, line, _) in enumerate(CASES, start=1):
             before = tree(ws)
             code, err = run_case(ws, Path(tmp) / f"new{number}", line)

@@ -182,6 +182,24 @@ CASES = [
     ("read-only output folder", "train-bc --data {ws}/pick.h5 --out /proc/rrlfd/bc", "is not writable"),
     ("output under a file", "collect --task pick --episodes 1 --out {ws}/notes.txt/a.h5", "is a file"),
     ("quickstart Adroit without an expert", "quickstart --task door --out {new}/q", "expert"),
+    (
+        "fine-tuning without a BC run",
+        "train-rl --method finetune-frozen --task pick --out {new}/r",
+        "--bc RUN",
+    ),
+    ("RL from scratch without a task", "train-rl --method scratch-state --out {new}/r", "--task"),
+    ("unknown RL method", "train-rl --method scratch --task pick --out {new}/r", "scratch"),
+    (
+        "camera size for a BC method",
+        "train-rl --method finetune-frozen --bc {ws}/bc --image-size 32 --out {new}/r",
+        "--image-size",
+    ),
+    (
+        "image encoder with TD3",
+        "train-rl --method scratch-image --task pick --residual.learner td3 --out {new}/r",
+        "DMPO",
+    ),
+    ("unknown BC inputs", "train-bc --data {ws}/pick.h5 --out {new}/b --bc.data.inputs objects", "objects"),
 ]
 
 

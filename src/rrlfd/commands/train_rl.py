@@ -24,6 +24,7 @@ ALIASES = {
     "--num-envs": "--residual.num-envs",
     "--reward": "--residual.reward",
     "--device": "--residual.device",
+    "--learner": "--residual.learner",
 }
 """Short forms of the flags users type most."""
 
@@ -36,7 +37,8 @@ class Args:
     the BC network's (encoder frozen, or trained from the camera frames); `scratch-image` learns from the
     camera frames and the robot state, `scratch-state` from the robot state and the object positions. Every
     method shares the learner, replay, schedule, evaluation and resume of `train-residual` (the same
-    `--residual.`, `--dmpo.` flags; `--reward sparse|dense`, `--frames`, `--seed`, `--num-envs`).
+    `--residual.`, `--dmpo.` flags; `--reward sparse|dense`, `--frames`, `--seed`, `--num-envs`,
+    `--learner`).
     """
 
     out: Path
