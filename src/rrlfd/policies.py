@@ -225,6 +225,7 @@ def describe_run(run_dir: Path) -> dict[str, Any]:
         inputs = describe_inputs(cfg)
     return {
         "kind": kind,
+        "method": meta.get("method", "residual"),  # checkpoints before the baselines: the residual
         "residual_inputs": inputs,
         "learner": meta.get("learner", "dmpo"),
         "base_run": meta["base_run"],

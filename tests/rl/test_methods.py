@@ -13,6 +13,7 @@ from rrlfd.bc import load_bc_checkpoint
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError
 from rrlfd.experiments.pipeline import make_evaluator, rl_base_source
+from rrlfd.policies import describe_run
 from rrlfd.rl.dmpo import DMPO_PRESETS
 from rrlfd.rl.encoders import DrQEncoder, ObservationNet, PixelLayout, random_shift
 from rrlfd.rl.learners import build_learner
@@ -197,6 +198,7 @@ def test_rl_from_images_keeps_its_frames_as_uint8_and_states_the_replay_memory(t
     assert trainer.replay_bytes < replay_nbytes(obs_dim, 4, 30) / 3.5  # uint8 frames, float32 state
     summary = trainer.train(progress=False)
     assert summary["replay_bytes"] == trainer.replay_bytes and summary["method"] == "scratch-image"
+    assert describe_run(tmp_path / "run")["method"] == "scratch-image"  # what `rrlfd eval` reports
 
 
 def test_methods_name_their_settings_and_refuse_what_does_not_fit():

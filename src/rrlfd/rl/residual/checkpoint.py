@@ -40,6 +40,7 @@ def save_residual_checkpoint(
     frames: int,
     inputs: PolicyInputs = _PAPER_INPUTS,
     residual_inputs: str | None = None,
+    method: str = "residual",
 ) -> Path:
     """Write the residual policy's weights and what is needed to rebuild the agent around them."""
     metadata = {
@@ -51,6 +52,7 @@ def save_residual_checkpoint(
         "visible_state": inputs.visible_state,
         "base_features": inputs.base_features,
         "inputs": inputs.to_dict(),
+        "method": method,
         "residual_inputs": residual_inputs,
         "learner": learner_name(learner),
         "policy": policy_spec(learner, policy),

@@ -348,6 +348,7 @@ class ResidualTrainer:
             frames=self.frames,
             inputs=self.inputs,
             residual_inputs=describe_inputs(self.cfg, self._feature_dim),
+            method=method_name(self.cfg, self.base_id),
         )
 
     # ------------------------------------------------------------------------------------ evaluation
