@@ -182,11 +182,7 @@ CASES = [
     ("read-only output folder", "train-bc --data {ws}/pick.h5 --out /proc/rrlfd/bc", "is not writable"),
     ("output under a file", "collect --task pick --episodes 1 --out {ws}/notes.txt/a.h5", "is a file"),
     ("quickstart Adroit without an expert", "quickstart --task door --out {new}/q", "expert"),
-    (
-        "fine-tuning without a BC run",
-        "train-rl --method finetune-frozen --task pick --out {new}/r",
-        "--bc RUN",
-    ),
+    ("fine-tuning, no BC run", "train-rl --method finetune-frozen --task pick --out {new}/r", "--bc RUN"),
     ("RL from scratch without a task", "train-rl --method scratch-state --out {new}/r", "--task"),
     ("unknown RL method", "train-rl --method scratch --task pick --out {new}/r", "scratch"),
     (

@@ -1,4 +1,4 @@
-"""What the residual sees beside the base action: the BC features or not, the robot alone or the objects too.
+"""What the RL policy sees of its base and the env (``PolicyInputs``), and the base wrapped to give it.
 
 The original's ``residual_visible_state`` (docs/original.md §1.5, §7): ``robot`` (the default, the paper's
 RRLfD) gives the residual the base's normalized proprioception; ``full`` adds the task's object positions
@@ -9,7 +9,10 @@ is ``full`` without them.
 
 Object positions are normalized with the base's statistics of the tool position (the same frame and units),
 so that ``object − tool`` in the residual's inputs is a distance in the same σ units for every object; a
-base without statistics (a scripted controller, whose proprioception is raw) leaves them raw.
+base without statistics (a scripted controller, whose proprioception is raw) leaves them raw, and Adroit's
+``full_state`` vector stays raw. For the paper's baselines (``rrlfd.rl.methods``) the policy may also see no
+robot state (``none``), the camera frames for a trainable encoder instead of the features (``pixels``), and
+act alone instead of correcting the base (``predict_residual`` off: no base action in its inputs).
 
 Shapes: B batch, F features (0 without them), P proprioception dims, Q = 3 · objects.
 """
