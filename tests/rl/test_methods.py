@@ -216,3 +216,16 @@ def test_methods_name_their_settings_and_refuse_what_does_not_fit():
         rl_base_source("scratch-state", None, None, None)
     assert rl_base_source("scratch-image", "door", None, None).env_kwargs["image_size"] == 84
     assert rl_base_source("scratch-state", "pick", None, None).env_kwargs == {"image_size": None}
+
+
+def test_the_fine_tuning_policy_a_gaussian_head_without_hidden_layers_learns_the_point_mass():
+    # Fine-tuning trains the copied linear BC head: a policy with no hidden layer, here on the position alone.
+    from tests.rl.test_loop import LEARNING_CFG, LEARNING_STEPS
+
+    cfg = dataclasses.replace(LEARNING_CFG, policy_hidden_sizes=())
+    result = train_dmpo(PointMassEnv, cfg, LEARNING_STEPS, seed=0)
+    assert isinstance(result.learner.policy.torso, torch.nn.Identity)
+    seeds = range(1000, 1020)
+    random = random_success_rate(PointMassEnv(), seeds)  # about 5 %
+    success = np.mean([e.success for e in run_greedy_episodes(PointMassEnv(), result.actor, seeds)])
+    assert success >= max(0.3, 4 * random), (success, random)  # 0.5 on the AMD; the 3x64 policy: 0.9+
