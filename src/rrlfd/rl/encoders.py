@@ -7,7 +7,10 @@ and the fine-tuning of the whole BC network, K of the F columns are the stacked 
 the replay). ``ObservationNet`` turns such an observation into [encoder features, the other columns], which
 the policy and critic take as their input. As in Acme's DMPO learner (docs/original.md §7, the original's
 ``agents.ObservationNet``), the encoder is shared and trained by the critic's loss only: the policy sees its
-output through a stop-gradient. The learner augments each batch with DrQ's random shift (Kostrikov et al.
+output through a stop-gradient. One difference: Acme's policy loss reads the *target* encoder's features of
+o_t (one target pass serves the target policy, the target critic and the policy loss); here each network
+encodes for itself, the online policy with the online encoder, so a learner step runs the encoder four
+times where Acme runs it twice. The learner augments each batch with DrQ's random shift (Kostrikov et al.
 2020, "Image Augmentation Is All You Need"): replicate padding and a random crop back to the frame size.
 """
 
