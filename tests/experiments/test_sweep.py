@@ -36,6 +36,14 @@ def test_flag_args_spell_flags_as_tyro_reads_them():
     assert flag_args({"progress": True, "bc.bf16": False}) == ["--progress", "--bc.no-bf16"]
 
 
+def test_a_tasks_null_removes_a_common_flag_and_its_values_replace_the_others():
+    spec = _spec(tasks=["pick", "door"], per_task={"door": {"collect": {"camera": None, "image-size": 84}}})
+    common = {"episodes": 2, "image-size": 32, "viewpoints": 2}
+    assert spec.collect_flags("pick") == {**common, "camera": "workspace"}
+    assert spec.collect_flags("door") == {"episodes": 2, "image-size": 84, "viewpoints": 2}
+    assert spec.bc_flags("door")["bc.image-size"] == 84
+
+
 @pytest.mark.parametrize(
     ("changes", "message"),
     [

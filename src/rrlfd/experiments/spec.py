@@ -37,6 +37,11 @@ _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid"}
 _PER_TASK_KEYS = {"collect", "data", "bc"}
 
 
+def _set(common: Mapping[str, Any], task: Mapping[str, Any]) -> dict[str, Any]:
+    """The common flags with a task's on top; a task's ``None`` (YAML ``null``) removes the flag."""
+    return {key: value for key, value in {**common, **task}.items() if value is not None}
+
+
 @dataclass(frozen=True)
 class MethodSpec:
     """One method of the grid and its variants.
@@ -92,13 +97,16 @@ class SweepSpec:
     name: str = "sweep"
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
-        """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``)."""
-        flags = {**self.collect, **self.per_task.get(task, {}).get("collect", {})}
+        """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
+
+        A task's ``null`` removes a flag of the common ones (a UR5 camera on an Adroit task).
+        """
+        flags = _set(self.collect, self.per_task.get(task, {}).get("collect", {}))
         return flags if seed is None else {**flags, "seed": DEMO_SEED_STRIDE * seed}
 
     def bc_flags(self, task: str) -> dict[str, Any]:
         """The ``rrlfd train-bc`` flags of ``task``'s bases (the demos' image size unless given)."""
-        flags = {**self.bc, **self.per_task.get(task, {}).get("bc", {})}
+        flags = _set(self.bc, self.per_task.get(task, {}).get("bc", {}))
         size = self.collect_flags(task).get("image-size")
         if size is not None and not {"image-size", "bc.image-size"} & set(flags):
             flags["bc.image-size"] = size

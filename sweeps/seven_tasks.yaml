@@ -1,0 +1,25 @@
+# The paper's claim on all seven tasks (issue: all seven tasks measured): BC and the residual with the
+# paper's inputs (BC features + robot state) on Pick, Bowl, Push, Door, Hammer, Pen and Relocate, three
+# seeds each, at the quickstart's settings: 100 expert demos per seed (Adroit: the DAPG experts of
+# hand_dapg, `../shared/data/adroit/`), 64 px UR5 depth / 84 px Adroit RGB, 12 BC epochs, the `fast` DMPO
+# learner on 8 envs for 25k frames, 200 held-out states. About 19 hours on a 2-core machine; resumable.
+#   rrlfd sweep sweeps/seven_tasks.yaml --out runs/seven && rrlfd results runs/seven
+name: seven-tasks
+tasks: [pick, bowl, push, door, hammer, pen, relocate]
+seeds: [0, 1, 2]
+eval_episodes: 200
+demos_per_seed: true
+collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
+bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
+methods:
+  residual:
+    method: residual
+    preset: fast
+    budgets: [12500, 25000]
+    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+# Adroit: its own camera (`vil_camera`) at 84 px, one view, the DAPG expert (a task's null drops a flag).
+per_task:
+  door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
+  hammer: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}}
+  pen: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/pen-v0.pickle}}
+  relocate: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/relocate-v0.pickle}}
