@@ -124,9 +124,10 @@ def _bc_factory():
     return load_bc_checkpoint(ARTIFACT / "policy", task="pick", image_size=ARTIFACT_SIZE)
 
 
-def _trainer(run_dir, method, frames=60, base="bc", **overrides):
+def _trainer(run_dir, method, frames=60, base="bc", dmpo_changes=(), **overrides):
     preset = RESIDUAL_PRESETS["tiny"]
     residual, dmpo = apply_method(method, preset.residual, preset.dmpo)
+    dmpo = dataclasses.replace(dmpo, **dict(dmpo_changes))
     cfg = dataclasses.replace(
         residual, frames=frames, eval_every=frames, eval_episodes=1, eval_workers=1, checkpoint_every=40,
         log_every=20, **overrides,
@@ -229,3 +230,16 @@ def test_the_fine_tuning_policy_a_gaussian_head_without_hidden_layers_learns_the
     random = random_success_rate(PointMassEnv(), seeds)  # about 5 %
     success = np.mean([e.success for e in run_greedy_episodes(PointMassEnv(), result.actor, seeds)])
     assert success >= max(0.3, 4 * random), (success, random)  # 0.5 on the AMD; the 3x64 policy: 0.9+
+
+
+def test_a_replay_too_big_for_the_machine_is_refused_up_front_and_leaves_the_directory_free(tmp_path):
+    with pytest.raises(ConfigError, match="GiB when full"):
+        _trainer(
+            tmp_path / "run",
+            "scratch-image",
+            frames=10**9,
+            base="none",
+            dmpo_changes={"max_replay_size": 10**9},
+        )
+    assert not (tmp_path / "run" / "config.yaml").exists()
+    _trainer(tmp_path / "run", "scratch-image", frames=30, base="none")  # the same directory, a fitting run

@@ -9,17 +9,19 @@ stack only through its adder (transitions in) and ``learner.policy_state()`` (we
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
+from rrlfd.errors import ConfigError
 from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.learner import DMPOLearner
 from rrlfd.rl.encoders import ObservationNet
 from rrlfd.rl.learners import LearnerConfig, build_learner
-from rrlfd.rl.replay import MixedReplay, ReplayBuffer
+from rrlfd.rl.replay import MixedReplay, ReplayBuffer, replay_nbytes
 from rrlfd.rl.schedule import UpdateSchedule
 from rrlfd.rl.td3.learner import TD3Learner
 from rrlfd.utils import seed_everything
@@ -29,6 +31,22 @@ ACTOR_SEED_OFFSET = 1
 _REPLAY_SEED_OFFSET = 2
 
 UpdateHook = Callable[[dict[str, torch.Tensor]], None]
+
+
+def check_replay_fits(size: int, capacity: int) -> None:
+    """Refuse a replay bigger than the machine's memory before allocating it.
+
+    NumPy allocates the pages as transitions arrive, so such a replay would only fail hours into the run.
+
+    Raises:
+        ConfigError: the full replay would not fit.
+    """
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if size > total:
+        raise ConfigError(
+            f"the replay needs {size / 2**30:.1f} GiB when full ({capacity} transitions) and this machine "
+            f"has {total / 2**30:.1f} GiB; lower `--frames` or the learner's `max_replay_size`."
+        )
 
 
 @dataclass
@@ -108,6 +126,7 @@ class LearningStack:
         )  # fmt: skip
         capacity = min(cfg.max_replay_size, frames)
         pixels = None if encoder is None else encoder.layout.columns
+        check_replay_fits(replay_nbytes(obs_dim, action_dim, capacity, pixels), capacity)
         replay = ReplayBuffer(
             obs_dim, action_dim, capacity=capacity, seed=seed + _REPLAY_SEED_OFFSET, pixel_slice=pixels
         )

@@ -16,6 +16,7 @@ black box; whoever builds the trainer builds the base.
 from __future__ import annotations
 
 import functools
+import sys
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -31,7 +32,7 @@ from rrlfd import runs
 from rrlfd.base_policy import BasePolicy
 from rrlfd.envs import Policy, get_task
 from rrlfd.envs.vector import EnvPool
-from rrlfd.errors import ConfigError, DataError
+from rrlfd.errors import ConfigError, DataError, RrlfdError
 from rrlfd.metrics import MetricsLogger
 from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.encoders import ObservationNet, PixelLayout, make_encoder
@@ -39,7 +40,7 @@ from rrlfd.rl.finetune import bc_network_of, bc_policy_shape, init_policy_from_b
 from rrlfd.rl.learner_runner import ConcurrentLearner, InlineLearner
 from rrlfd.rl.learners import LEARNER_CONFIGS, LearnerConfig, learner_name
 from rrlfd.rl.learning import ACTOR_SEED_OFFSET, LearningStack
-from rrlfd.rl.replay import MixedReplay
+from rrlfd.rl.replay import MixedReplay, ReplayBuffer
 from rrlfd.rl.residual.actor import (
     ActorSpec,
     BaseBatch,
@@ -100,6 +101,15 @@ def _episode_row(ep: EpisodeStats) -> tuple[float, int, bool, float]:
     return ep.total_reward, ep.length, ep.success, float(np.mean(ep.residual_abs))
 
 
+def _say_replay_memory(replay: ReplayBuffer, pixels: bool) -> int:
+    """The replay's bytes when full, said up front for a run with frames in its replay."""
+    size = int(replay.nbytes)
+    if pixels:
+        full = f"{size / 2**30:.2f} GiB when full"
+        print(f"replay: up to {replay.capacity} transitions, {full} (frames as uint8)", file=sys.stderr)
+    return size
+
+
 def _every(frames: int, period: int) -> int:
     """The first multiple of ``period`` after ``frames``."""
     return (frames // period + 1) * period
@@ -146,12 +156,19 @@ class ResidualTrainer:
         self.task, self.cfg, self.learner_cfg = get_task(task).name, cfg, learner_cfg
         self.env_kwargs, self.base_factory, self._evaluate = dict(env_kwargs), base_factory, evaluate
         self.base_id, self.preset = base_id, preset
+        new_dir = not self.run.config.exists()
         self.resuming = self._claim_run_dir()
         self.frames = self.episodes = 0
         self.evaluations: list[dict[str, Any]] = []
         self.train_seconds = 0.0  # acting and learning time of this call, evaluations excluded
         self.demo_stats: dict[str, Any] = {}  # with demo mixing: how the demos replayed
-        self._build_actor()
+        try:
+            self._build_actor()
+        except RrlfdError:  # settings refused while building (a replay too big): the directory stays free
+            if new_dir:
+                self.run.config.unlink(missing_ok=True)
+                self.run.run_info.unlink(missing_ok=True)
+            raise
         self.runner = self._build_runner(self._load_state() if self.resuming else 0)
         self.logger = MetricsLogger(
             self.run.metrics,
@@ -192,7 +209,7 @@ class ResidualTrainer:
             inner = getattr(self.stack.learner.policy, "inner", self.stack.learner.policy)
             init_policy_from_bc(inner, bc_network_of(self.base))
             self.stack.learner.sync_targets()
-        self.replay_bytes = int(self.stack.replay.nbytes)
+        self.replay_bytes = _say_replay_memory(self.stack.replay, observation is not None)
         if cfg.demos is not None:
             self.stack.replay = self._demo_replay(make_base, env_kwargs)
         self.learner, self.replay = self.stack.learner, self.stack.replay
