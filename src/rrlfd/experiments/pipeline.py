@@ -46,20 +46,21 @@ def rl_base_source(method: str, task: str | None, bc: str | None, image_size: in
             where none is used.
     """
     spec = get_method(method)
+    bc_source = None if bc is None else parse_base(bc if bc.startswith("bc:") else f"bc:{bc}", task)
     if spec.base == "bc":
-        if bc is None:
+        if bc_source is None:
             raise ConfigError(f"`--method {method}` starts from a BC run; pass `--bc RUN_DIR`.")
         if image_size is not None:
             raise ConfigError("`--image-size` is for `scratch-image`; the BC run fixes the camera here.")
-        return parse_base(bc if bc.startswith("bc:") else f"bc:{bc}", task)
-    if task is None and bc is not None:
-        task = parse_base(bc if bc.startswith("bc:") else f"bc:{bc}").task
+        return bc_source
+    task = task if bc_source is None else bc_source.task
     if task is None:
         raise ConfigError(f"`--method {method}` needs `--task` (or a `--bc` run to take it from).")
-    task = get_task(task).name
     if not spec.camera:
         return parse_base(NONE_BASE, task)
-    env_kwargs = dict(parse_base(bc if bc.startswith("bc:") else f"bc:{bc}", task).env_kwargs) if bc else {}
+    if bc_source is not None and image_size is not None:
+        raise ConfigError("`--image-size` or `--bc`: the BC run fixes the camera of RL from images.")
+    env_kwargs = {} if bc_source is None else dict(bc_source.env_kwargs)
     size = env_kwargs.get("image_size") or image_size or DEFAULT_SCRATCH_IMAGE_SIZE[get_task(task).suite]
     source = parse_base(f"{NONE_BASE}:{int(size)}", task)
     return dataclasses.replace(source, env_kwargs={**source.env_kwargs, **env_kwargs})
