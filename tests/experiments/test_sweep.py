@@ -44,6 +44,16 @@ def test_a_tasks_null_removes_a_common_flag_and_its_values_replace_the_others():
     assert spec.bc_flags("door")["bc.image-size"] == 84
 
 
+def test_only_keeps_the_named_tasks_in_the_specs_order_and_refuses_others():
+    spec = _spec(tasks=["pick", "door"], per_task={"door": {"collect": {"camera": None}}})
+    door = spec.only(("door",))
+    assert door.tasks == ("door",) and set(door.per_task) == {"door"}
+    assert {cell.task for cell in plan_cells(door, Path("out"))} == {"door"}
+    assert spec.only(("door", "pick")).tasks == ("pick", "door") and spec.only(()).tasks == spec.tasks
+    with pytest.raises(ConfigError, match="has no task 'push'; its tasks are: pick, door"):
+        spec.only(("push",))
+
+
 @pytest.mark.parametrize(
     ("changes", "message"),
     [

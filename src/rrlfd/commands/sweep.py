@@ -24,6 +24,8 @@ class Args:
     """The sweep spec (YAML)."""
     out: Path
     """The sweep's directory (its cells, datasets and results.csv); rerun with the same one to continue."""
+    tasks: tuple[str, ...] = ()
+    """Run only these of the spec's tasks (their cells alone; the table keeps every other row)."""
     slots: int = 1
     """Cells run at once."""
     backend: Literal["local", "ray"] = "local"
@@ -40,7 +42,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.spec import SweepSpec
     from rrlfd.experiments.sweep import THREADS, cell_threads, plan_cells, run_sweep
 
-    spec = SweepSpec.from_file(args.spec)
+    spec = SweepSpec.from_file(args.spec).only(args.tasks)
     if args.dry_run:
         cells, threads = plan_cells(spec, args.out), str(cell_threads(args.threads, args.slots))
         for cell in cells:

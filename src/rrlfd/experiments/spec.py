@@ -9,6 +9,7 @@ Every method runs on the BC base of the same task and seed; ``bc`` itself is alw
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -111,6 +112,21 @@ class SweepSpec:
         if size is not None and not {"image-size", "bc.image-size"} & set(flags):
             flags["bc.image-size"] = size
         return flags
+
+    def only(self, tasks: tuple[str, ...]) -> SweepSpec:
+        """The same spec with only ``tasks`` of its own (all of them when empty), in the spec's order.
+
+        Raises:
+            ConfigError: a task the spec does not list.
+        """
+        unknown = [task for task in tasks if task not in self.tasks]
+        if unknown:
+            raise ConfigError(
+                f"the spec {self.name!r} has no task {unknown[0]!r}; its tasks are: {', '.join(self.tasks)}."
+            )
+        keep = tuple(task for task in self.tasks if task in tasks) if tasks else self.tasks
+        per_task = {task: entry for task, entry in self.per_task.items() if task in keep}
+        return dataclasses.replace(self, tasks=keep, per_task=per_task)
 
     def dataset(self, task: str) -> Path | None:
         """The existing dataset a task names instead of collecting one."""

@@ -1,0 +1,52 @@
+# The paper's comparisons on Door at three seeds (the issue on the paper's comparisons asks for Pick and Door):
+# BC and the residual with the paper's inputs, fine-tuning the BC policy (encoder frozen, whole network), RL
+# from scratch from the full state (sparse and dense reward) and from images, and the residual without the
+# robot state. Demos, BC and the residual are sweeps/seven_tasks.yaml's Door cells (the same flags), so
+# `--out` the same directory and they are shared:
+#   rrlfd sweep sweeps/door.yaml --out runs/seven && rrlfd results runs/seven
+# Budgets as sweeps/baselines.yaml on Pick: 25k frames on flat inputs, 10k where the learner runs a conv net.
+name: door
+tasks: [door]
+seeds: [0, 1, 2]
+eval_episodes: 200
+demos_per_seed: true
+collect: {episodes: 100, image-size: 84, expert: ../shared/data/adroit/door-v0.pickle}
+bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
+methods:
+  residual:
+    method: residual
+    preset: fast
+    budgets: [12500, 25000]
+    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+  residual-no-robot-state:
+    method: residual
+    preset: fast
+    budgets: [12500, 25000]
+    options: {residual.visible-state: none, residual.base-features: true, num-envs: 8}
+  finetune-frozen:
+    method: finetune-frozen
+    preset: fast
+    budgets: [12500, 25000]
+    options: {num-envs: 8}
+  scratch-state:
+    method: scratch-state
+    preset: fast
+    budgets: [12500, 25000]
+    options: {num-envs: 8}
+  # DAPG's shaped reward is about -0.3 a step with the door shut and up to +20 once it is open (the episode
+  # ends 25 steps after it opens): the critic's support widens to cover those returns.
+  scratch-state-dense:
+    method: scratch-state
+    preset: fast
+    budgets: [12500, 25000]
+    options: {num-envs: 8, reward: dense, dmpo.vmin: -50.0, dmpo.vmax: 500.0}
+  scratch-image:
+    method: scratch-image
+    preset: fast
+    budgets: [10000]
+    options: {num-envs: 8, dmpo.batch-size: 64, dmpo.samples-per-insert: 8.0}
+  finetune-full:
+    method: finetune-full
+    preset: fast
+    budgets: [10000]
+    options: {num-envs: 8, dmpo.batch-size: 64, dmpo.samples-per-insert: 8.0}
