@@ -30,8 +30,9 @@ from rrlfd.eval.protocol import (
 )
 from rrlfd.eval.report import links_section, paired_paragraph, settings_section, stages_section
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
+from rrlfd.experiments.paired import evaluation_dir
 from rrlfd.experiments.pipeline import train_residual
-from rrlfd.experiments.results import RESULTS_MD, aggregate, evaluation_dir, film_videos, write_results
+from rrlfd.experiments.results import RESULTS_MD, aggregate, film_videos, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, machine_name, row_from_evaluation, write_rows
 from rrlfd.policies import read_run_info
 from rrlfd.rl.residual import EVAL_HISTORY_FILE, RESIDUAL_PRESETS, describe_inputs
@@ -283,6 +284,7 @@ def report_stage(
         rows,
         title=f"RRLfD quickstart: {plan.spec.name}",
         videos=films,
+        against_bc=False,  # its own paired paragraph says it
         extra_sections=[
             paired_paragraph(paired),
             stages_section(stages.seconds()),

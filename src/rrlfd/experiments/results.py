@@ -21,9 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
+from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.report import (
     Comparison,
     film_comparison,
@@ -34,8 +33,18 @@ from rrlfd.eval.report import (
     video_section,
     write_page,
 )
+from rrlfd.experiments.paired import (
+    CLAIMS,
+    PAIRED_HEADER,
+    Paired,
+    pair_with_bc,
+    paired_cells,
+    paired_markdown,
+    paper_claims,
+    state_success,
+)
 from rrlfd.experiments.plots import plot_curves, plot_final, plot_grid
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
 
 BC_METHOD = "bc"
 ALL_TASKS = "all tasks"
@@ -212,14 +221,6 @@ def _curve_point(
     )  # fmt: skip
 
 
-def _group(rows: Sequence[ResultRow]) -> dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]]:
-    """(task, method, options) -> frames -> seed -> row (a later row for the same cell wins)."""
-    groups: dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]] = {}
-    for row in rows:
-        groups.setdefault((row.task, row.method, row.options), {}).setdefault(row.frames, {})[row.seed] = row
-    return groups
-
-
 def _variant(
     by_frames: Mapping[int, Mapping[int, ResultRow]], bc: Variant | None, boot: _Bootstrap
 ) -> Variant:
@@ -298,7 +299,7 @@ def aggregate(
         raise ConfigError(f"`reps` (`--reps`) must be at least 1; got {reps}.")
     rng = np.random.RandomState(0) if random_state is None else random_state
     boot = _Bootstrap(reps, rng, every_frame)
-    groups = _group(rows)
+    groups = group_rows(rows)
     # Per task: BC first (the others are compared with it), then by method and grid point.
     keys = sorted(groups, key=lambda k: (k[0], k[1] != BC_METHOD, k[1], k[2]))
     built: dict[tuple[str, str, str], Variant] = {}
@@ -311,25 +312,6 @@ def aggregate(
         variants = [built[k] for k in keys]
         overall = _overall(variants, boot)
     return Results(tuple(variants), tuple(overall), tuple(sorted({r.machine for r in rows})))
-
-
-def evaluation_dir(run_dir: Path, frames: int, episodes: int) -> Path:
-    """Where a run's evaluation at ``frames`` lies: its ``evaluations.json`` record (RL runs), else BC's.
-
-    Args:
-        run_dir: the run directory.
-        frames: the evaluation's frame count.
-        episodes: its number of episodes (a BC run's evaluation directory is named by it).
-    """
-    from rrlfd.rl.residual import EVAL_HISTORY_FILE  # torch: only when a run is read
-
-    history = run_dir / EVAL_HISTORY_FILE
-    if history.is_file():
-        for record in runs.read_json(history)["evaluations"]:
-            if record["frames"] == frames:
-                # Runs before the one-directory layout wrote eval/residual_<frames>.csv.
-                return run_dir / record.get("eval_dir", f"eval/residual_{frames:09d}")
-    return default_eval_dir(run_dir, DEFAULT_EVAL_SEED, episodes)
 
 
 def curve_file(task: str) -> str:
@@ -357,11 +339,6 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
     return paths
 
 
-def _state_success(out_dir: Path, row: ResultRow) -> dict[int, bool]:
-    """Held-out seed -> success of a row's evaluation."""
-    return read_per_seed_success(evaluation_dir(out_dir / row.run, row.frames, row.episodes))
-
-
 def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
     """Film BC and the task's best variant at a seed where BC fails a state the other solves, if any."""
     from rrlfd.bc import load_bc_policy
@@ -376,7 +353,7 @@ def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
     pairs = [(b, r) for b, r in pairs if (out_dir / b.run).is_dir() and (out_dir / r.run).is_dir()]
     if not pairs:
         return None
-    successes = [(_state_success(out_dir, b), _state_success(out_dir, r)) for b, r in pairs]
+    successes = [(state_success(out_dir, b), state_success(out_dir, r)) for b, r in pairs]
     index = next((i for i, (b, r) in enumerate(successes) if any(not b[s] and r.get(s) for s in b)), 0)
     (bc_row, row), (bc_success, success) = pairs[index], successes[index]
     bc_run, run = out_dir / bc_row.run, out_dir / row.run
@@ -451,13 +428,14 @@ def _method_note(results: Results, reps: int) -> str:
     )
 
 
-def markdown(results: Results, title: str, reps: int = DEFAULT_REPS) -> str:
-    """The tables of ``results.md``: one per task (then all tasks), for a README to include."""
+def markdown(results: Results, title: str, reps: int = DEFAULT_REPS, paired: Sequence[Paired] = ()) -> str:
+    """The tables of ``results.md``: per task, all tasks, then against BC (for a README to include)."""
     lines = [f"# {title}", "", _method_note(results, reps)]
     groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
         lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
+    lines += paired_markdown(paired)
     return "\n".join(lines) + "\n"
 
 
@@ -481,6 +459,7 @@ def write_results(
     reps: int = DEFAULT_REPS,
     random_state: np.random.RandomState | None = None,
     extra_sections: Sequence[str] = (),
+    against_bc: bool = True,
 ) -> dict[str, Any]:
     """Aggregate a results table and write ``results.md``, ``index.html`` and the figures under ``out_dir``.
 
@@ -492,6 +471,8 @@ def write_results(
         reps: bootstrap resamples of each interval.
         random_state: the bootstrap's random numbers (default ``RandomState(0)``).
         extra_sections: HTML sections appended to the page (the quickstart's stages, settings, files).
+        against_bc: add each method against its BC, state by state, and the paper's claims
+            (``rrlfd.experiments.paired``; needs the run directories' episodes).
 
     Returns:
         The summary: paths written, and each task's and variant's final mean success with its interval.
@@ -506,8 +487,10 @@ def write_results(
     sections = [_task_section(out_dir, results, task, films.get(task)) for task in results.tasks]
     if results.overall:
         sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
+    paired = pair_with_bc(out_dir, rows) if against_bc else []
+    sections += _paired_sections(paired)
     md = out_dir / RESULTS_MD
-    md.write_text(markdown(results, title, reps))
+    md.write_text(markdown(results, title, reps, paired))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -516,7 +499,29 @@ def write_results(
         "final": {task: _final_means(v.final for v in results.of_task(task)) for task in results.tasks},
         **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
         "videos": {task: str(film.path) for task, film in films.items()},
+        **({"against_bc": _paired_summary(paired)} if paired else {}),
     }
+
+
+def _paired_sections(paired: Sequence[Paired]) -> list[str]:
+    """The HTML of the state-by-state comparison with BC and of the paper's claims ([] without pairs)."""
+    if not paired:
+        return []
+    rows = [[html.escape(c) for c in paired_cells(p)] for p in paired]
+    out = [section("Against BC, state by state", table(PAIRED_HEADER, rows))]
+    claims = paper_claims(paired)
+    if claims:
+        cells = [[html.escape(task), *(html.escape(c[k]) for k in CLAIMS)] for task, c in claims.items()]
+        out.append(section("The paper's claims, from these runs", table(("task", *CLAIMS), cells)))
+    return out
+
+
+def _paired_summary(paired: Sequence[Paired]) -> dict[str, dict[str, Any]]:
+    """Task -> variant -> its final frame count's pooled comparison with BC."""
+    out: dict[str, dict[str, Any]] = {}
+    for p in paired:  # frames increase within a variant: the last one stays
+        out.setdefault(p.task, {})[p.label] = {"frames": p.frames, **p.pooled.as_dict()}
+    return out
 
 
 def _final_means(aggs: Any) -> dict[str, dict[str, Any]]:

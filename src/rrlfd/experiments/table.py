@@ -68,6 +68,14 @@ class ResultRow:
 COLUMNS = tuple(f.name for f in fields(ResultRow))
 
 
+def group_rows(rows: Iterable[ResultRow]) -> dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]]:
+    """(task, method, options) -> frames -> seed -> row (a later row for the same cell wins)."""
+    groups: dict[tuple[str, str, str], dict[int, dict[int, ResultRow]]] = {}
+    for row in rows:
+        groups.setdefault((row.task, row.method, row.options), {}).setdefault(row.frames, {})[row.seed] = row
+    return groups
+
+
 def row_from_evaluation(evaluation: Mapping[str, Any], **row: Any) -> ResultRow:
     """A row from an evaluation summary (``success_rate``, ``ci95``, ``episodes``, ``mean_success_length``).
 

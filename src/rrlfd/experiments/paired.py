@@ -1,0 +1,222 @@
+"""Each method against its BC base on the same held-out states, seed by seed, and the paper's claims checked.
+
+For a variant at one frame count, per seed: the states it solves and the same seed's BC does not (gained),
+the reverse (lost), and the exact sign test (``rrlfd.eval.stats.paired_sign_test``). Over seeds the
+(seed, state) pairs are pooled into one sign test. Beside it, the mean length of the successful episodes
+against BC's (the paper: the residual's successes are 21 % shorter on average, Alakuijala et al. 2021 §V).
+
+The paper's qualitative claims, per task, for the variant named ``residual`` without options: it beats BC
+(pooled p < 0.05 with more states gained than lost), with little or no initial drop (its first evaluation
+is not significantly below BC), and its successes are shorter than BC's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rrlfd import runs
+from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
+from rrlfd.eval.stats import PairedComparison, paired_sign_test
+from rrlfd.experiments.table import ResultRow, group_rows
+
+RESIDUAL = "residual"
+"""The method whose rows the paper's claims are checked on."""
+ALPHA = 0.05
+"""The sign test's significance level."""
+
+
+@dataclass(frozen=True)
+class Paired:
+    """One variant at one frame count against its task's BC, on the seeds both were evaluated on."""
+
+    task: str
+    method: str
+    options: str
+    label: str
+    frames: int
+    bc_success: float
+    """Mean over the paired seeds of BC's success rate."""
+    success: float
+    """Mean over the paired seeds of this variant's success rate."""
+    per_seed: tuple[tuple[int, PairedComparison], ...]
+    pooled: PairedComparison
+    length_ratio: float | None
+    """Mean over seeds of (mean success length) / (BC's); ``None`` where no seed has successes in both."""
+
+    @property
+    def significant(self) -> bool:
+        """Whether the pooled sign test rejects equal success at ``ALPHA``."""
+        return self.pooled.p_value < ALPHA
+
+
+def _length_ratio(pairs: Sequence[tuple[ResultRow, ResultRow]]) -> float | None:
+    ratios = [
+        row.success_length / bc.success_length
+        for bc, row in pairs
+        if row.success_length is not None and bc.success_length  # neither None nor 0
+    ]
+    return float(np.mean(ratios)) if ratios else None
+
+
+def _pair(
+    out_dir: Path, bc_rows: dict[int, ResultRow], rows: dict[int, ResultRow], successes: Any
+) -> Paired | None:
+    """One variant's rows at one frame count against BC's, on the seeds both have episodes for."""
+    pairs = [(bc_rows[seed], rows[seed]) for seed in sorted(rows) if seed in bc_rows]
+    per_seed, bc_all, all_ = [], {}, {}
+    for bc, row in pairs:
+        first, second = successes(out_dir, bc), successes(out_dir, row)
+        if not first or not set(first) & set(second):
+            continue  # a table copied without its run directories: nothing to pair
+        per_seed.append((row.seed, paired_sign_test(first, second)))
+        bc_all.update({(row.seed, state): ok for state, ok in first.items()})
+        all_.update({(row.seed, state): ok for state, ok in second.items()})
+    if not per_seed:
+        return None
+    seeds = {seed for seed, _ in per_seed}
+    kept = [(bc, row) for bc, row in pairs if row.seed in seeds]
+    first = kept[0][1]
+    return Paired(
+        task=first.task, method=first.method, options=first.options, label=first.label, frames=first.frames,
+        bc_success=float(np.mean([bc.success for bc, _ in kept])),
+        success=float(np.mean([row.success for _, row in kept])),
+        per_seed=tuple(per_seed), pooled=paired_sign_test(bc_all, all_), length_ratio=_length_ratio(kept),
+    )  # fmt: skip
+
+
+def evaluation_dir(run_dir: Path, frames: int, episodes: int) -> Path:
+    """Where a run's evaluation at ``frames`` lies: its ``evaluations.json`` record (RL runs), else BC's.
+
+    Args:
+        run_dir: the run directory.
+        frames: the evaluation's frame count.
+        episodes: its number of episodes (a BC run's evaluation directory is named by it).
+    """
+    from rrlfd.rl.residual import EVAL_HISTORY_FILE  # torch: only when a run is read
+
+    history = run_dir / EVAL_HISTORY_FILE
+    if history.is_file():
+        # A sweep's row names the budget; N envs step past it, so its evaluation is the first at or after it.
+        later = [r for r in runs.read_json(history)["evaluations"] if r["frames"] >= frames]
+        if later:
+            record = min(later, key=lambda r: r["frames"])
+            # Runs before the one-directory layout wrote eval/residual_<frames>.csv.
+            return run_dir / record.get("eval_dir", f"eval/residual_{record['frames']:09d}")
+    return default_eval_dir(run_dir, DEFAULT_EVAL_SEED, episodes)
+
+
+def state_success(out_dir: Path, row: ResultRow) -> dict[int, bool]:
+    """Held-out seed -> success of a row's evaluation ({} where its episodes are not there)."""
+    return read_per_seed_success(evaluation_dir(out_dir / row.run, row.frames, row.episodes))
+
+
+def pair_with_bc(out_dir: Path, rows: Sequence[ResultRow], successes: Any = state_success) -> list[Paired]:
+    """Every non-BC variant at every frame count against its task's BC, state by state.
+
+    Args:
+        out_dir: the results directory (the rows' runs are relative to it).
+        rows: the table's rows.
+        successes: ``(out_dir, row) -> {held-out seed: success}`` (default: the row's ``episodes.csv``).
+
+    Returns:
+        One entry per (task, variant, frame count) that shares seeds and episodes with a BC row, in the
+        table's task, method and frame order. BC is the task's variant without options (else the first).
+    """
+    groups = group_rows(rows)
+    out = []
+    for (task, method, _), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
+        if method == "bc":
+            continue
+        bc_keys = [k for k in sorted(groups) if k[0] == task and k[1] == "bc"]
+        if not bc_keys:
+            continue
+        bc_key = next((k for k in bc_keys if k[2] == "{}"), bc_keys[0])
+        bc_rows = groups[bc_key][max(groups[bc_key])]
+        for frames in sorted(by_frames):
+            paired = _pair(out_dir, bc_rows, by_frames[frames], successes)
+            out += [paired] if paired is not None else []
+    return out
+
+
+def _mark(holds: bool, why: str) -> str:
+    return ("✓ " if holds else "✗ ") + why
+
+
+def paper_claims(paired: Sequence[Paired]) -> dict[str, dict[str, str]]:
+    """Task -> claim -> ✓ or ✗ with the numbers behind it, for the plain ``residual`` variant."""
+    claims: dict[str, dict[str, str]] = {}
+    for task in sorted({p.task for p in paired}):
+        curve = sorted(
+            (p for p in paired if p.task == task and p.method == RESIDUAL and p.options == "{}"),
+            key=lambda p: p.frames,
+        )
+        if not curve:
+            continue
+        first, last = curve[0], curve[-1]
+        beats = last.significant and last.pooled.gained > last.pooled.lost
+        drop = first.significant and first.pooled.lost > first.pooled.gained
+        ratio = last.length_ratio
+        claims[task] = {
+            "beats BC": _mark(beats, f"{_counts(last)} at {last.frames:,} frames"),
+            "little or no initial drop": _mark(not drop, f"{_counts(first)} at {first.frames:,} frames"),
+            "shorter successes": "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length"),
+        }
+    return claims
+
+
+def _counts(p: Paired) -> str:
+    return f"{p.pooled.gained} / {p.pooled.lost}, p = {p.pooled.p_value:.2g}"
+
+
+PAIRED_HEADER = (
+    "task",
+    "method",
+    "frames",
+    "seeds",
+    "BC",
+    "method's",
+    "gained / lost (pooled)",
+    "per seed",
+    "success length vs BC",
+)
+
+
+def paired_cells(p: Paired) -> list[str]:
+    """A table row of one comparison (plain text; escape for HTML)."""
+    per_seed = "; ".join(f"s{seed}: {c.gained} / {c.lost}" for seed, c in p.per_seed)
+    ratio = "–" if p.length_ratio is None else f"{p.length_ratio:.2f} ×"
+    return [
+        p.task, p.label, f"{p.frames:,}", str(len(p.per_seed)), f"{100 * p.bc_success:.1f} %",
+        f"{100 * p.success:.1f} %", _counts(p), per_seed, ratio,
+    ]  # fmt: skip
+
+
+CLAIMS = ("beats BC", "little or no initial drop", "shorter successes")
+
+
+def paired_markdown(paired: Sequence[Paired]) -> list[str]:
+    """The markdown lines of the state-by-state comparison and the paper's claims ([] without pairs)."""
+    if not paired:
+        return []
+    lines = ["", "### Against BC, state by state", "", _PAIRED_NOTE, ""]
+    lines += ["| " + " | ".join(PAIRED_HEADER) + " |", "|" + "---|" * len(PAIRED_HEADER)]
+    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in paired_cells(p)) + " |" for p in paired]
+    claims = paper_claims(paired)
+    if claims:
+        lines += ["", "### The paper's claims, from these runs", "", "| task | " + " | ".join(CLAIMS) + " |"]
+        lines += ["|" + "---|" * (len(CLAIMS) + 1)]
+        lines += [f"| {task} | " + " | ".join(c[k] for k in CLAIMS) + " |" for task, c in claims.items()]
+    return lines
+
+
+_PAIRED_NOTE = (
+    "Each method against the same seed's BC base on the same held-out states: states gained / lost "
+    "(solved by one and not the other), with the exact sign test over the pooled (seed, state) pairs, and "
+    "the mean length of successful episodes against BC's. The claims are checked on the `residual` rows "
+    "(beats BC: pooled p < 0.05 with more gained; initial drop: its first evaluation significantly below BC)."
+)

@@ -1,0 +1,120 @@
+"""Each method against its BC state by state: counts and sign tests by hand, the paper's claims, the files."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import pytest
+
+from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
+from rrlfd.eval.stats import wilson_interval
+from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, paired_markdown, paper_claims
+from rrlfd.experiments.results import RESULTS_MD, write_results
+from rrlfd.experiments.table import ResultRow, options_json
+
+STATES = 10
+
+
+def row(method: str, seed: int, frames: int, solved: set[int], length: float = 40.0, **opts) -> ResultRow:
+    low, high = wilson_interval(len(solved), STATES)
+    return ResultRow(
+        task="pick", method=method, options=options_json(opts), seed=seed, frames=frames,
+        success=len(solved) / STATES, ci_low=low, ci_high=high, episodes=STATES,
+        success_length=length if solved else None, wall_s=1.0, machine="cpu",
+        run=f"runs/{method}{options_json(opts)}/{seed}/{frames}:" + ",".join(map(str, sorted(solved))),
+    )  # fmt: skip
+
+
+def successes(out_dir, r: ResultRow) -> dict[int, bool]:
+    """The solved states a row's run name carries (no files needed)."""
+    solved = {int(s) for s in r.run.rsplit(":", 1)[1].split(",") if s}
+    return {DEFAULT_EVAL_SEED + i: i in solved for i in range(STATES)}
+
+
+def sign_p(gained: int, lost: int) -> float:
+    n = gained + lost
+    return min(1.0, 2 * sum(math.comb(n, k) for k in range(min(gained, lost) + 1)) / 2**n)
+
+
+def rows() -> list[ResultRow]:
+    return [
+        row("bc", 0, 0, {0, 1, 2}),
+        row("bc", 1, 0, {0, 1, 2, 3, 4}, length=50.0),
+        row("bc", 0, 0, set(range(STATES)), lr=1.0),  # a BC with options is not the reference
+        row("residual", 0, 100, {0, 1}),  # seed 0 at 100: lost 1
+        row("residual", 1, 100, {0, 1, 2}),  # seed 1 at 100: lost 2
+        row("residual", 0, 200, {0, 1, 2, 3, 4, 5, 6}, length=30.0),  # gained 4
+        row("residual", 1, 200, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9}, length=40.0),  # gained 5
+        row("residual", 2, 200, {0}),  # no BC of seed 2: left out
+        row("scratch-state", 0, 200, set()),
+    ]
+
+
+def test_pooled_counts_per_seed_counts_and_length_ratio_match_the_rows():
+    pairs = pair_with_bc(None, rows(), successes)
+    expected = [("residual", 100), ("residual", 200), ("scratch-state", 200)]
+    assert [(p.label, p.frames) for p in pairs] == expected
+    early, late, scratch = pairs
+    assert [(s, c.gained, c.lost) for s, c in early.per_seed] == [(0, 0, 1), (1, 0, 2)]
+    assert [(s, c.gained, c.lost) for s, c in late.per_seed] == [(0, 4, 0), (1, 5, 0)]
+    assert (late.pooled.gained, late.pooled.lost) == (9, 0)
+    assert late.pooled.p_value == pytest.approx(sign_p(9, 0)) == pytest.approx(2 / 2**9)
+    assert late.bc_success == pytest.approx(0.4) and late.success == pytest.approx(0.85)
+    assert late.length_ratio == pytest.approx((30 / 40 + 40 / 50) / 2)
+    assert scratch.length_ratio is None and (scratch.pooled.gained, scratch.pooled.lost) == (0, 3)
+
+
+def test_the_papers_claims_are_marked_from_the_residual_rows():
+    pairs = pair_with_bc(None, rows(), successes)
+    claims = paper_claims(pairs)["pick"]
+    assert claims["beats BC"] == "✓ 9 / 0, p = 0.0039 at 200 frames"
+    assert claims["little or no initial drop"].startswith("✓ 0 / 3, p = 0.25")  # lower, not significantly
+    assert claims["shorter successes"] == "✓ 0.78 × BC's length"
+    lost = [r for r in rows() if r.method != "residual" or r.frames == 100]
+    claims = paper_claims(pair_with_bc(None, lost, successes))["pick"]
+    assert claims["beats BC"].startswith("✗ 0 / 3")
+    assert claims["shorter successes"] == "✓ 0.90 × BC's length"  # (40 / 40 + 40 / 50) / 2
+    longer = [replace(r, success_length=60.0) if r.method == "residual" else r for r in lost]
+    claims = paper_claims(pair_with_bc(None, longer, successes))["pick"]
+    assert claims["shorter successes"].startswith("✗ 1.35")  # (60 / 40 + 60 / 50) / 2
+    markdown = "\n".join(paired_markdown(pair_with_bc(None, rows(), successes)))
+    line = "| pick | residual | 200 | 2 | 40.0 % | 85.0 % | 9 / 0, p = 0.0039 | s0: 4 / 0; s1: 5 / 0 |"
+    assert line in markdown
+
+
+def test_rows_without_episodes_are_left_out_and_nothing_is_written_for_them(tmp_path):
+    assert pair_with_bc(tmp_path, rows()) == []  # no run directories under tmp_path
+    assert paired_markdown([]) == []
+    write_results(tmp_path, rows(), videos=False, reps=20)
+    assert "Against BC" not in (tmp_path / RESULTS_MD).read_text()
+
+
+def _episodes(run_dir, name: str, solved: set[int]) -> None:
+    path = run_dir / name / "episodes.csv"
+    path.parent.mkdir(parents=True)
+    lines = [f"{DEFAULT_EVAL_SEED + i},{int(i in solved)}" for i in range(STATES)]
+    path.write_text("seed,success\n" + "\n".join(lines) + "\n")
+
+
+def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_shows_it(tmp_path):
+    bc_dir, rl_dir = tmp_path / "bc", tmp_path / "rl"
+    _episodes(bc_dir, f"eval/seed{DEFAULT_EVAL_SEED}_n{STATES}", {0})
+    _episodes(rl_dir, "eval/residual_000000104", {0, 1, 2})
+    _episodes(rl_dir, "eval/residual_000000200", {0, 1, 2, 3})
+    records = [{"frames": f, "eval_dir": f"eval/residual_{f:09d}"} for f in (104, 200)]
+    (rl_dir / "evaluations.json").write_text(json.dumps({"evaluations": records}))
+    assert evaluation_dir(rl_dir, 100, STATES) == rl_dir / "eval/residual_000000104"  # 8 envs overshot
+    assert evaluation_dir(rl_dir, 200, STATES) == rl_dir / "eval/residual_000000200"
+    table = [
+        replace(row("bc", 0, 0, {0}), run="bc"),
+        replace(row("residual", 0, 100, {0, 1, 2}), run="rl"),
+        replace(row("residual", 0, 200, {0, 1, 2, 3}), run="rl"),
+    ]
+    summary = write_results(tmp_path, table, videos=False, reps=20)
+    final = {"frames": 200, "gained": 3, "lost": 0, "p_value": 0.25}
+    assert summary["against_bc"] == {"pick": {"residual": final}}
+    md = (tmp_path / RESULTS_MD).read_text()
+    assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
+    assert "The paper's claims" in md and "The paper&#x27;s claims" in (tmp_path / "index.html").read_text()
