@@ -9,9 +9,12 @@ eval_episodes: 2
 collect: {episodes: 2, image-size: 32, viewpoints: 2, camera: workspace}
 # `rrlfd train-bc` flags: one BC base per task and seed (the demos' image size unless given).
 bc: {preset: tiny, bc.epochs: 1}
+# Optional, not used here: `bc_grid: {bc.data.max-episodes: [10, 25, 50]}` adds one BC base per point on the
+# same demos beside the default one (BC against the number of demos; bases of several strengths).
 # Methods beside BC, each on the BC base of its task and seed: `method` (what runs), `preset`, `budgets`
-# (frames it is evaluated at; it trains to the largest), `options` (flags of every variant) and `grid`
-# (flag -> values: one variant per combination, e.g. the paper's `c` x `dmpo.policy-init-std`).
+# (frames it is evaluated at; it trains to the largest), `options` (flags of every variant), `grid`
+# (flag -> values: one variant per combination, e.g. the paper's `c` x `dmpo.policy-init-std`) and `bases`
+# (`default`, or `all`: on every `bc_grid` base too, each compared with its own base).
 methods:
   residual:
     method: residual

@@ -118,3 +118,16 @@ def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_sh
     md = (tmp_path / RESULTS_MD).read_text()
     assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
     assert "The paper's claims" in md and "The paper&#x27;s claims" in (tmp_path / "index.html").read_text()
+
+
+def test_a_method_on_a_bc_grid_base_is_compared_with_that_base():
+    few = {"bc.data.max-episodes": 5}
+    table = [
+        row("bc", 0, 0, {0, 1, 2}),
+        row("bc", 0, 0, {0}, **few),
+        row("residual", 0, 100, {0, 1}, **few),  # against its base {0}: gained 1
+        row("residual", 0, 100, {0, 1}),  # against the default {0, 1, 2}: lost 1
+    ]
+    pairs = {p.options: p.pooled for p in pair_with_bc(None, table, successes)}
+    assert (pairs[options_json(few)].gained, pairs[options_json(few)].lost) == (1, 0)
+    assert (pairs["{}"].gained, pairs["{}"].lost) == (0, 1)

@@ -158,3 +158,18 @@ def test_rrlfd_results_without_a_table_is_a_one_line_error(tmp_path, capsys):
     assert main(["results", str(tmp_path / "nowhere")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{tmp_path / 'nowhere' / RESULTS_FILE} does not exist" in err
+
+
+def test_a_bc_grid_gets_its_figure_and_its_residuals_are_compared_with_their_own_base(tmp_path):
+    few = {"bc.data.max-episodes": 5}
+    rows = table()
+    rows += [row("pick", "bc", s, 0, 0.0, **few) for s in range(8)]
+    rows += [row("pick", "bc", s, 0, 0.5, **{"bc.data.max-episodes": 10}) for s in range(8)]
+    rows += [row("pick", "residual", s, 200, 0.05, **few) for s in range(8)]  # above its base, below BC's
+    results = aggregate(rows, reps=REPS)
+    assert variant(results, "pick", "residual", options_json(few)).final.improvement.value == 1.0
+    write_results(tmp_path, rows, videos=False, reps=REPS)
+    assert "figures/pick_bc_grid.png" in referenced_files((tmp_path / "index.html").read_text())
+    assert (tmp_path / "figures/pick_bc_grid.png").stat().st_size > 0
+    write_results(tmp_path / "plain", table(), videos=False, reps=REPS)
+    assert not (tmp_path / "plain/figures/pick_bc_grid.png").exists()  # BC without a grid: no figure

@@ -112,6 +112,46 @@ def test_plan_is_the_grid_with_each_cell_after_what_it_needs(tmp_path):
         )
 
 
+def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_each(tmp_path):
+    spec = _spec(
+        tasks=["pick"],
+        seeds=[0],
+        bc_grid={"bc.data.max-episodes": [1, 2]},
+        methods={
+            "residual": {"method": "residual", "budgets": [100], "bases": "all", "grid": {"c": [0.1]}},
+            "scratch": {"method": "scratch-state", "budgets": [100]},
+        },
+    )
+    cells = plan_cells(spec, tmp_path)
+    bc = [c for c in cells if c.kind == "bc"]
+    assert [c.id for c in bc] == [
+        "cells/pick/bc/default/seed0",
+        "cells/pick/bc/bc.data.max-episodes=1/seed0",
+        "cells/pick/bc/bc.data.max-episodes=2/seed0",
+    ]
+    assert [json.loads(c.options) for c in bc] == [
+        {},
+        {"bc.data.max-episodes": 1},
+        {"bc.data.max-episodes": 2},
+    ]
+    assert " ".join(bc[2].commands[0]).endswith("--bc.epochs 1 --bc.image-size 32 --bc.data.max-episodes 2")
+    assert len({c.commands[0][2] for c in bc}) == 1  # one dataset
+    residual = [c for c in cells if c.method == "residual"]
+    assert [(json.loads(c.options), c.needs) for c in residual] == [
+        ({"c": 0.1}, (bc[0].id,)),
+        ({"bc.data.max-episodes": 1, "c": 0.1}, (bc[1].id,)),
+        ({"bc.data.max-episodes": 2, "c": 0.1}, (bc[2].id,)),
+    ]
+    assert residual[2].id == "cells/pick/residual/bc.data.max-episodes=2,c=0.1/seed0"
+    assert f"--base bc:{tmp_path}/{bc[2].run} " in " ".join(residual[2].commands[0])
+    assert "--bc.data" not in " ".join(residual[2].commands[0])  # the base's flag is not the method's
+    assert [c.needs for c in cells if c.method == "scratch"] == [(bc[0].id,)]  # bases: default
+    with pytest.raises(ConfigError, match="takes train-bc's `bc.\\*` flags"):
+        _spec(bc_grid={"epochs": [1, 2]})
+    with pytest.raises(ConfigError, match="bases must be `default` or `all`"):
+        _spec(methods={"r": {"method": "residual", "budgets": [5], "bases": "some"}})
+
+
 def _status(out: Path) -> dict[str, str]:
     found = {}
     for path in out.glob(f"**/{CELL_FILE}"):

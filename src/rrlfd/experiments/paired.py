@@ -22,7 +22,7 @@ import numpy as np
 from rrlfd import runs
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
-from rrlfd.experiments.table import ResultRow, group_rows
+from rrlfd.experiments.table import ResultRow, group_rows, reference_base
 
 RESIDUAL = "residual"
 """The method whose rows the paper's claims are checked on."""
@@ -125,17 +125,18 @@ def pair_with_bc(out_dir: Path, rows: Sequence[ResultRow], successes: Any = stat
 
     Returns:
         One entry per (task, variant, frame count) that shares seeds and episodes with a BC row, in the
-        table's task, method and frame order. BC is the task's variant without options (else the first).
+        table's task, method and frame order. BC is the variant's own base (its ``bc.*`` options), else the
+        task's BC without options (else the first).
     """
     groups = group_rows(rows)
     out = []
-    for (task, method, _), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
+    for (task, method, options), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
         if method == "bc":
             continue
-        bc_keys = [k for k in sorted(groups) if k[0] == task and k[1] == "bc"]
-        if not bc_keys:
+        chosen = reference_base([k[2] for k in sorted(groups) if k[:2] == (task, "bc")], options)
+        if chosen is None:
             continue
-        bc_key = next((k for k in bc_keys if k[2] == "{}"), bc_keys[0])
+        bc_key = (task, "bc", chosen)
         bc_rows = groups[bc_key][max(groups[bc_key])]
         for frames in sorted(by_frames):
             paired = _pair(out_dir, bc_rows, by_frames[frames], successes)

@@ -1,4 +1,4 @@
-"""The figures of ``rrlfd results``: learning curves, final-success bars and grid heat maps, one task each.
+"""The figures of ``rrlfd results``: learning curves, final bars, grid heat maps and BC against a flag.
 
 Every figure shows success on the held-out states aggregated over seeds (``rrlfd.experiments.results``): the
 mean with its 95 % interval (a stratified bootstrap over seeds, or one run's Wilson interval), as PNGs
@@ -169,6 +169,41 @@ def plot_grid(variants: Sequence[Variant], path: Path, title: str = "") -> Path 
     ax.set_ylabel(row_key)
     fig.colorbar(image, ax=ax, label="final mean success")
     return _save(fig, ax, path, title, rate_axis=False)
+
+
+def plot_against_flag(variants: Sequence[Variant], path: Path, title: str = "") -> Path | None:
+    """Plot final mean success (95 % interval) against the one flag that tells variants apart.
+
+    For BC's ``bc_grid`` of one flag, e.g. success against the number of demos (the paper's BC figure).
+
+    Args:
+        variants: variants of one method on one task; those without options (the default) are left out.
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written, or ``None`` unless two or more variants differ in one numeric flag.
+    """
+    points = [(json.loads(v.final.options), v.final) for v in variants if v.final.options != "{}"]
+    keys = {tuple(p) for p, _ in points}
+    if len(points) < 2 or len(keys) != 1 or len(next(iter(keys))) != 1:
+        return None
+    (key,) = next(iter(keys))
+    if not all(isinstance(p[key], (int, float)) and not isinstance(p[key], bool) for p, _ in points):
+        return None
+    points.sort(key=lambda point: point[0][key])
+    x = [p[key] for p, _ in points]
+    means = np.array([f.mean.value for _, f in points])
+    bounds = np.array([_bounds(f) for _, f in points])  # [points, 2]
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
+    yerr = [means - bounds[:, 0], bounds[:, 1] - means]
+    ax.errorbar(x, means, yerr=yerr, fmt="o-", color=_BC_COLOR, capsize=4)
+    for xi, (_, final) in zip(x, points, strict=True):
+        ax.annotate(f"n={final.n}", (xi, final.mean.value), textcoords="offset points", xytext=(4, 4))
+    ax.set_xlabel(key)
+    ax.set_ylabel("mean success on held-out states")
+    return _save(fig, ax, path, title)
 
 
 def _colors(variants: Sequence[Variant]) -> list[str]:

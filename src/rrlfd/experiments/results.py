@@ -43,8 +43,8 @@ from rrlfd.experiments.paired import (
     paper_claims,
     state_success,
 )
-from rrlfd.experiments.plots import plot_curves, plot_final, plot_grid
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
+from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows, reference_base
 
 BC_METHOD = "bc"
 ALL_TASKS = "all tasks"
@@ -239,10 +239,11 @@ def _scores(variants: Sequence[Variant]) -> np.ndarray:
     return np.array([[r.success for r in v.final_rows] for v in variants]).T
 
 
-def _reference(variants: Sequence[Variant], task: str) -> Variant | None:
-    """The BC variant of a task that others are compared with: the one without options, else the first."""
+def _reference(variants: Sequence[Variant], task: str, options: str = "{}") -> Variant | None:
+    """The BC variant a task's variant with ``options`` is compared with (``table.reference_base``)."""
     candidates = [v for v in variants if v.is_bc and v.final.task == task]
-    return next((v for v in candidates if v.final.options == "{}"), candidates[0] if candidates else None)
+    chosen = reference_base([v.final.options for v in candidates], options)
+    return next((v for v in candidates if v.final.options == chosen), None)
 
 
 def _overall(variants: Sequence[Variant], boot: _Bootstrap) -> list[Aggregate]:
@@ -308,7 +309,7 @@ def aggregate(
             built[key] = _variant(groups[key], None, boot)
         bc = list(built.values())
         for key in (k for k in keys if k[1] != BC_METHOD):
-            built[key] = _variant(groups[key], _reference(bc, key[0]), boot)
+            built[key] = _variant(groups[key], _reference(bc, key[0], key[2]), boot)
         variants = [built[k] for k in keys]
         overall = _overall(variants, boot)
     return Results(tuple(variants), tuple(overall), tuple(sorted({r.machine for r in rows})))
@@ -325,7 +326,7 @@ def video_file(task: str) -> str:
 
 
 def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
-    """Plot a task's learning curves, final bars and each 2-parameter grid under ``out_dir``."""
+    """Plot a task's learning curves, final bars, each 2-parameter grid and BC's one-flag grid."""
     variants = results.of_task(task)
     others = [v for v in variants if not v.is_bc]
     paths = [
@@ -336,7 +337,9 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
         grid = [v for v in others if v.final.method == method]
         path = plot_grid(grid, out_dir / FIGURES_DIR / f"{task}_grid_{method}.png", f"{task}: {method}")
         paths += [path] if path is not None else []
-    return paths
+    bc_grid = [v for v in variants if v.is_bc]
+    path = plot_against_flag(bc_grid, out_dir / FIGURES_DIR / f"{task}_bc_grid.png", f"{task}: BC")
+    return paths + ([path] if path is not None else [])
 
 
 def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,12 +29,15 @@ _TOP_KEYS = {
     "collect",
     "demos_per_seed",
     "bc",
+    "bc_grid",
     "methods",
     "per_task",
 }
 DEMO_SEED_STRIDE = 100_000
 """Seed s's demos start at reset seed s · 100 000 (the quickstart's; far from the held-out 5000 on)."""
-_METHOD_KEYS = {"method", "preset", "budgets", "options", "grid"}
+_METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
+BASE_FLAG_PREFIX = "bc."
+"""A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
 _PER_TASK_KEYS = {"collect", "data", "bc"}
 
 
@@ -54,6 +57,8 @@ class MethodSpec:
         preset: the command's ``--preset``.
         options: flags of the command for every variant (``{residual.visible-state: full}``).
         grid: flag -> values; every combination is a variant (the paper's c × σ grid).
+        bases: ``default`` runs it on the task and seed's default BC base; ``all`` also on every point of
+            the spec's ``bc_grid`` (bases of several strengths), the base's flags among its options.
     """
 
     name: str
@@ -62,11 +67,17 @@ class MethodSpec:
     preset: str | None = None
     options: Mapping[str, Any] = field(default_factory=dict)
     grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
+    bases: str = "default"
 
     def variants(self) -> list[dict[str, Any]]:
         """Every grid point (``[{}]`` without a grid), in the order the file lists the values."""
-        keys = list(self.grid)
-        return [dict(zip(keys, values, strict=True)) for values in itertools.product(*self.grid.values())]
+        return grid_points(self.grid)
+
+
+def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
+    """Every combination of a grid's values (``[{}]`` for no grid), in the order the file lists them."""
+    keys = list(grid)
+    return [dict(zip(keys, values, strict=True)) for values in itertools.product(*grid.values())]
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,8 @@ class SweepSpec:
         bc: ``rrlfd train-bc`` flags (``preset`` among them).
         per_task: task -> ``collect`` / ``bc`` flags that add to the common ones, or ``data: FILE.h5`` (an
             existing dataset instead of collecting one, e.g. ingested human demos).
+        bc_grid: ``train-bc`` flags (``bc.*``) -> values: beside the default base, one BC base per
+            combination on the same demos (BC against the number of demos, bases of several strengths).
         name: the spec's name (default: the file's stem).
     """
 
@@ -95,7 +108,12 @@ class SweepSpec:
     demos_per_seed: bool = False
     bc: Mapping[str, Any] = field(default_factory=dict)
     per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    bc_grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     name: str = "sweep"
+
+    def bc_variants(self) -> list[dict[str, Any]]:
+        """The BC bases of each task and seed: the default (``{}``), then every ``bc_grid`` point."""
+        return [{}, *grid_points(self.bc_grid)] if self.bc_grid else [{}]
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
         """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
@@ -167,6 +185,13 @@ class SweepSpec:
             if task not in tasks:
                 raise ConfigError(f"{source}: `per_task` names {task!r}, which is not in `tasks`.")
             _known(entry, _PER_TASK_KEYS, source, f"per_task.{task}")
+        bc_grid = _grid(data.get("bc_grid") or {}, source, "bc_grid")
+        wrong = [key for key in bc_grid if not key.startswith(BASE_FLAG_PREFIX)]
+        if wrong:
+            raise ConfigError(
+                f"{source}: bc_grid.{wrong[0]}: a BC grid takes train-bc's `{BASE_FLAG_PREFIX}*` flags "
+                f"(e.g. `bc.data.max-episodes`)."
+            )
         episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
         if episodes < 1:
             raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
@@ -179,6 +204,7 @@ class SweepSpec:
             demos_per_seed=bool(data.get("demos_per_seed", False)),
             bc=dict(data.get("bc") or {}),
             per_task={task: dict(entry) for task, entry in per_task.items()},
+            bc_grid=bc_grid,
             name=str(data.get("name") or Path(str(source)).stem),
         )
 
@@ -218,15 +244,25 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
     budgets = entry.get("budgets")
     if not isinstance(budgets, list) or not budgets or any(not isinstance(b, int) or b < 1 for b in budgets):
         raise ConfigError(f"{source}: methods.{name}: `budgets` must be a list of positive frame counts.")
-    grid = entry.get("grid") or {}
-    for key, values in grid.items():
-        if not isinstance(values, list) or not values:
-            raise ConfigError(f"{source}: methods.{name}.grid.{key} must be a non-empty list of values.")
+    grid = _grid(entry.get("grid") or {}, source, f"methods.{name}.grid")
+    bases = str(entry.get("bases", "default"))
+    if bases not in ("default", "all"):
+        raise ConfigError(f"{source}: methods.{name}.bases must be `default` or `all`; got {bases!r}.")
     return MethodSpec(
         name=name,
         method=method,
         budgets=tuple(sorted(budgets)),
         preset=entry.get("preset"),
         options=dict(entry.get("options") or {}),
-        grid={key: tuple(values) for key, values in grid.items()},
+        grid=grid,
+        bases=bases,
     )
+
+
+def _grid(grid: Any, source: Path | str, where: str) -> dict[str, tuple[Any, ...]]:
+    if not isinstance(grid, dict):
+        raise ConfigError(f"{source}: {where} maps flags to lists of values; got {grid!r}.")
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{source}: {where}.{key} must be a non-empty list of values.")
+    return {key: tuple(values) for key, values in grid.items()}

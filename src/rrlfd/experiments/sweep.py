@@ -136,10 +136,13 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
                 data_cell = _data_cell(spec, task, seed, out)
                 cells += [data_cell] if data_cell else []
             data = spec.dataset(task) or out / (data_cell.run if data_cell else "") / "demos.h5"
-            bc = _bc_cell(spec, task, seed, data, out, data_cell)
-            cells.append(bc)
+            points = spec.bc_variants()
+            bases = [_bc_cell(spec, task, seed, data, out, data_cell, point) for point in points]
+            cells += bases
             for method in spec.methods:
-                cells += [_rl_cell(spec, method, values, bc, out) for values in method.variants()]
+                on = len(bases) if method.bases == "all" else 1
+                for base, point in zip(bases[:on], points[:on], strict=True):
+                    cells += [_rl_cell(spec, method, point, v, base, out) for v in method.variants()]
     return cells
 
 
@@ -152,22 +155,40 @@ def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell 
     return Cell(id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data")
 
 
-def _bc_cell(spec: SweepSpec, task: str, seed: int, data: Path, out: Path, data_cell: Cell | None) -> Cell:
-    cell_id = f"cells/{task}/bc/default/seed{seed}"
+def _bc_cell(
+    spec: SweepSpec,
+    task: str,
+    seed: int,
+    data: Path,
+    out: Path,
+    data_cell: Cell | None,
+    values: Mapping[str, Any],
+) -> Cell:
+    """The BC base of a task and seed at a point of the spec's ``bc_grid`` (``{}``: the default base)."""
+    cell_id = f"cells/{task}/bc/{_variant_name(values)}/seed{seed}"
     run = out / cell_id / "run"
     train = ("train-bc", "--data", str(data), "--out", str(run), "--task", task, "--bc.seed", str(seed),
-             "--no-progress", *flag_args(spec.bc_flags(task)))  # fmt: skip
+             "--no-progress", *flag_args({**spec.bc_flags(task), **values}))  # fmt: skip
     evaluate = ("eval", "--policy", str(run), "--episodes", str(spec.eval_episodes), "--seed",
                 str(DEFAULT_EVAL_SEED), "--workers", THREADS, "--no-progress")  # fmt: skip
     return Cell(
         id=cell_id, kind="bc", commands=(train, evaluate), needs=(data_cell.id,) if data_cell else (),
-        run=f"{cell_id}/run", task=task, method="bc", seed=seed, episodes=spec.eval_episodes,
+        run=f"{cell_id}/run", task=task, method="bc", options=options_json(values), seed=seed,
+        episodes=spec.eval_episodes,
     )  # fmt: skip
 
 
-def _rl_cell(spec: SweepSpec, method: MethodSpec, values: Mapping[str, Any], bc: Cell, out: Path) -> Cell:
+def _rl_cell(
+    spec: SweepSpec,
+    method: MethodSpec,
+    base_values: Mapping[str, Any],
+    values: Mapping[str, Any],
+    bc: Cell,
+    out: Path,
+) -> Cell:
+    """A method's run at one grid point on one BC base; the base's grid point is part of its options."""
     assert bc.seed is not None
-    cell_id = f"cells/{bc.task}/{method.name}/{_variant_name(values)}/seed{bc.seed}"
+    cell_id = f"cells/{bc.task}/{method.name}/{_variant_name({**base_values, **values})}/seed{bc.seed}"
     command = _RL_COMMANDS[method.method](
         base_run=out / bc.run, run=out / cell_id / "run", seed=bc.seed, method=method,
         episodes=spec.eval_episodes,
@@ -175,7 +196,8 @@ def _rl_cell(spec: SweepSpec, method: MethodSpec, values: Mapping[str, Any], bc:
     command += tuple(flag_args({**method.options, **values}))
     return Cell(
         id=cell_id, kind="rl", commands=(command,), needs=(bc.id,), run=f"{cell_id}/run", task=bc.task,
-        method=method.name, options=options_json(values), seed=bc.seed, budgets=method.budgets,
+        method=method.name, options=options_json({**base_values, **values}), seed=bc.seed,
+        budgets=method.budgets,
         episodes=spec.eval_episodes,
     )  # fmt: skip
 

@@ -12,7 +12,7 @@ import fcntl
 import json
 import os
 import platform
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -59,6 +59,11 @@ class ResultRow:
         return json.loads(self.options)
 
     @property
+    def base_options(self) -> str:
+        """The grid point of the BC base this row's run stands on (its ``bc.*`` options; ``{}``: default)."""
+        return base_options(self.options)
+
+    @property
     def label(self) -> str:
         """The method and its grid point, for tables and legends (``residual c=0.1 sigma=0.01``)."""
         values = self.option_values
@@ -88,6 +93,24 @@ def row_from_evaluation(evaluation: Mapping[str, Any], **row: Any) -> ResultRow:
         success=evaluation["success_rate"], ci_low=low, ci_high=high, episodes=evaluation["episodes"],
         success_length=evaluation.get("mean_success_length"), **row,
     )  # fmt: skip
+
+
+def base_options(options: str) -> str:
+    """The ``bc.*`` part of a row's options (``rrlfd.experiments.spec.BASE_FLAG_PREFIX``), as options JSON."""
+    return options_json({k: v for k, v in json.loads(options).items() if k.startswith("bc.")})
+
+
+def reference_base(bc_options: Sequence[str], options: str) -> str | None:
+    """Which of a task's BC variants (their options) a variant with ``options`` is compared with.
+
+    Its own base (a method run on a ``bc_grid`` point carries that base's ``bc.*`` options), else the
+    default base (BC without options), else the first; ``None`` without BC.
+    """
+    own = base_options(options)
+    for wanted in (own, "{}"):
+        if wanted in bc_options:
+            return wanted
+    return bc_options[0] if bc_options else None
 
 
 def options_json(values: Mapping[str, Any]) -> str:
