@@ -279,11 +279,15 @@ def test_every_committed_spec_plans(path, tmp_path):
 def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(tmp_path):
     planned = [
         {c.id: c.commands for c in plan_cells(SweepSpec.from_file(TINY.parent / f"{name}.yaml"), tmp_path)}
-        for name in ("quickstart", "learners", "paper_grid")
-    ]
+        for name in (
+            "quickstart", "learners", "paper_grid", "baselines", "ablations",  # runs/pick
+            "seven_tasks", "door", "bc_demos", "strengths",  # runs/seven, whose Pick is the quickstart
+        )
+    ]  # fmt: skip
     for first, second in itertools.combinations(planned, 2):
         common = set(first) & set(second)
-        assert any("/bc/" in cell for cell in common)
+        tasks = {cell.split("/")[1] for cell in first} & {cell.split("/")[1] for cell in second}
+        assert all(f"cells/{task}/bc/default/seed0" in common for task in tasks)
         assert all(first[cell] == second[cell] for cell in common)
 
 
