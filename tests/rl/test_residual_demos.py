@@ -10,6 +10,7 @@ import torch
 from rrlfd.base_policy import BaseOutput
 from rrlfd.data import open_dataset
 from rrlfd.data.collect import CollectConfig, collect_demos
+from rrlfd.data.ingest import HandDapgIngestConfig, ingest_hand_dapg, load_hand_dapg_demos
 from rrlfd.envs import get_task
 from rrlfd.errors import ConfigError, DataError, MissingFileError
 from rrlfd.rl.replay import MixedReplay, ReplayBuffer
@@ -143,6 +144,40 @@ def test_adroit_initial_states_come_from_the_episode_attribute(tmp_path):
     np.testing.assert_array_equal(options["initial_state_dict"]["door_body_pos"], [1, 2, 3])
     assert _reset_options(spec, {"source": "collect"}, tmp_path / "d.h5", 0) is None  # seed-reproducible
     assert _reset_options(get_task("pick"), {}, tmp_path / "d.h5", 0) is None
+
+
+class DoorHold:
+    """A stateless Door base whose env action is zero: the residual is the demo action itself."""
+
+    stateless = True
+    feature_dim = 0
+    action_std = np.ones(28, np.float32)
+
+    def reset(self, env):
+        pass
+
+    def base_outputs(self, obs):
+        keys = get_task("door").proprio_keys
+        proprio = torch.as_tensor(np.concatenate([obs[k] for k in keys], -1), dtype=torch.float32)
+        zeros = torch.zeros(len(proprio), 28)
+        return BaseOutput(zeros, zeros, torch.zeros(len(proprio), 0), proprio)
+
+
+def test_ingested_human_door_demos_replay_from_their_stored_initial_state(tmp_path, shared_adroit):
+    """Demo mixing on Door: #23 succeeds as recorded and on replay, #17 does neither (data NOTICE.md)."""
+    out = tmp_path / "door.h5"
+    source = shared_adroit / "door-v0_demos.pickle"
+    ingest_hand_dapg(HandDapgIngestConfig(source, "door", out, image_size=8, demos=(23, 17)), progress=False)
+    demos = load_hand_dapg_demos(source)
+    with open_dataset(out) as reader:
+        state = json.loads(reader.episode_attrs(0)[INITIAL_STATE_ATTR])
+    np.testing.assert_array_equal(state["qpos"], demos[23].init_state_dict["qpos"])
+    high = np.ones(28, np.float32)
+    action_map = ResidualActionMap(np.ones(28, np.float32), None, 1.0, -high, high)
+    kwargs = {"image_size": None, "max_episode_steps": 300, "end_on_success": True}
+    replay = demo_transitions("door", kwargs, out, DoorHold, action_map, 1, GAMMA)
+    assert (replay.episodes, replay.successes, replay.mismatched) == (2, 1, ())
+    assert replay.steps < demos[23].length + demos[17].length  # the success ends #23's replay early
 
 
 # ---------------------------------------------------------------------------------------------- MixedReplay

@@ -10,6 +10,7 @@ Shapes: T steps, D action dims, F ``full_state`` size.
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ import numpy as np
 
 from rrlfd import keys as rk
 from rrlfd.data.collect import describe_camera, eval_env_config, stack_views, task_of
-from rrlfd.data.hdf5 import EpisodeData
+from rrlfd.data.hdf5 import INITIAL_STATE_ATTR, EpisodeData
 from rrlfd.data.hdf5_writer import DatasetWriter
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, DataError
@@ -124,7 +125,8 @@ def replay_actions(
         options: reset options (``{"initial_state_dict": ...}`` for Adroit).
         extra_views: UR5 viewpoints of views 1 ... V - 1 to render at every step.
         correct: optional state correction applied before each step is recorded (state-based re-rendering).
-        attrs: episode attributes to store (``success`` and ``success_any`` are set from the replay).
+        attrs: episode attributes to store (``success`` and ``success_any`` are set from the replay, and
+            ``initial_state_dict`` from ``options``, so that the episode can be replayed again).
 
     Returns:
         The replay.
@@ -156,9 +158,17 @@ def replay_actions(
         sim_states=np.stack(states),
         seed=seed,
         success=success,
-        attrs={**dict(attrs or {}), "success_any": success_any},
+        attrs={**dict(attrs or {}), **_initial_state_attr(options), "success_any": success_any},
     )
     return Replay(episode, success, success_any, stored.get(rk.FULL_STATE))
+
+
+def _initial_state_attr(options: Mapping[str, Any] | None) -> dict[str, str]:
+    """``{INITIAL_STATE_ATTR: JSON}`` of the reset options' initial state ({} without one)."""
+    state = (options or {}).get("initial_state_dict")
+    if state is None:
+        return {}
+    return {INITIAL_STATE_ATTR: json.dumps({key: np.asarray(v).tolist() for key, v in state.items()})}
 
 
 def note_obs_error(replay: Replay, recorded: np.ndarray | None) -> None:

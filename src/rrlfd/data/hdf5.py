@@ -78,6 +78,8 @@ REWARDS = "rewards"
 SIM_STATES = "sim_states"
 EPISODE_PREFIX = "demo_"
 PENDING_PREFIX = "_pending_demo_"
+INITIAL_STATE_ATTR = "initial_state_dict"
+"""Episode attribute (JSON: key → nested list) of an ingested Adroit demo: its ``reset`` option."""
 REQUIRED_ROOT_ATTRS = (
     "format_version",
     "task",

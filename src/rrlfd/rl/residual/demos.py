@@ -31,7 +31,7 @@ import numpy as np
 
 from rrlfd import keys as rk
 from rrlfd.base_policy import BasePolicy
-from rrlfd.data.hdf5 import EpisodeData, open_dataset
+from rrlfd.data.hdf5 import INITIAL_STATE_ATTR, EpisodeData, open_dataset
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.envs.vector import stack_observations
 from rrlfd.errors import ConfigError, DataError
@@ -40,8 +40,6 @@ from rrlfd.rl.replay import ReplayBuffer
 from rrlfd.rl.residual.actor import BaseBatch
 from rrlfd.rl.residual.agent import ResidualActionMap, residual_observation
 
-INITIAL_STATE_ATTR = "initial_state_dict"
-"""Episode attribute (JSON: key → nested list) with the Adroit reset option of an ingested demo."""
 _COLLECT_SOURCE = "collect"
 """The ``source`` attribute of episodes recorded by ``rrlfd collect`` (``EpisodeRecorder.record``)."""
 
