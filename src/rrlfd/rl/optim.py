@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-from rrlfd.errors import TrainingError
+from rrlfd.errors import DataError, TrainingError
 
 
 def adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
@@ -92,3 +93,44 @@ class NonfiniteGuard:
 def cpu_state(module: nn.Module) -> dict[str, Tensor]:
     """A copy of ``module``'s weights on the CPU (a learner's ``policy_state()`` for the actors)."""
     return {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}
+
+
+def learner_state(learner: Any, networks: Sequence[str], optimizers: Sequence[str]) -> dict[str, Any]:
+    """The resumable state shared by the learners: step counts, generator, networks and optimizers by name.
+
+    Args:
+        learner: a learner with ``num_steps``, ``nonfinite`` (a :class:`NonfiniteGuard`), ``generator``
+            and the named attributes.
+        networks: its modules' attribute names (online and target).
+        optimizers: its optimizers' attribute names.
+    """
+    return {
+        "num_steps": learner.num_steps,
+        "nonfinite_updates": learner.nonfinite.consecutive,
+        **{name: getattr(learner, name).state_dict() for name in (*networks, *optimizers)},
+        "generator": learner.generator.get_state(),
+    }
+
+
+def load_learner_state(
+    learner: Any, state: Mapping[str, Any], networks: Sequence[str], optimizers: Sequence[str]
+) -> None:
+    """Restore what :func:`learner_state` saved.
+
+    Raises:
+        DataError: a network of the state does not fit the learner's (another config or size).
+    """
+    try:
+        for name in networks:
+            getattr(learner, name).load_state_dict(state[name])
+    except RuntimeError as error:
+        raise DataError(
+            f"learner state does not fit these networks ({str(error).splitlines()[0]}); build the "
+            "learner with the config the state was saved with."
+        ) from error
+    for name in optimizers:
+        getattr(learner, name).load_state_dict(state[name])
+    learner.generator.set_state(state["generator"])
+    learner.num_steps = int(state["num_steps"])
+    # States saved before the count existed come from runs without the check: none counted yet.
+    learner.nonfinite.consecutive = int(state.get("nonfinite_updates", 0))

@@ -17,10 +17,20 @@ from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
-from rrlfd.rl.optim import NonfiniteGuard, adam, clip_gradients, cpu_state
+from rrlfd.rl.optim import (
+    NonfiniteGuard,
+    adam,
+    clip_gradients,
+    cpu_state,
+    learner_state,
+    load_learner_state,
+)
 from rrlfd.rl.replay import Transition, checked_batch
 
 _STATE_VERSION = 1
+_NETWORKS = ("policy", "critic", "target_policy", "target_critic", "duals")
+"""What the resumable state holds by attribute name (``rl.optim.learner_state``)."""
+_OPTIMIZERS = ("policy_optimizer", "critic_optimizer", "dual_optimizer")
 
 Augment = Callable[[Tensor, torch.Generator], Tensor]
 """[B, F] observations and a generator → [B, F] augmented observations."""
@@ -261,20 +271,7 @@ class DMPOLearner:
 
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to resume: networks, targets, duals, optimizers, generator and step counts."""
-        return {
-            "version": _STATE_VERSION,
-            "num_steps": self.num_steps,
-            "nonfinite_updates": self.nonfinite.consecutive,
-            "policy": self.policy.state_dict(),
-            "critic": self.critic.state_dict(),
-            "target_policy": self.target_policy.state_dict(),
-            "target_critic": self.target_critic.state_dict(),
-            "duals": self.duals.state_dict(),
-            "policy_optimizer": self.policy_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "dual_optimizer": self.dual_optimizer.state_dict(),
-            "generator": self.generator.get_state(),
-        }
+        return {"version": _STATE_VERSION, **learner_state(self, _NETWORKS, _OPTIMIZERS)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a ``state_dict()`` (from a learner with the same config and network sizes).
@@ -292,24 +289,7 @@ class DMPOLearner:
                 f"learner state has format version {state.get('version')!r}, expected {_STATE_VERSION}; "
                 "it was written by another rrlfd version."
             )
-        try:
-            self.policy.load_state_dict(state["policy"])
-            self.critic.load_state_dict(state["critic"])
-            self.target_policy.load_state_dict(state["target_policy"])
-            self.target_critic.load_state_dict(state["target_critic"])
-            self.duals.load_state_dict(state["duals"])
-        except RuntimeError as error:
-            raise DataError(
-                f"learner state does not fit these networks ({str(error).splitlines()[0]}); build the "
-                "learner with the config the state was saved with."
-            ) from error
-        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.dual_optimizer.load_state_dict(state["dual_optimizer"])
-        self.generator.set_state(state["generator"])
-        self.num_steps = int(state["num_steps"])
-        # States saved before the count existed come from runs without the check: none counted yet.
-        self.nonfinite.consecutive = int(state.get("nonfinite_updates", 0))
+        load_learner_state(self, state, _NETWORKS, _OPTIMIZERS)
 
 
 def _metrics(targets: _Targets, critic: _CriticStep, policy: _PolicyStep) -> dict[str, Tensor]:

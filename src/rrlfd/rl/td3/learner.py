@@ -12,12 +12,22 @@ import torch
 from torch import Tensor
 
 from rrlfd.errors import DataError
-from rrlfd.rl.optim import NonfiniteGuard, adam, clip_gradients, cpu_state
+from rrlfd.rl.optim import (
+    NonfiniteGuard,
+    adam,
+    clip_gradients,
+    cpu_state,
+    learner_state,
+    load_learner_state,
+)
 from rrlfd.rl.replay import Transition, checked_batch
 from rrlfd.rl.td3.config import TD3Config
 from rrlfd.rl.td3.networks import DeterministicPolicy, EnsembleCritic, TD3Networks
 
 _STATE_VERSION = 1
+_NETWORKS = ("policy", "critic", "target_policy", "target_critic")
+"""What the resumable state holds by attribute name (``rl.optim.learner_state``)."""
+_OPTIMIZERS = ("policy_optimizer", "critic_optimizer")
 
 
 class TD3Learner:
@@ -155,15 +165,7 @@ class TD3Learner:
         """Everything needed to resume: networks, targets, optimizers, generator and step counts."""
         return {
             "version": _STATE_VERSION,
-            "num_steps": self.num_steps,
-            "nonfinite_updates": self.nonfinite.consecutive,
-            "policy": self.policy.state_dict(),
-            "critic": self.critic.state_dict(),
-            "target_policy": self.target_policy.state_dict(),
-            "target_critic": self.target_critic.state_dict(),
-            "policy_optimizer": self.policy_optimizer.state_dict(),
-            "critic_optimizer": self.critic_optimizer.state_dict(),
-            "generator": self.generator.get_state(),
+            **learner_state(self, _NETWORKS, _OPTIMIZERS),
             "policy_metrics": dict(self._policy_metrics),
         }
 
@@ -178,18 +180,5 @@ class TD3Learner:
                 "the learner state is not a TD3 state of format version 1; resume it with the learner and "
                 "the rrlfd version that wrote it."
             )
-        try:
-            for name in ("policy", "critic", "target_policy", "target_critic"):
-                getattr(self, name).load_state_dict(state[name])
-        except RuntimeError as error:
-            raise DataError(
-                f"learner state does not fit these networks ({str(error).splitlines()[0]}); build the "
-                "learner with the config the state was saved with."
-            ) from error
-        self.policy_optimizer.load_state_dict(state["policy_optimizer"])
-        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
-        self.generator.set_state(state["generator"])
-        self.num_steps = int(state["num_steps"])
-        # States saved before the count existed come from runs without the check: none counted yet.
-        self.nonfinite.consecutive = int(state.get("nonfinite_updates", 0))
+        load_learner_state(self, state, _NETWORKS, _OPTIMIZERS)
         self._policy_metrics = {k: v.to(self.device) for k, v in state["policy_metrics"].items()}
