@@ -10,7 +10,8 @@ import pytest
 
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, paired_markdown, paper_claims
+from rrlfd.experiments.claims import paper_claims
+from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, paired_markdown
 from rrlfd.experiments.results import RESULTS_MD, write_results
 from rrlfd.experiments.table import ResultRow, options_json
 
@@ -66,18 +67,22 @@ def test_pooled_counts_per_seed_counts_and_length_ratio_match_the_rows():
     assert scratch.length_ratio is None and (scratch.pooled.gained, scratch.pooled.lost) == (0, 3)
 
 
+def residual(pairs):
+    return [p for p in pairs if p.method == "residual"]
+
+
 def test_the_papers_claims_are_marked_from_the_residual_rows():
     pairs = pair_with_bc(None, rows(), successes)
-    claims = paper_claims(pairs)["pick"]
-    assert claims["beats BC"] == "✓ 9 / 0, p = 0.0039 at 200 frames"
+    claims = paper_claims(residual(pairs))
+    assert claims["beats BC"] == "✓ p = 0.0039"
     assert claims["little or no initial drop"].startswith("✓ 0 / 3, p = 0.25")  # lower, not significantly
     assert claims["shorter successes"] == "✓ 0.78 × BC's length"
     lost = [r for r in rows() if r.method != "residual" or r.frames == 100]
-    claims = paper_claims(pair_with_bc(None, lost, successes))["pick"]
-    assert claims["beats BC"].startswith("✗ 0 / 3")
+    claims = paper_claims(residual(pair_with_bc(None, lost, successes)))
+    assert claims["beats BC"] == "✗ p = 0.25"
     assert claims["shorter successes"] == "✓ 0.90 × BC's length"  # (40 / 40 + 40 / 50) / 2
     longer = [replace(r, success_length=60.0) if r.method == "residual" else r for r in lost]
-    claims = paper_claims(pair_with_bc(None, longer, successes))["pick"]
+    claims = paper_claims(residual(pair_with_bc(None, longer, successes)))
     assert claims["shorter successes"].startswith("✗ 1.35")  # (60 / 40 + 60 / 50) / 2
     markdown = "\n".join(paired_markdown(pair_with_bc(None, rows(), successes)))
     line = "| pick | residual | 200 | 2 | 40.0 % | 85.0 % | 9 / 0, p = 0.0039 | s0: 4 / 0; s1: 5 / 0 |"
@@ -117,7 +122,9 @@ def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_sh
     assert summary["against_bc"] == {"pick": {"residual": final}}
     md = (tmp_path / RESULTS_MD).read_text()
     assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
-    assert "The paper's claims" in md and "The paper&#x27;s claims" in (tmp_path / "index.html").read_text()
+    claim = "| pick | 1 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 200 | 1 s | ✗ p = 0.25 | ✓ 2 / 0"
+    assert claim in md, md
+    assert "The paper&#x27;s claim, task by task" in (tmp_path / "index.html").read_text()
 
 
 def test_a_method_on_a_bc_grid_base_is_compared_with_that_base():

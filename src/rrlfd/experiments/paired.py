@@ -5,9 +5,7 @@ the reverse (lost), and the exact sign test (``rrlfd.eval.stats.paired_sign_test
 (seed, state) pairs are pooled into one sign test. Beside it, the mean length of the successful episodes
 against BC's (the paper: the residual's successes are 21 % shorter on average, Alakuijala et al. 2021 §V).
 
-The paper's qualitative claims, per task, for the variant named ``residual`` without options: it beats BC
-(pooled p < 0.05 with more states gained than lost), with little or no initial drop (its first evaluation
-is not significantly below BC), and its successes are shorter than BC's.
+The paper's claims, task by task, are checked on these comparisons in ``rrlfd.experiments.claims``.
 """
 
 from __future__ import annotations
@@ -24,8 +22,6 @@ from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_se
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
 from rrlfd.experiments.table import ResultRow, group_rows, reference_base
 
-RESIDUAL = "residual"
-"""The method whose rows the paper's claims are checked on."""
 ALPHA = 0.05
 """The sign test's significance level."""
 
@@ -144,33 +140,8 @@ def pair_with_bc(out_dir: Path, rows: Sequence[ResultRow], successes: Any = stat
     return out
 
 
-def _mark(holds: bool, why: str) -> str:
-    return ("✓ " if holds else "✗ ") + why
-
-
-def paper_claims(paired: Sequence[Paired]) -> dict[str, dict[str, str]]:
-    """Task -> claim -> ✓ or ✗ with the numbers behind it, for the plain ``residual`` variant."""
-    claims: dict[str, dict[str, str]] = {}
-    for task in sorted({p.task for p in paired}):
-        curve = sorted(
-            (p for p in paired if p.task == task and p.method == RESIDUAL and p.options == "{}"),
-            key=lambda p: p.frames,
-        )
-        if not curve:
-            continue
-        first, last = curve[0], curve[-1]
-        beats = last.significant and last.pooled.gained > last.pooled.lost
-        drop = first.significant and first.pooled.lost > first.pooled.gained
-        ratio = last.length_ratio
-        claims[task] = {
-            "beats BC": _mark(beats, f"{_counts(last)} at {last.frames:,} frames"),
-            "little or no initial drop": _mark(not drop, f"{_counts(first)} at {first.frames:,} frames"),
-            "shorter successes": "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length"),
-        }
-    return claims
-
-
-def _counts(p: Paired) -> str:
+def counts(p: Paired) -> str:
+    """``gained / lost, p = …`` of the pooled comparison."""
     return f"{p.pooled.gained} / {p.pooled.lost}, p = {p.pooled.p_value:.2g}"
 
 
@@ -193,31 +164,22 @@ def paired_cells(p: Paired) -> list[str]:
     ratio = "–" if p.length_ratio is None else f"{p.length_ratio:.2f} ×"
     return [
         p.task, p.label, f"{p.frames:,}", str(len(p.per_seed)), f"{100 * p.bc_success:.1f} %",
-        f"{100 * p.success:.1f} %", _counts(p), per_seed, ratio,
+        f"{100 * p.success:.1f} %", counts(p), per_seed, ratio,
     ]  # fmt: skip
 
 
-CLAIMS = ("beats BC", "little or no initial drop", "shorter successes")
-
-
 def paired_markdown(paired: Sequence[Paired]) -> list[str]:
-    """The markdown lines of the state-by-state comparison and the paper's claims ([] without pairs)."""
+    """The markdown lines of the state-by-state comparison ([] without pairs)."""
     if not paired:
         return []
     lines = ["", "### Against BC, state by state", "", _PAIRED_NOTE, ""]
     lines += ["| " + " | ".join(PAIRED_HEADER) + " |", "|" + "---|" * len(PAIRED_HEADER)]
     lines += ["| " + " | ".join(c.replace("|", "\\|") for c in paired_cells(p)) + " |" for p in paired]
-    claims = paper_claims(paired)
-    if claims:
-        lines += ["", "### The paper's claims, from these runs", "", "| task | " + " | ".join(CLAIMS) + " |"]
-        lines += ["|" + "---|" * (len(CLAIMS) + 1)]
-        lines += [f"| {task} | " + " | ".join(c[k] for k in CLAIMS) + " |" for task, c in claims.items()]
     return lines
 
 
 _PAIRED_NOTE = (
     "Each method against the same seed's BC base on the same held-out states: states gained / lost "
     "(solved by one and not the other), with the exact sign test over the pooled (seed, state) pairs, and "
-    "the mean length of successful episodes against BC's. The claims are checked on the `residual` rows "
-    "(beats BC: pooled p < 0.05 with more gained; initial drop: its first evaluation significantly below BC)."
+    "the mean length of successful episodes against BC's."
 )

@@ -33,14 +33,15 @@ from rrlfd.eval.report import (
     video_section,
     write_page,
 )
+from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
+from rrlfd.experiments.claims import NOTE as CLAIMS_NOTE
+from rrlfd.experiments.claims import claim_rows, claims_markdown
 from rrlfd.experiments.paired import (
-    CLAIMS,
     PAIRED_HEADER,
     Paired,
     pair_with_bc,
     paired_cells,
     paired_markdown,
-    paper_claims,
     state_success,
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
@@ -408,11 +409,12 @@ def _cells(agg: Aggregate, markup: bool) -> list[str]:
         fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup),
         fmt_interval(agg.iqm.value, agg.iqm.low, agg.iqm.high, markup=markup),
         "–" if poi is None else fmt_interval(poi.value, poi.low, poi.high, percent=False, markup=markup),
-        _fmt_seconds(agg.wall_s),
+        fmt_seconds(agg.wall_s),
     ]
 
 
-def _fmt_seconds(seconds: float) -> str:
+def fmt_seconds(seconds: float) -> str:
+    """A wall time in seconds, minutes or hours, whichever reads best."""
     if seconds < _MINUTE_LIMIT_S:
         return f"{seconds:.0f} s"
     if seconds < _HOUR_LIMIT_S:
@@ -438,7 +440,7 @@ def markdown(results: Results, title: str, reps: int = DEFAULT_REPS, paired: Seq
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
         lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
-    lines += paired_markdown(paired)
+    lines += claims_markdown(results, paired) + paired_markdown(paired)
     return "\n".join(lines) + "\n"
 
 
@@ -491,7 +493,7 @@ def write_results(
     if results.overall:
         sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
     paired = pair_with_bc(out_dir, rows) if against_bc else []
-    sections += _paired_sections(paired)
+    sections += _paired_sections(results, paired)
     md = out_dir / RESULTS_MD
     md.write_text(markdown(results, title, reps, paired))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
@@ -506,17 +508,21 @@ def write_results(
     }
 
 
-def _paired_sections(paired: Sequence[Paired]) -> list[str]:
-    """The HTML of the state-by-state comparison with BC and of the paper's claims ([] without pairs)."""
+def _paired_sections(results: Results, paired: Sequence[Paired]) -> list[str]:
+    """The HTML of the per-task claims and of the state-by-state comparison with BC ([] without pairs)."""
     if not paired:
         return []
-    rows = [[html.escape(c) for c in paired_cells(p)] for p in paired]
-    out = [section("Against BC, state by state", table(PAIRED_HEADER, rows))]
-    claims = paper_claims(paired)
+    out = []
+    claims = claim_rows(results, paired, markup=True)
     if claims:
-        cells = [[html.escape(task), *(html.escape(c[k]) for k in CLAIMS)] for task, c in claims.items()]
-        out.append(section("The paper's claims, from these runs", table(("task", *CLAIMS), cells)))
-    return out
+        out.append(
+            section(
+                "The paper's claim, task by task",
+                f"<p>{html.escape(CLAIMS_NOTE)}</p>" + table(CLAIMS_HEADER, claims),
+            )
+        )
+    rows = [[html.escape(c) for c in paired_cells(p)] for p in paired]
+    return [*out, section("Against BC, state by state", table(PAIRED_HEADER, rows))]
 
 
 def _paired_summary(paired: Sequence[Paired]) -> dict[str, dict[str, Any]]:

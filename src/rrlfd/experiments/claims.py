@@ -1,0 +1,108 @@
+"""The paper's claim task by task: one row per task for BC and the residual, with ✓ or ✗ for each claim.
+
+The row holds BC's and the residual's final mean success over seeds with their 95 % intervals
+(``rrlfd.experiments.results``), the states gained and lost against BC pooled over seeds with the sign test
+and the successes' length against BC's (``rrlfd.experiments.paired``), the frames and the mean wall time of
+the residual's runs. The claims of Alakuijala et al. 2021 it marks, on the variant named ``residual``
+without options: the residual beats its BC base (pooled p < 0.05 with more states gained than lost), with
+little or no initial drop (its first evaluation is not significantly below BC), and its successes are
+shorter than BC's (21 % on average in the paper).
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from rrlfd.eval.report import fmt_interval
+from rrlfd.experiments.paired import Paired, counts
+
+if TYPE_CHECKING:
+    from rrlfd.experiments.results import Aggregate, Results
+
+RESIDUAL = "residual"
+"""The method whose rows the claims are checked on."""
+CLAIMS = ("beats BC", "little or no initial drop", "shorter successes")
+HEADER = (
+    "task",
+    "seeds",
+    "BC",
+    "residual",
+    "gained / lost (pooled)",
+    "frames",
+    "mean wall time",
+    *CLAIMS,
+)
+
+
+def _mark(holds: bool, why: str) -> str:
+    return ("✓ " if holds else "✗ ") + why
+
+
+def paper_claims(curve: Sequence[Paired]) -> dict[str, str]:
+    """Claim -> ✓ or ✗ with the numbers behind it, from one variant's comparisons in increasing frames."""
+    first, last = curve[0], curve[-1]
+    beats = last.significant and last.pooled.gained > last.pooled.lost
+    drop = first.significant and first.pooled.lost > first.pooled.gained
+    ratio = last.length_ratio
+    return {
+        "beats BC": _mark(beats, f"p = {last.pooled.p_value:.2g}"),
+        "little or no initial drop": _mark(not drop, f"{counts(first)} at {first.frames:,} frames"),
+        "shorter successes": "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length"),
+    }
+
+
+def _interval(agg: Aggregate, markup: bool) -> str:
+    return fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup)
+
+
+def claim_rows(results: Results, paired: Sequence[Paired], markup: bool) -> list[list[str]]:
+    """One row (``HEADER``) per task that has BC and a plain ``residual`` compared state by state.
+
+    Args:
+        results: the aggregated table (the means and intervals).
+        paired: the state-by-state comparisons (``pair_with_bc``).
+        markup: HTML cells (escaped text, intervals in grey), else markdown's plain text.
+    """
+    from rrlfd.experiments.results import fmt_seconds
+
+    rows = []
+    for task in results.tasks:
+        bc = results.bc(task)
+        plain = [v for v in results.of_task(task) if (v.final.method, v.final.options) == (RESIDUAL, "{}")]
+        residual = plain[0] if plain else None
+        curve = sorted(
+            (p for p in paired if p.task == task and p.method == RESIDUAL and p.options == "{}"),
+            key=lambda p: p.frames,
+        )
+        if bc is None or residual is None or not curve:
+            continue
+        final, claims = residual.final, paper_claims(curve)
+        text = [
+            counts(curve[-1]),
+            f"{final.frames:,}",
+            fmt_seconds(final.wall_s),
+            *(claims[c] for c in CLAIMS),
+        ]
+        text = [html.escape(cell) for cell in text] if markup else text
+        rows.append([task, str(final.n), _interval(bc.final, markup), _interval(final, markup), *text])
+    return rows
+
+
+NOTE = (
+    "The paper's claims checked task by task on the `residual` rows: BC and the residual's final mean "
+    "success over seeds [95 % interval]; the states gained / lost against the same seed's BC, pooled over "
+    "seeds, with the exact sign test (beats BC: p < 0.05 with more gained); the initial drop: the first "
+    "evaluation significantly below BC; the successes' mean length against BC's (the paper: 21 % shorter)."
+)
+
+
+def claims_markdown(results: Results, paired: Sequence[Paired]) -> list[str]:
+    """The markdown lines of the per-task claims table ([] without a task to show)."""
+    rows = claim_rows(results, paired, markup=False)
+    if not rows:
+        return []
+    lines = ["", "### The paper's claim, task by task", "", NOTE, ""]
+    lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
