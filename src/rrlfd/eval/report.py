@@ -105,6 +105,19 @@ def fmt_interval(
     return f"{text} <span class=ci>{ci}</span>" if markup else f"{text} {ci}"
 
 
+_MINUTE_LIMIT_S = 120  # wall times below this are shown in seconds, below _HOUR_LIMIT_S in minutes
+_HOUR_LIMIT_S = 7200
+
+
+def fmt_seconds(seconds: float) -> str:
+    """A wall time in seconds, minutes or hours, whichever reads best."""
+    if seconds < _MINUTE_LIMIT_S:
+        return f"{seconds:.0f} s"
+    if seconds < _HOUR_LIMIT_S:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
 def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A table with a header row; the header is text (escaped), the cells are already HTML."""
     head = "<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header) + "</tr>"

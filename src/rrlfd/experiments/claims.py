@@ -15,11 +15,11 @@ import html
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from rrlfd.eval.report import fmt_interval
+from rrlfd.eval.report import fmt_interval, fmt_seconds
 from rrlfd.experiments.paired import Paired, counts
 
 if TYPE_CHECKING:
-    from rrlfd.experiments.results import Aggregate, Results
+    from rrlfd.experiments.aggregates import Aggregate, Results
 
 RESIDUAL = "residual"
 """The method whose rows the claims are checked on."""
@@ -65,8 +65,6 @@ def claim_rows(results: Results, paired: Sequence[Paired], markup: bool) -> list
         paired: the state-by-state comparisons (``pair_with_bc``).
         markup: HTML cells (escaped text, intervals in grey), else markdown's plain text.
     """
-    from rrlfd.experiments.results import fmt_seconds
-
     rows = []
     for task in results.tasks:
         bc = results.bc(task)

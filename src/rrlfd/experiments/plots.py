@@ -17,7 +17,7 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-    from rrlfd.experiments.results import Aggregate, Variant
+    from rrlfd.experiments.aggregates import Aggregate, Variant
 
 _FIGSIZE = (6.4, 4.0)
 _DPI = 100

@@ -27,11 +27,21 @@ from rrlfd.eval.report import (
     Comparison,
     film_comparison,
     fmt_interval,
+    fmt_seconds,
     image,
     section,
     table,
     video_section,
     write_page,
+)
+from rrlfd.experiments.aggregates import (
+    ALL_TASKS,
+    BC_METHOD,
+    Aggregate,
+    Estimate,
+    Results,
+    Variant,
+    reference_variant,
 )
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
 from rrlfd.experiments.claims import NOTE as CLAIMS_NOTE
@@ -45,99 +55,12 @@ from rrlfd.experiments.paired import (
     state_success,
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows, reference_base
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
 
-BC_METHOD = "bc"
-ALL_TASKS = "all tasks"
 DEFAULT_REPS = 2000
 """Bootstrap resamples of each interval."""
 RESULTS_MD = "results.md"
 FIGURES_DIR = "figures"
-_MINUTE_LIMIT_S = 120  # wall times below this are shown in seconds, below _HOUR_LIMIT_S in minutes
-_HOUR_LIMIT_S = 7200
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """A point estimate with its 95 % interval.
-
-    ``None`` ends: no interval (one seed over all tasks, or an IQM or P(improvement) before the final frame
-    count unless asked for).
-    """
-
-    value: float
-    low: float | None
-    high: float | None
-
-
-@dataclass(frozen=True)
-class Aggregate:
-    """One variant's scores over seeds at one frame count, on one task (or on all tasks)."""
-
-    task: str
-    method: str
-    options: str
-    label: str
-    frames: int
-    seeds: tuple[int, ...]
-    mean: Estimate
-    iqm: Estimate
-    improvement: Estimate | None
-    """P(a seed of this variant beats a seed of BC); ``None`` for BC itself or a task without BC rows."""
-    wall_s: float
-    """Mean wall time of the runs."""
-
-    @property
-    def n(self) -> int:
-        """The number of seeds."""
-        return len(self.seeds)
-
-
-@dataclass(frozen=True)
-class Variant:
-    """A method with one grid point on one task: its learning curve and the rows of its final evaluation."""
-
-    curve: tuple[Aggregate, ...]
-    """One aggregate per frame count, in increasing frames."""
-    final_rows: tuple[ResultRow, ...]
-    """The rows at the final frame count, by seed."""
-
-    @property
-    def final(self) -> Aggregate:
-        """The aggregate at the largest frame count."""
-        return self.curve[-1]
-
-    @property
-    def is_bc(self) -> bool:
-        """Whether this is the BC base."""
-        return self.final.method == BC_METHOD
-
-
-@dataclass(frozen=True)
-class Results:
-    """Every variant of every task, the all-tasks aggregates and the machines the runs ran on."""
-
-    variants: tuple[Variant, ...]
-    overall: tuple[Aggregate, ...]
-    machines: tuple[str, ...]
-
-    @property
-    def tasks(self) -> list[str]:
-        """The tasks, sorted."""
-        return sorted({v.final.task for v in self.variants})
-
-    def of_task(self, task: str) -> list[Variant]:
-        """The variants of a task: BC first, then by method and grid point."""
-        return [v for v in self.variants if v.final.task == task]
-
-    def bc(self, task: str) -> Variant | None:
-        """The task's BC variant (the one without options if the table holds several)."""
-        return _reference(self.variants, task)
-
-    def best(self, task: str) -> Variant | None:
-        """The non-BC variant of a task with the highest final mean success."""
-        others = [v for v in self.of_task(task) if not v.is_bc]
-        return max(others, key=lambda v: v.final.mean.value, default=None)
 
 
 @contextlib.contextmanager
@@ -240,17 +163,10 @@ def _scores(variants: Sequence[Variant]) -> np.ndarray:
     return np.array([[r.success for r in v.final_rows] for v in variants]).T
 
 
-def _reference(variants: Sequence[Variant], task: str, options: str = "{}") -> Variant | None:
-    """The BC variant a task's variant with ``options`` is compared with (``table.reference_base``)."""
-    candidates = [v for v in variants if v.is_bc and v.final.task == task]
-    chosen = reference_base([v.final.options for v in candidates], options)
-    return next((v for v in candidates if v.final.options == chosen), None)
-
-
 def _overall(variants: Sequence[Variant], boot: _Bootstrap) -> list[Aggregate]:
     """The all-tasks aggregate of each variant that has the same seeds on every task (two tasks or more)."""
     tasks = sorted({v.final.task for v in variants})
-    bc = [v for v in (_reference(variants, task) for task in tasks) if v is not None]
+    bc = [v for v in (reference_variant(variants, task) for task in tasks) if v is not None]
     same_runs = len(bc) == len(tasks) and len({len(v.final_rows) for v in bc}) == 1
     bc_scores = _scores(bc) if same_runs else None
     by_key: dict[tuple[str, str], list[Variant]] = {}
@@ -310,7 +226,7 @@ def aggregate(
             built[key] = _variant(groups[key], None, boot)
         bc = list(built.values())
         for key in (k for k in keys if k[1] != BC_METHOD):
-            built[key] = _variant(groups[key], _reference(bc, key[0], key[2]), boot)
+            built[key] = _variant(groups[key], reference_variant(bc, key[0], key[2]), boot)
         variants = [built[k] for k in keys]
         overall = _overall(variants, boot)
     return Results(tuple(variants), tuple(overall), tuple(sorted({r.machine for r in rows})))
@@ -411,15 +327,6 @@ def _cells(agg: Aggregate, markup: bool) -> list[str]:
         "–" if poi is None else fmt_interval(poi.value, poi.low, poi.high, percent=False, markup=markup),
         fmt_seconds(agg.wall_s),
     ]
-
-
-def fmt_seconds(seconds: float) -> str:
-    """A wall time in seconds, minutes or hours, whichever reads best."""
-    if seconds < _MINUTE_LIMIT_S:
-        return f"{seconds:.0f} s"
-    if seconds < _HOUR_LIMIT_S:
-        return f"{seconds / 60:.1f} min"
-    return f"{seconds / 3600:.1f} h"
 
 
 def _method_note(results: Results, reps: int) -> str:
