@@ -9,13 +9,12 @@ import torch
 from rrlfd import keys as rk
 from rrlfd.envs import make_env
 from rrlfd.errors import DataError, MissingFileError
-from rrlfd.experts import make_expert
+from rrlfd.experts import load_state_expert, make_expert
 from rrlfd.experts.dapg import load_dapg_policy, read_dapg_network
 from rrlfd.experts.state_policy import (
     STATE_POLICY_FORMAT,
     StateMLP,
     StatePolicy,
-    load_state_expert,
     load_state_policy,
     save_state_policy,
 )

@@ -8,7 +8,8 @@ from rrlfd.envs import get_task
 from rrlfd.envs.rollout import Policy
 from rrlfd.errors import ConfigError
 from rrlfd.experts.dapg import load_dapg_policy
-from rrlfd.experts.state_policy import StateMLP, StatePolicy, load_state_expert, save_state_policy
+from rrlfd.experts.loading import load_state_expert
+from rrlfd.experts.state_policy import StateMLP, StatePolicy, save_state_policy
 
 
 def make_expert(task: str, path: Path | None = None) -> Policy:

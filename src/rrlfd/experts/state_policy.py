@@ -34,8 +34,8 @@ from torch import Tensor, nn
 
 from rrlfd import keys as rk
 from rrlfd.checkpoint import load_weights, save_weights
-from rrlfd.envs import Policy, get_task
-from rrlfd.errors import DataError, MissingFileError
+from rrlfd.envs import get_task
+from rrlfd.errors import DataError
 
 Activation = Literal["tanh", "relu", "elu", "none"]
 
@@ -197,7 +197,7 @@ def save_state_policy(
         The path of the ``.safetensors`` file.
     """
     spec = get_task(task)
-    _check_sizes(network.layer_sizes, spec.name, obs_key, Path(path))
+    check_sizes(network.layer_sizes, spec.name, obs_key, Path(path))
 
     def stats(name: str, present: bool) -> list[float] | None:
         return getattr(network, name).tolist() if present else None
@@ -252,7 +252,7 @@ def load_state_policy(path: Path, task: str) -> StatePolicy:
         raise DataError(
             f"{path} is a policy for task {meta['task']!r}, not {spec.name!r}; pass the right file."
         )
-    _check_sizes(meta["layer_sizes"], spec.name, meta["obs_key"], path)
+    check_sizes(meta["layer_sizes"], spec.name, meta["obs_key"], path)
     try:
         network = StateMLP(
             meta["layer_sizes"],
@@ -270,41 +270,8 @@ def load_state_policy(path: Path, task: str) -> StatePolicy:
     return StatePolicy(network, obs_key=meta["obs_key"])
 
 
-def load_state_expert(path: Path, task: str) -> Policy:
-    """Load a state-based expert for an Adroit ``task``: a DAPG pickle or an rrlfd state-policy checkpoint.
-
-    Args:
-        path: a ``.pickle``/``.pkl`` DAPG/mjrl policy, or an rrlfd checkpoint (``NAME.safetensors``,
-            ``NAME.json`` or ``NAME``).
-        task: the task the expert will act in.
-
-    Returns:
-        A deterministic policy reading ``full_state``.
-
-    Raises:
-        MissingFileError: the file does not exist.
-        DataError: the file is not a policy, or it does not fit ``task``.
-    """
-    path = Path(path)
-    if path.suffix in DAPG_SUFFIXES:
-        if not path.is_file():
-            raise MissingFileError(f"expert policy {path} does not exist; check `--expert`.")
-        from rrlfd.experts.dapg import read_dapg_network
-
-        network = read_dapg_network(path)
-        _check_sizes(network.layer_sizes, get_task(task).name, rk.FULL_STATE, path)
-        return StatePolicy(network)
-    if path.suffix in CHECKPOINT_SUFFIXES or path.with_suffix(".json").is_file():
-        return load_state_policy(path, task)
-    if not path.exists():
-        raise MissingFileError(f"expert policy {path} does not exist; check `--expert`.")
-    raise DataError(
-        f"cannot tell what kind of policy {path} is; pass a DAPG `.pickle` or an rrlfd state policy "
-        "(`NAME.safetensors` with `NAME.json`)."
-    )
-
-
-def _check_sizes(layer_sizes: Sequence[int], task: str, obs_key: str, path: Path) -> None:
+def check_sizes(layer_sizes: Sequence[int], task: str, obs_key: str, path: Path) -> None:
+    """Refuse a network that does not map ``task``'s ``full_state`` to its actions (DataError)."""
     from rrlfd.envs.adroit.tasks import FULL_STATE_DIMS
 
     spec = get_task(task)
@@ -352,7 +319,7 @@ __all__ = [
     "Activation",
     "StateMLP",
     "StatePolicy",
-    "load_state_expert",
+    "check_sizes",
     "load_state_policy",
     "save_state_policy",
 ]
