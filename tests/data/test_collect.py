@@ -16,8 +16,8 @@ from rrlfd.data.collect import (
     CollectConfig,
     CollectionError,
     collect_demos,
-    viewpoints_from_attr,
 )
+from rrlfd.data.recorder import viewpoints_from_attr
 from rrlfd.envs import make_env
 from rrlfd.errors import ConfigError, DataError
 

@@ -6,7 +6,7 @@ The pipeline's torch modules (``augment``, ``bc_dataset``, ``stats``) load on fi
 
 from typing import Any
 
-from rrlfd.data.collect import CollectConfig, CollectionError, CollectSummary, EpisodeRecorder, collect_demos
+from rrlfd.data.collect import CollectConfig, CollectionError, CollectSummary, collect_demos
 from rrlfd.data.export import ExportSummary, MinariExportConfig, export_minari
 from rrlfd.data.hdf5 import FORMAT_VERSION, DatasetInfo, DatasetReader, EpisodeData, open_dataset
 from rrlfd.data.hdf5_writer import DatasetWriter
@@ -19,6 +19,7 @@ from rrlfd.data.ingest import (
     recorded_goal_flags,
 )
 from rrlfd.data.ingest_minari import MinariIngestConfig, ingest_minari, load_minari_dataset
+from rrlfd.data.recorder import EpisodeRecorder
 from rrlfd.data.split import DataSplit, make_split
 from rrlfd.data.targets import (
     GRIP_CLOSE,

@@ -21,9 +21,9 @@ import gymnasium as gym
 import numpy as np
 
 from rrlfd import keys as rk
-from rrlfd.data.collect import describe_camera, eval_env_config, stack_views, task_of
 from rrlfd.data.hdf5 import INITIAL_STATE_ATTR, EpisodeData
 from rrlfd.data.hdf5_writer import DatasetWriter
+from rrlfd.data.recorder import describe_camera, eval_env_config, stack_views, task_of
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, DataError
 

@@ -41,9 +41,9 @@ from gymnasium import spaces
 
 from rrlfd import keys as rk
 from rrlfd.data._replay import check_indices
-from rrlfd.data.collect import stack_views, viewpoints_from_attr
 from rrlfd.data.hdf5 import DatasetInfo, EpisodeData, open_dataset
 from rrlfd.data.ingest_minari import SIM_STATE_INFO, SUCCESS_INFO, VIEWPOINTS_METADATA, minari_datasets_path
+from rrlfd.data.recorder import stack_views, viewpoints_from_attr
 from rrlfd.envs import get_task, make_env
 from rrlfd.errors import ConfigError, DataError
 

@@ -42,8 +42,8 @@ import numpy as np
 
 from rrlfd import keys as rk
 from rrlfd.data import _replay
-from rrlfd.data.collect import viewpoints_from_attr, viewpoints_to_attr
 from rrlfd.data.ingest import dapg_success
+from rrlfd.data.recorder import viewpoints_from_attr, viewpoints_to_attr
 from rrlfd.envs import TaskSpec, get_task
 from rrlfd.errors import ConfigError, DataError, MissingFileError
 
