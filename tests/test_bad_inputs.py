@@ -55,6 +55,7 @@ def build_workspace(ws: Path) -> Path:
     for weights in (ws / "bc_badckpt" / "checkpoints").glob("*.safetensors"):
         weights.write_bytes(weights.read_bytes()[:100])
     (ws / "typo.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethod: {}\n")
+    (ws / "pick.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethods: {}\n")
     (ws / "bad.yaml").write_text("tasks: [pick\n")
     (ws / "nan_base.py").write_text(
         "import torch\nfrom rrlfd.rl.residual import ScriptedBase\n\n"
@@ -167,6 +168,7 @@ CASES = [
     ("sweep spec typo", "sweep {ws}/typo.yaml --out {new}/s", "unknown keys ['method']"),
     ("sweep spec not YAML", "sweep {ws}/bad.yaml --out {new}/s", "not valid YAML"),
     ("missing sweep spec", "sweep {ws}/none.yaml --out {new}/s", "does not exist"),
+    ("sweep of a task not in its spec", "sweep {ws}/pick.yaml --out {new}/s --tasks door", "no task 'door'"),
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
     (
         "residual into a BC run",
