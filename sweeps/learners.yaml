@@ -1,6 +1,8 @@
-# The residual's learners on the quickstart's bases (benchmarks/residual_learners.md): DMPO and TD3 at the
-# `fast` preset, and DMPO at the `cpu` preset (the paper's networks), each at 12.5k and 25k frames.
-# The data and BC cells are the quickstart spec's: `--out` the same directory and they are reused.
+# The residual's learners side by side (the issue on a second residual learner; benchmarks/residual_learners.md):
+# DMPO and TD3 at the `fast` preset and DMPO with the paper's networks (the `cpu` preset), the paper's inputs
+# (BC features + robot state), evaluated at 10k, 25k, 50k and 100k frames on the quickstart spec's three
+# Pick bases (`--out` the same directory and its demos and bases are reused). Push and Door:
+# sweeps/learners_push_door.yaml. About 4 hours with two slots on a 2-core machine; resumable.
 #   rrlfd sweep sweeps/learners.yaml --out runs/pick && rrlfd results runs/pick
 name: learners
 tasks: [pick]
@@ -10,18 +12,18 @@ demos_per_seed: true
 collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
 bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
 methods:
-  residual:
+  dmpo-fast:
     method: residual
     preset: fast
-    budgets: [12500, 25000]
+    budgets: [10000, 25000, 50000, 100000]
     options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
-  residual-td3:
+  td3-fast:
     method: residual
     preset: fast
-    budgets: [12500, 25000]
+    budgets: [10000, 25000, 50000, 100000]
     options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
-  residual-paper-nets:
+  dmpo-paper-nets:
     method: residual
     preset: cpu
-    budgets: [12500, 25000]
+    budgets: [10000, 25000, 50000, 100000]
     options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}

@@ -281,7 +281,7 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
         {c.id: c.commands for c in plan_cells(SweepSpec.from_file(TINY.parent / f"{name}.yaml"), tmp_path)}
         for name in (
             "quickstart", "learners", "paper_grid", "baselines", "ablations",  # runs/pick
-            "seven_tasks", "door", "bc_demos", "strengths", "bc_inputs",  # runs/seven (Pick: the quickstart)
+            "seven_tasks", "door", "bc_demos", "strengths", "bc_inputs", "learners_push_door",  # runs/seven
         )
     ]  # fmt: skip
     for first, second in itertools.combinations(planned, 2):

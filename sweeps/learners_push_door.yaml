@@ -1,0 +1,28 @@
+# The residual's learners of sweeps/learners.yaml on one Push and one Door base (seed 0), the bases of
+# sweeps/seven_tasks.yaml (`--out` the same directory and they are shared).
+#   rrlfd sweep sweeps/learners_push_door.yaml --out runs/seven && rrlfd results runs/seven
+name: learners-push-door
+tasks: [push, door]
+seeds: [0]
+eval_episodes: 200
+demos_per_seed: true
+collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
+bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
+methods:
+  dmpo-fast:
+    method: residual
+    preset: fast
+    budgets: [10000, 25000, 50000, 100000]
+    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+  td3-fast:
+    method: residual
+    preset: fast
+    budgets: [10000, 25000, 50000, 100000]
+    options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+  dmpo-paper-nets:
+    method: residual
+    preset: cpu
+    budgets: [10000, 25000, 50000, 100000]
+    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+per_task:
+  door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
