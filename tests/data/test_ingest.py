@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from rrlfd import keys as rk
-from rrlfd.data import open_dataset
+from rrlfd.data import _replay, open_dataset
+from rrlfd.data import ingest as ingest_module
 from rrlfd.data.ingest import (
     HandDapgIngestConfig,
     dapg_success,
@@ -299,6 +300,46 @@ def test_ingest_synthetic_hand_dapg_demos(tmp_path: Path, door_rollouts: list[di
         ingest_hand_dapg(HandDapgIngestConfig(source, "hammer", tmp_path / "y.h5"), progress=False)
     with pytest.raises(ConfigError, match="hand_dapg demos are Adroit demos"):
         HandDapgIngestConfig(source, "pick", tmp_path / "z.h5")
+
+
+def test_an_ingestion_appears_whole_and_a_rerun_with_resume_reports_it(
+    tmp_path: Path, door_rollouts: list[dict], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    source = write_hand_dapg_pickle(tmp_path / "door-v0_demos.pickle", door_rollouts)
+    out = tmp_path / "door.h5"
+    config = HandDapgIngestConfig(source, "door", out, image_size=S, resume=True)
+    # Killed after the first demo: nothing at `out`, no temporary file left, and the rerun starts afresh.
+    real = _replay.replay_actions
+    calls = []
+
+    def dies_on_the_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ingest_module, "replay_actions", dies_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        ingest_hand_dapg(config, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["door-v0_demos.pickle"]
+    monkeypatch.setattr(ingest_module, "replay_actions", real)
+    first = ingest_hand_dapg(config, progress=False)
+    stamp = (out.stat().st_mtime_ns, out.read_bytes())
+    again = ingest_hand_dapg(config, progress=False)
+    assert (out.stat().st_mtime_ns, out.read_bytes()) == stamp  # reported, not rewritten
+    keys = ("task", "demos", "episodes", "steps", "replay_success", "replay_success_any", "recorded_success",
+            "recorded_success_any")  # fmt: skip
+    assert {k: getattr(again, k) for k in keys} == {k: getattr(first, k) for k in keys}
+    assert (first.episodes, first.steps) == (2, 50)
+    with pytest.raises(DataError, match="already exists"):
+        ingest_hand_dapg(HandDapgIngestConfig(source, "door", out, image_size=S), progress=False)
+    with pytest.raises(DataError, match="image size|image_size|holds"):
+        ingest_hand_dapg(
+            HandDapgIngestConfig(source, "door", out, image_size=S + 8, resume=True), progress=False
+        )
+    other = write_hand_dapg_pickle(tmp_path / "other.pickle", door_rollouts)
+    with pytest.raises(DataError, match="holds another ingestion"):
+        ingest_hand_dapg(HandDapgIngestConfig(other, "door", out, image_size=S, resume=True), progress=False)
 
 
 def test_ingest_real_door_demos(tmp_path: Path, shared_adroit: Path) -> None:

@@ -152,6 +152,24 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
         _spec(methods={"r": {"method": "residual", "budgets": [5], "bases": "some"}})
 
 
+def test_ingested_demos_are_one_data_cell_that_every_seed_of_the_task_shares(tmp_path):
+    source = tmp_path / "door-v0_demos.pickle"
+    ingest = {"ingester": "hand-dapg", "source": str(source), "image-size": 16}
+    spec = _spec(tasks=["pick", "door"], demos_per_seed=True, per_task={"door": {"ingest": ingest}})
+    cells = plan_cells(spec, tmp_path)
+    data = [c for c in cells if c.kind == "data"]
+    assert [c.id for c in data] == ["data/pick/seed0", "data/pick/seed1", "data/door"]
+    assert data[2].commands == ((
+        "ingest", "hand-dapg", str(source), "--task", "door", "--out", f"{tmp_path}/data/door/demos.h5",
+        "--resume", "--no-progress", "--image-size", "16",
+    ),)  # fmt: skip
+    door_bc = [c for c in cells if c.kind == "bc" and c.task == "door"]
+    assert [c.needs for c in door_bc] == [("data/door",), ("data/door",)]
+    assert "--bc.image-size 16" in " ".join(door_bc[0].commands[0])
+    with pytest.raises(ConfigError, match="needs `ingester` \\(hand-dapg or minari\\) and `source`"):
+        _spec(tasks=["door"], per_task={"door": {"ingest": {"source": "x.pickle"}}})
+
+
 def _status(out: Path) -> dict[str, str]:
     found = {}
     for path in out.glob(f"**/{CELL_FILE}"):

@@ -21,11 +21,12 @@ import gymnasium as gym
 import numpy as np
 
 from rrlfd import keys as rk
-from rrlfd.data.hdf5 import INITIAL_STATE_ATTR, EpisodeData
+from rrlfd.data.hdf5 import INITIAL_STATE_ATTR, EpisodeData, open_dataset
 from rrlfd.data.hdf5_writer import DatasetWriter
 from rrlfd.data.recorder import describe_camera, eval_env_config, stack_views, task_of
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, DataError
+from rrlfd.utils import atomic_write
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,7 @@ class IngestOptions:
         image_size: S, the camera resolution (``None``: the env's default).
         camera: the camera name (``None``: the task's default).
         only_successful: keep only the episodes whose replay succeeds (default: keep all).
+        resume: if ``out`` already holds this ingestion (a rerun), report it instead of refusing it.
     """
 
     source: Path | str
@@ -47,6 +49,7 @@ class IngestOptions:
     image_size: int | None = None
     camera: str | None = None
     only_successful: bool = False
+    resume: bool = False
 
 
 def check_indices(name: str, indices: Sequence[Any]) -> None:
@@ -299,10 +302,11 @@ def write_replays(
 
     env = make_env(spec.name, **_env_kwargs(options))
     tally = _Tally()
-    try:
+
+    def write(path: Path) -> None:
         camera, _ = describe_camera(env)
         writer = DatasetWriter(
-            options.out,
+            path,
             spec.name,
             int(env.unwrapped.config.image_size),
             num_views=num_views,
@@ -320,9 +324,44 @@ def write_replays(
                 if replay.success or not options.only_successful:
                     writer.add_episode(replay.episode)
                     tally.stored(replay)
+
+    try:
+        # The dataset appears whole or not at all: a killed ingestion leaves no `out` to refuse on a rerun.
+        atomic_write(options.out, write)
     finally:
         env.close()
     return _summary(options, spec, len(indices), tally, start)
+
+
+def finished_ingestion(options: IngestOptions, spec: TaskSpec, source_name: str, demos: int) -> IngestSummary:
+    """The summary of ``options.out`` when it already holds this ingestion (``--resume`` on a rerun).
+
+    An ingestion writes its dataset at once when it ends, so an existing ``out`` is a finished one; it must be
+    of the task, image size and camera asked for, with episodes from ``source_name`` only.
+
+    Raises:
+        DataError: ``out`` holds something else.
+    """
+    start = time.perf_counter()
+    with open_dataset(options.out, task=spec.name, image_size=options.image_size) as reader:
+        attrs = [reader.episode_attrs(i) for i in range(reader.num_episodes)]
+        steps, camera = sum(reader.episode_lengths), reader.info.env_config.get("camera")
+    foreign = [a.get("source") for a in attrs if not str(a.get("source", "")).startswith(f"{source_name}#")]
+    if foreign or len(attrs) > demos or (options.camera is not None and camera != options.camera):
+        raise DataError(
+            f"{options.out} holds another ingestion (not {demos} demos of {source_name} with camera "
+            f"{options.camera or camera!r}); pass a new `--out`."
+        )
+    recorded = [a["recorded_success"] for a in attrs if "recorded_success" in a]
+    recorded_any = [a["recorded_success_any"] for a in attrs if "recorded_success_any" in a]
+    return IngestSummary(
+        task=spec.name, file=str(options.out), source=str(options.source), demos=demos, episodes=len(attrs),
+        steps=steps, replay_success=sum(bool(a["success"]) for a in attrs),
+        replay_success_any=sum(bool(a.get("success_any")) for a in attrs),
+        recorded_success=sum(map(bool, recorded)) if recorded else None,
+        recorded_success_any=sum(map(bool, recorded_any)) if recorded_any else None,
+        seconds=round(time.perf_counter() - start, 3),
+    )  # fmt: skip
 
 
 def _summary(

@@ -67,6 +67,7 @@ from rrlfd.data._replay import (
     check_image_size,
     check_indices,
     check_new_output,
+    finished_ingestion,
     note_obs_error,
     replay_actions,
     write_replays,
@@ -263,6 +264,7 @@ class HandDapgIngestOptions(IngestOptions):
         only_successful: Keep only the demos whose replay succeeds by DAPG's rule (default: keep all, as the
             paper's BC did).
         demos: Indices of the demos to ingest (default: all).
+        resume: If OUT already holds this ingestion, report it and stop (a rerun, as `rrlfd sweep` does).
     """
 
     demos: tuple[int, ...] = ()
@@ -299,10 +301,14 @@ def ingest_hand_dapg(config: HandDapgIngestConfig, *, progress: bool = True) -> 
     """
     start = time.perf_counter()
     spec = _adroit(config.task)
-    check_new_output(config.out)
+    resuming = config.resume and Path(config.out).exists()
+    if not resuming:
+        check_new_output(config.out)
     demos = load_hand_dapg_demos(config.source)
     indices = _demo_indices(config, spec, demos)
     source_name = Path(config.source).name
+    if resuming:
+        return finished_ingestion(config, spec, source_name, len(indices))
 
     def replay_one(env: gym.Env, index: int) -> tuple[Replay, Recorded | None]:
         return _replay_demo(env, spec, demos[index], index, source_name)

@@ -142,6 +142,7 @@ class MinariIngestOptions(_replay.IngestOptions):
         episodes: Indices of the episodes to ingest (default: all).
         datasets_path: The local Minari folder of dataset ids (default: `$MINARI_DATASETS_PATH` or
             `~/.minari/datasets`).
+        resume: If OUT already holds this ingestion, report it and stop (a rerun, as `rrlfd sweep` does).
     """
 
     episodes: tuple[int, ...] = ()
@@ -260,9 +261,13 @@ def ingest_minari(config: MinariIngestConfig, *, progress: bool = True) -> _repl
     """
     start = time.perf_counter()
     spec = get_task(config.task)
-    _replay.check_new_output(config.out)
+    resuming = config.resume and Path(config.out).exists()
+    if not resuming:
+        _replay.check_new_output(config.out)
     dataset = load_minari_dataset(config.source, config.datasets_path)
     indices = _episode_indices(config, spec, dataset)
+    if resuming:
+        return _replay.finished_ingestion(config, spec, f"minari:{dataset.id}", len(indices))
     metadata = dict(zip(indices, dataset.storage.get_episode_metadata(indices), strict=True))
     views = {index: _viewpoints(spec, metadata[index], dataset.id, index) for index in indices}
 

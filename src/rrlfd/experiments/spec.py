@@ -38,7 +38,9 @@ DEMO_SEED_STRIDE = 100_000
 _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
 BASE_FLAG_PREFIX = "bc."
 """A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
-_PER_TASK_KEYS = {"collect", "data", "bc"}
+_PER_TASK_KEYS = {"collect", "data", "bc", "ingest"}
+INGESTERS = ("hand-dapg", "minari")
+"""The ``rrlfd ingest`` commands a task's demos may come from."""
 
 
 def _set(common: Mapping[str, Any], task: Mapping[str, Any]) -> dict[str, Any]:
@@ -93,8 +95,9 @@ class SweepSpec:
         demos_per_seed: a dataset per task and seed instead, the seed's demos from reset seed
             ``DEMO_SEED_STRIDE · seed`` on (as ``rrlfd quickstart --seed`` records them).
         bc: ``rrlfd train-bc`` flags (``preset`` among them).
-        per_task: task -> ``collect`` / ``bc`` flags that add to the common ones, or ``data: FILE.h5`` (an
-            existing dataset instead of collecting one, e.g. ingested human demos).
+        per_task: task -> ``collect`` / ``bc`` flags that add to the common ones, ``data: FILE.h5`` (an
+            existing dataset instead of collecting one), or ``ingest: {ingester: hand-dapg, source: FILE,
+            ...flags}`` (``rrlfd ingest`` makes the dataset once, for every seed: the paper's human demos).
         bc_grid: ``train-bc`` flags (``bc.*``) -> values: beside the default base, one BC base per
             combination on the same demos (BC against the number of demos, bases of several strengths).
         name: the spec's name (default: the file's stem).
@@ -126,7 +129,8 @@ class SweepSpec:
     def bc_flags(self, task: str) -> dict[str, Any]:
         """The ``rrlfd train-bc`` flags of ``task``'s bases (the demos' image size unless given)."""
         flags = _set(self.bc, self.per_task.get(task, {}).get("bc", {}))
-        size = self.collect_flags(task).get("image-size")
+        ingest = self.ingest_flags(task)
+        size = (ingest[2] if ingest else self.collect_flags(task)).get("image-size")
         if size is not None and not {"image-size", "bc.image-size"} & set(flags):
             flags["bc.image-size"] = size
         return flags
@@ -145,6 +149,14 @@ class SweepSpec:
         keep = tuple(task for task in self.tasks if task in tasks) if tasks else self.tasks
         per_task = {task: entry for task, entry in self.per_task.items() if task in keep}
         return dataclasses.replace(self, tasks=keep, per_task=per_task)
+
+    def ingest_flags(self, task: str) -> tuple[str, str, dict[str, Any]] | None:
+        """(ingester, source, its other flags) of a task whose demos ``rrlfd ingest`` makes, else ``None``."""
+        entry = self.per_task.get(task, {}).get("ingest")
+        if entry is None:
+            return None
+        flags = {k: v for k, v in entry.items() if k not in ("ingester", "source")}
+        return str(entry["ingester"]), str(entry["source"]), flags
 
     def dataset(self, task: str) -> Path | None:
         """The existing dataset a task names instead of collecting one."""
@@ -185,6 +197,7 @@ class SweepSpec:
             if task not in tasks:
                 raise ConfigError(f"{source}: `per_task` names {task!r}, which is not in `tasks`.")
             _known(entry, _PER_TASK_KEYS, source, f"per_task.{task}")
+            _check_ingest(entry.get("ingest"), source, task)
         bc_grid = _grid(data.get("bc_grid") or {}, source, "bc_grid")
         wrong = [key for key in bc_grid if not key.startswith(BASE_FLAG_PREFIX)]
         if wrong:
@@ -257,6 +270,16 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
         grid=grid,
         bases=bases,
     )
+
+
+def _check_ingest(entry: Any, source: Path | str, task: str) -> None:
+    if entry is None:
+        return
+    if not isinstance(entry, dict) or entry.get("ingester") not in INGESTERS or "source" not in entry:
+        raise ConfigError(
+            f"{source}: per_task.{task}.ingest needs `ingester` ({' or '.join(INGESTERS)}) and `source`; "
+            f"got {entry!r}."
+        )
 
 
 def _grid(grid: Any, source: Path | str, where: str) -> dict[str, tuple[Any, ...]]:

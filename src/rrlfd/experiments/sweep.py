@@ -129,10 +129,11 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
             )
     cells: list[Cell] = []
     for task in spec.tasks:
-        data_cell = None if spec.demos_per_seed else _data_cell(spec, task, None, out)
+        per_seed = spec.demos_per_seed and spec.ingest_flags(task) is None  # ingested demos serve every seed
+        data_cell = None if per_seed else _data_cell(spec, task, None, out)
         cells += [data_cell] if data_cell else []
         for seed in spec.seeds:
-            if spec.demos_per_seed:
+            if per_seed:
                 data_cell = _data_cell(spec, task, seed, out)
                 cells += [data_cell] if data_cell else []
             data = spec.dataset(task) or out / (data_cell.run if data_cell else "") / "demos.h5"
@@ -150,8 +151,15 @@ def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell 
     if spec.dataset(task) is not None:
         return None
     run = f"data/{task}" if seed is None else f"data/{task}/seed{seed}"
-    command = ("collect", "--task", task, "--out", str(out / run / "demos.h5"), "--resume", "--no-progress")
-    command += tuple(flag_args(spec.collect_flags(task, seed)))
+    demos = str(out / run / "demos.h5")
+    ingest = spec.ingest_flags(task)
+    if ingest is None:
+        command = ("collect", "--task", task, "--out", demos, "--resume", "--no-progress")
+        command += tuple(flag_args(spec.collect_flags(task, seed)))
+    else:
+        ingester, source, flags = ingest
+        command = ("ingest", ingester, source, "--task", task, "--out", demos, "--resume", "--no-progress")
+        command += tuple(flag_args(flags))
     return Cell(id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data")
 
 
