@@ -13,13 +13,10 @@ from __future__ import annotations
 
 import html
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 from rrlfd.eval.report import fmt_interval, fmt_seconds
+from rrlfd.experiments.aggregates import Aggregate, Results
 from rrlfd.experiments.paired import Paired, counts
-
-if TYPE_CHECKING:
-    from rrlfd.experiments.aggregates import Aggregate, Results
 
 RESIDUAL = "residual"
 """The method whose rows the claims are checked on."""

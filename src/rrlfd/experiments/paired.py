@@ -1,19 +1,18 @@
-"""Each method against its BC base on the same held-out states, seed by seed, and the paper's claims checked.
+"""Each method against its BC base on the same held-out states, seed by seed and pooled over seeds.
 
 For a variant at one frame count, per seed: the states it solves and the same seed's BC does not (gained),
 the reverse (lost), and the exact sign test (``rrlfd.eval.stats.paired_sign_test``). Over seeds the
 (seed, state) pairs are pooled into one sign test. Beside it, the mean length of the successful episodes
-against BC's (the paper: the residual's successes are 21 % shorter on average, Alakuijala et al. 2021 §V).
+against BC's (Alakuijala et al. 2021: the residual's successes are 21 % shorter on average).
 
 The paper's claims, task by task, are checked on these comparisons in ``rrlfd.experiments.claims``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -59,8 +58,12 @@ def _length_ratio(pairs: Sequence[tuple[ResultRow, ResultRow]]) -> float | None:
     return float(np.mean(ratios)) if ratios else None
 
 
+Successes = Callable[[Path, ResultRow], dict[int, bool]]
+"""``(out_dir, row) -> {held-out seed: success}`` of a row's evaluation."""
+
+
 def _pair(
-    out_dir: Path, bc_rows: dict[int, ResultRow], rows: dict[int, ResultRow], successes: Any
+    out_dir: Path, bc_rows: dict[int, ResultRow], rows: dict[int, ResultRow], successes: Successes
 ) -> Paired | None:
     """One variant's rows at one frame count against BC's, on the seeds both have episodes for."""
     pairs = [(bc_rows[seed], rows[seed]) for seed in sorted(rows) if seed in bc_rows]
@@ -111,7 +114,9 @@ def state_success(out_dir: Path, row: ResultRow) -> dict[int, bool]:
     return read_per_seed_success(evaluation_dir(out_dir / row.run, row.frames, row.episodes))
 
 
-def pair_with_bc(out_dir: Path, rows: Sequence[ResultRow], successes: Any = state_success) -> list[Paired]:
+def pair_with_bc(
+    out_dir: Path, rows: Sequence[ResultRow], successes: Successes = state_success
+) -> list[Paired]:
     """Every non-BC variant at every frame count against its task's BC, state by state.
 
     Args:
