@@ -100,6 +100,29 @@ def test_the_shared_encoder_is_trained_by_the_critic_loss_only():
     assert all(p in learner.critic_optimizer.state for p in net.parameters())
 
 
+def test_a_learner_step_encodes_o_tm1_online_and_o_t_once_with_the_target_encoder_as_acme():
+    layout = PixelLayout(start=0, frame_shape=(1, 16, 16), image_key="depth")
+    cfg = dataclasses.replace(
+        DMPO_PRESETS["paper"], policy_hidden_sizes=(8,), critic_hidden_sizes=(8,), num_samples=4
+    )
+    torch.manual_seed(0)
+    net = ObservationNet(layout, layout.size + 2, DrQEncoder(1, 16), "drq")
+    learner = build_learner(cfg, layout.size + 2, 2, device="cpu", seed=0, observation=net)
+    o_tm1 = torch.cat([torch.randint(0, 256, (8, layout.size)).float(), torch.randn(8, 2)], 1)
+    o_t = torch.cat([torch.randint(0, 256, (8, layout.size)).float(), torch.randn(8, 2)], 1)
+    seen = {"online": [], "target critic": [], "target policy": []}
+    encoders = {"online": net, "target critic": learner.target_critic.observation,
+                "target policy": learner.target_policy.observation}  # fmt: skip
+    for name, module in encoders.items():
+        module.register_forward_hook(lambda m, args, out, name=name: seen[name].append(args[0]))
+    learner.update(Transition(o_tm1, torch.randn(8, 2), torch.rand(8), torch.full((8,), 0.99), o_t))
+    assert [len(v) for v in seen.values()] == [1, 1, 0]  # two encoder passes a step
+    # The critic's loss reads o_tm1 with the online encoder; the targets and the policy loss share the target
+    # encoder's pass over o_t (the frames are shifted by DrQ's augmentation, the robot columns are not).
+    torch.testing.assert_close(seen["online"][0][:, -2:], o_tm1[:, -2:])
+    torch.testing.assert_close(seen["target critic"][0][:, -2:], o_t[:, -2:])
+
+
 def test_dmpo_learns_the_point_mass_from_pixels_through_a_trained_encoder():
     eval_seeds = range(1000, 1020)
     random = random_success_rate(PointMassEnv(goal_radius=GOAL_RADIUS), eval_seeds)

@@ -7,11 +7,11 @@ and the fine-tuning of the whole BC network, K of the F columns are the stacked 
 the replay). ``ObservationNet`` turns such an observation into [encoder features, the other columns], which
 the policy and critic take as their input. As in Acme's DMPO learner (docs/original.md §7, the original's
 ``agents.ObservationNet``), the encoder is shared and trained by the critic's loss only: the policy sees its
-output through a stop-gradient. One difference: Acme's policy loss reads the *target* encoder's features of
-o_t (one target pass serves the target policy, the target critic and the policy loss); here each network
-encodes for itself, the online policy with the online encoder, so a learner step runs the encoder four
-times where Acme runs it twice. The learner augments each batch with DrQ's random shift (Kostrikov et al.
-2020, "Image Augmentation Is All You Need"): replicate padding and a random crop back to the frame size.
+output through a stop-gradient. The learner encodes o_t once with the *target* encoder, for the target
+policy, the target critic and the policy loss, and o_tm1 with the online encoder for the critic's loss: two
+encoder passes a step, as Acme's (``split_observation``). The learner augments each batch with DrQ's random
+shift (Kostrikov et al. 2020, "Image Augmentation Is All You Need"): replicate padding and a random crop
+back to the frame size.
 """
 
 from __future__ import annotations
@@ -209,6 +209,13 @@ class EncodedCritic(nn.Module):
         return self.inner.mean(logits)
 
 
+def split_observation(network: nn.Module) -> tuple[nn.Module | None, nn.Module]:
+    """(the shared ``ObservationNet``, the network behind it) of an encoded network, else (None, network)."""
+    if isinstance(network, (EncodedPolicy, EncodedCritic)):
+        return network.observation, network.inner
+    return None, network
+
+
 def random_shift(obs: Tensor, generator: torch.Generator, layout: PixelLayout) -> Tensor:
     """DrQ's augmentation of the pixel columns: pad each image by P (replicating the border), crop S × S back.
 
@@ -252,4 +259,5 @@ __all__ = [
     "PixelLayout",
     "make_encoder",
     "random_shift",
+    "split_observation",
 ]

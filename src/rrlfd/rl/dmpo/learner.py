@@ -17,6 +17,7 @@ from rrlfd.errors import DataError
 from rrlfd.rl.dmpo.config import DMPOConfig
 from rrlfd.rl.dmpo.losses import CriticLossStats, PolicyLossStats, categorical_critic_loss, mpo_policy_loss
 from rrlfd.rl.dmpo.networks import CategoricalCritic, DMPONetworks, DualVariables, GaussianPolicy
+from rrlfd.rl.encoders import split_observation
 from rrlfd.rl.optim import (
     NonfiniteGuard,
     adam,
@@ -80,7 +81,8 @@ class DMPOLearner:
        and the target critic's distributions for them (used both for the critic bootstrap and as the E-step's
        Q-values, as in Acme's TF DMPO, docs/original.md, pitfall 19);
     2. the critic step: categorical TD loss against the projected mixture, clipped to ``max_grad_norm``;
-    3. the policy step: MPO loss with the online policy at o_t, clipped to ``max_grad_norm``;
+    3. the policy step: MPO loss with the online policy at o_t (behind a shared encoder: the target
+       encoder's features of o_t, as in Acme), clipped to ``max_grad_norm``;
     4. the dual step: temperatures and multipliers (not clipped), then clamped to the log-space floor;
     5. the target sync: hard copies when the step count reaches a multiple of ``target_update_period``.
 
@@ -121,6 +123,11 @@ class DMPOLearner:
         self.critic: CategoricalCritic = networks.critic.to(self.device)  # or an EncodedCritic
         self.target_policy: GaussianPolicy = copy.deepcopy(self.policy).requires_grad_(False)
         self.target_critic: CategoricalCritic = copy.deepcopy(self.critic).requires_grad_(False)
+        # Encoded networks (pixels): o_t goes through the target encoder once, for the targets and the
+        # policy loss, as in Acme; flat networks are their own heads.
+        self._target_observation, self._target_critic_head = split_observation(self.target_critic)
+        self._target_policy_head = split_observation(self.target_policy)[1]
+        self._policy_head = split_observation(self.policy)[1]
         self.duals = DualVariables(self.policy.action_dim, cfg).to(self.device)
         self.policy_optimizer = adam(self.policy.parameters(), cfg.policy_lr)
         self.critic_optimizer = adam(self.critic.parameters(), cfg.critic_lr)
@@ -155,13 +162,21 @@ class DMPOLearner:
         if self.augment is not None:
             o_tm1, o_t = self.augment(o_tm1, self.generator), self.augment(o_t, self.generator)
         train_policy = self.num_steps >= self.cfg.critic_warmup_steps  # a burn-in holds the policy and duals
-        targets = self._targets(o_t)
+        x_t = self._encode_next(o_t)
+        targets = self._targets(x_t)
         critic = self._critic_step(o_tm1, a_tm1, r_t, discount_t, targets)
-        policy = self._policy_step(o_t, targets, train_policy)
+        policy = self._policy_step(x_t, targets, train_policy)
         if train_policy:
             self._dual_step(policy.loss)
         self._target_sync()
         return {**_metrics(targets, critic, policy), "opt/nonfinite_steps": self.nonfinite.end_update()}
+
+    def _encode_next(self, o_t: Tensor) -> Tensor:
+        """[B, F] → the input of the heads at o_t: the target encoder's features (no gradient), or o_t."""
+        if self._target_observation is None:
+            return o_t
+        with torch.no_grad(), self._autocast():
+            return self._target_observation(o_t).float()
 
     def _targets(self, o_t: Tensor) -> _Targets:
         """Step 1, under ``no_grad``: π′(·|o_t), N actions a_j ~ π′ and Z′(o_t, a_j)."""
@@ -173,10 +188,10 @@ class DMPOLearner:
     def _target_pass(self, o_t: Tensor, noise: Tensor) -> _Targets:
         """The network part of step 1 (compiled with ``cfg.compile``); ``noise`` is [N, B, D], N(0, 1)."""
         with self._autocast():
-            mean, std = self.target_policy(o_t)  # [B, D] each
+            mean, std = self._target_policy_head(o_t)  # [B, D] each
             actions = mean + std * noise  # [N, B, D]
-            logits = self.target_critic.forward_tiled(o_t, actions)  # [N, B, K]
-        q_values = self.target_critic.mean(logits)  # [N, B]
+            logits = self._target_critic_head.forward_tiled(o_t, actions)  # [N, B, K]
+        q_values = self._target_critic_head.mean(logits)  # [N, B]
         return _Targets(mean, std, actions, logits, q_values)
 
     def _critic_step(
@@ -218,7 +233,7 @@ class DMPOLearner:
     def _policy_loss(self, o_t: Tensor, targets: _Targets) -> tuple[Tensor, PolicyLossStats, Tensor, Tensor]:
         """The forward part of step 3 (compiled with ``cfg.compile``): the loss, its stats, μ and σ."""
         with self._autocast():
-            mean, std = self.policy(o_t)  # [B, D] each
+            mean, std = self._policy_head(o_t)  # [B, D] each
         loss, stats = mpo_policy_loss(
             mean, std, targets.mean, targets.std, targets.actions, targets.q_values, self.duals(), self.cfg
         )
