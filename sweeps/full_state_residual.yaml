@@ -1,0 +1,17 @@
+# The full-state residual beside the paper's inputs on the UR5 tasks (the issue on all seven tasks): the
+# residual that also sees the object positions (privileged, `residual.visible-state: full`), on the demos
+# and BC bases of sweeps/seven_tasks.yaml (`--out` the same directory and they are shared).
+#   rrlfd sweep sweeps/full_state_residual.yaml --out runs/seven && rrlfd results runs/seven
+name: full-state-residual
+tasks: [pick, bowl, push]
+seeds: [0, 1, 2]
+eval_episodes: 200
+demos_per_seed: true
+collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
+bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
+methods:
+  residual-full-state:
+    method: residual
+    preset: fast
+    budgets: [12500, 25000]
+    options: {residual.visible-state: full, residual.base-features: true, num-envs: 8}
