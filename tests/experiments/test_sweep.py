@@ -44,7 +44,7 @@ def test_a_tasks_null_removes_a_common_flag_and_its_values_replace_the_others():
     assert spec.bc_flags("door")["bc.image-size"] == 84
 
 
-def test_only_keeps_the_named_tasks_in_the_specs_order_and_refuses_others():
+def test_only_keeps_the_named_tasks_and_seeds_in_the_specs_order_and_refuses_others():
     spec = _spec(tasks=["pick", "door"], per_task={"door": {"collect": {"camera": None}}})
     door = spec.only(("door",))
     assert door.tasks == ("door",) and set(door.per_task) == {"door"}
@@ -52,6 +52,10 @@ def test_only_keeps_the_named_tasks_in_the_specs_order_and_refuses_others():
     assert spec.only(("door", "pick")).tasks == ("pick", "door") and spec.only(()).tasks == spec.tasks
     with pytest.raises(ConfigError, match="has no task 'push'; its tasks are: pick, door"):
         spec.only(("push",))
+    seed1 = spec.only(seeds=(1,))
+    assert seed1.seeds == (1,) and {cell.seed for cell in plan_cells(seed1, Path("out"))} <= {1, None}
+    with pytest.raises(ConfigError, match="has no seed 7; its seeds are: 0, 1"):
+        spec.only(seeds=(7,))
 
 
 @pytest.mark.parametrize(

@@ -26,6 +26,8 @@ class Args:
     """The sweep's directory (its cells, datasets and results.csv); rerun with the same one to continue."""
     tasks: tuple[str, ...] = ()
     """Run only these of the spec's tasks (their cells alone; the table keeps every other row)."""
+    seeds: tuple[int, ...] = ()
+    """Run only these of the spec's seeds (e.g. one seed of every task first)."""
     slots: int = 1
     """Cells run at once."""
     backend: Literal["local", "ray"] = "local"
@@ -42,7 +44,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.spec import SweepSpec
     from rrlfd.experiments.sweep import THREADS, cell_threads, plan_cells, run_sweep
 
-    spec = SweepSpec.from_file(args.spec).only(args.tasks)
+    spec = SweepSpec.from_file(args.spec).only(args.tasks, args.seeds)
     if args.dry_run:
         cells, threads = plan_cells(spec, args.out), str(cell_threads(args.threads, args.slots))
         for cell in cells:

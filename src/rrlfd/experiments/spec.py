@@ -135,20 +135,23 @@ class SweepSpec:
             flags["bc.image-size"] = size
         return flags
 
-    def only(self, tasks: tuple[str, ...]) -> SweepSpec:
-        """The same spec with only ``tasks`` of its own (all of them when empty), in the spec's order.
+    def only(self, tasks: tuple[str, ...] = (), seeds: tuple[int, ...] = ()) -> SweepSpec:
+        """The same spec with only ``tasks`` and ``seeds`` of its own (all of them where empty), in its order.
 
         Raises:
-            ConfigError: a task the spec does not list.
+            ConfigError: a task or seed the spec does not list.
         """
-        unknown = [task for task in tasks if task not in self.tasks]
-        if unknown:
-            raise ConfigError(
-                f"the spec {self.name!r} has no task {unknown[0]!r}; its tasks are: {', '.join(self.tasks)}."
-            )
+        for kind, wanted, have in (("task", tasks, self.tasks), ("seed", seeds, self.seeds)):
+            unknown = [value for value in wanted if value not in have]
+            if unknown:
+                raise ConfigError(
+                    f"the spec {self.name!r} has no {kind} {unknown[0]!r}; its {kind}s are: "
+                    f"{', '.join(map(str, have))}."
+                )
         keep = tuple(task for task in self.tasks if task in tasks) if tasks else self.tasks
         per_task = {task: entry for task, entry in self.per_task.items() if task in keep}
-        return dataclasses.replace(self, tasks=keep, per_task=per_task)
+        kept_seeds = tuple(seed for seed in self.seeds if seed in seeds) if seeds else self.seeds
+        return dataclasses.replace(self, tasks=keep, seeds=kept_seeds, per_task=per_task)
 
     def ingest_flags(self, task: str) -> tuple[str, str, dict[str, Any]] | None:
         """(ingester, source, its other flags) of a task whose demos ``rrlfd ingest`` makes, else ``None``."""
