@@ -80,14 +80,19 @@ def test_the_observation_net_gives_features_then_the_other_columns():
         ObservationNet(layout, 10, DrQEncoder(2, 14 + 1), "drq")
 
 
-def test_the_shared_encoder_is_trained_by_the_critic_loss_only():
+def _small_pixel_learner():
+    """(layout, encoder, learner): DMPO behind a DrQ encoder on 16 px frames beside 2 state columns."""
     layout = PixelLayout(start=0, frame_shape=(1, 16, 16), image_key="depth")
     cfg = dataclasses.replace(
         DMPO_PRESETS["paper"], policy_hidden_sizes=(8,), critic_hidden_sizes=(8,), num_samples=4
     )
     torch.manual_seed(0)
     net = ObservationNet(layout, layout.size + 2, DrQEncoder(1, 16), "drq")
-    learner = build_learner(cfg, layout.size + 2, 2, device="cpu", seed=0, observation=net)
+    return layout, net, build_learner(cfg, layout.size + 2, 2, device="cpu", seed=0, observation=net)
+
+
+def test_the_shared_encoder_is_trained_by_the_critic_loss_only():
+    layout, net, learner = _small_pixel_learner()
     assert learner.policy.observation is learner.critic.observation  # one encoder
     before = {k: v.clone() for k, v in net.state_dict().items()}
     obs = torch.cat([torch.randint(0, 256, (8, layout.size)).float(), torch.randn(8, 2)], 1)
@@ -101,13 +106,7 @@ def test_the_shared_encoder_is_trained_by_the_critic_loss_only():
 
 
 def test_a_learner_step_encodes_o_tm1_online_and_o_t_once_with_the_target_encoder_as_acme():
-    layout = PixelLayout(start=0, frame_shape=(1, 16, 16), image_key="depth")
-    cfg = dataclasses.replace(
-        DMPO_PRESETS["paper"], policy_hidden_sizes=(8,), critic_hidden_sizes=(8,), num_samples=4
-    )
-    torch.manual_seed(0)
-    net = ObservationNet(layout, layout.size + 2, DrQEncoder(1, 16), "drq")
-    learner = build_learner(cfg, layout.size + 2, 2, device="cpu", seed=0, observation=net)
+    layout, net, learner = _small_pixel_learner()
     o_tm1 = torch.cat([torch.randint(0, 256, (8, layout.size)).float(), torch.randn(8, 2)], 1)
     o_t = torch.cat([torch.randint(0, 256, (8, layout.size)).float(), torch.randn(8, 2)], 1)
     seen = {"online": [], "target critic": [], "target policy": []}
