@@ -28,6 +28,10 @@ class Args:
     """Run only these of the spec's tasks (their cells alone; the table keeps every other row)."""
     seeds: tuple[int, ...] = ()
     """Run only these of the spec's seeds (e.g. one seed of every task first)."""
+    methods: tuple[str, ...] = ()
+    """Run only these of the spec's methods (by their names in the spec), beside the bases they need."""
+    max_frames: int = 0
+    """Cap every method's budgets at this many frames (0: the spec's); the whole spec later resumes them."""
     slots: int = 1
     """Cells run at once."""
     backend: Literal["local", "ray"] = "local"
@@ -44,7 +48,7 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.spec import SweepSpec
     from rrlfd.experiments.sweep import THREADS, cell_threads, plan_cells, run_sweep
 
-    spec = SweepSpec.from_file(args.spec).only(args.tasks, args.seeds)
+    spec = SweepSpec.from_file(args.spec).only(args.tasks, args.seeds, args.methods, args.max_frames)
     if args.dry_run:
         cells, threads = plan_cells(spec, args.out), str(cell_threads(args.threads, args.slots))
         for cell in cells:

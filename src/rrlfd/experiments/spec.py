@@ -76,6 +76,16 @@ class MethodSpec:
         return grid_points(self.grid)
 
 
+def _capped(method: MethodSpec, max_frames: int) -> MethodSpec:
+    budgets = tuple(b for b in method.budgets if b <= max_frames)
+    if not budgets:
+        raise ConfigError(
+            f"--max-frames {max_frames} is below every budget of {method.name!r} "
+            f"({', '.join(map(str, method.budgets))}); give at least {min(method.budgets)}."
+        )
+    return dataclasses.replace(method, budgets=budgets)
+
+
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Every combination of a grid's values (``[{}]`` for no grid), in the order the file lists them."""
     keys = list(grid)
@@ -135,13 +145,27 @@ class SweepSpec:
             flags["bc.image-size"] = size
         return flags
 
-    def only(self, tasks: tuple[str, ...] = (), seeds: tuple[int, ...] = ()) -> SweepSpec:
-        """The same spec with only ``tasks`` and ``seeds`` of its own (all of them where empty), in its order.
+    def only(
+        self,
+        tasks: tuple[str, ...] = (),
+        seeds: tuple[int, ...] = (),
+        methods: tuple[str, ...] = (),
+        max_frames: int = 0,
+    ) -> SweepSpec:
+        """The spec with only the given ``tasks``, ``seeds`` and ``methods`` (all where empty), in its order.
+
+        ``max_frames`` (0: no cap) keeps each method's budgets at or below it; a cell run so far resumes its
+        run directory when the whole spec runs later.
 
         Raises:
-            ConfigError: a task or seed the spec does not list.
+            ConfigError: a task, seed or method the spec does not list, or a cap below a method's budgets.
         """
-        for kind, wanted, have in (("task", tasks, self.tasks), ("seed", seeds, self.seeds)):
+        names = tuple(method.name for method in self.methods)
+        for kind, wanted, have in (
+            ("task", tasks, self.tasks),
+            ("seed", seeds, self.seeds),
+            ("method", methods, names),
+        ):
             unknown = [value for value in wanted if value not in have]
             if unknown:
                 raise ConfigError(
@@ -151,7 +175,10 @@ class SweepSpec:
         keep = tuple(task for task in self.tasks if task in tasks) if tasks else self.tasks
         per_task = {task: entry for task, entry in self.per_task.items() if task in keep}
         kept_seeds = tuple(seed for seed in self.seeds if seed in seeds) if seeds else self.seeds
-        return dataclasses.replace(self, tasks=keep, seeds=kept_seeds, per_task=per_task)
+        kept = [m for m in self.methods if m.name in methods] if methods else list(self.methods)
+        if max_frames:
+            kept = [_capped(method, max_frames) for method in kept]
+        return dataclasses.replace(self, tasks=keep, seeds=kept_seeds, methods=tuple(kept), per_task=per_task)
 
     def ingest_flags(self, task: str) -> tuple[str, str, dict[str, Any]] | None:
         """(ingester, source, its other flags) of a task whose demos ``rrlfd ingest`` makes, else ``None``."""

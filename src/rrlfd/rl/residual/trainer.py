@@ -290,10 +290,11 @@ class ResidualTrainer:
             "residual": asdict(self.cfg),
             self.cfg.learner: asdict(self.learner_cfg),
         }
-        # Where envs step and how many threads work change the wall time, not the results, the budget may
-        # grow (a resumed run trains on to the new one) and a stopped run may get more non-finite steps.
+        # Where envs step and how many threads work change the wall time, not the results; the budget and
+        # its evaluation points may grow (a resumed run trains on); a stopped run may see more NaN steps.
         ignore = (
             "residual.eval_workers",
+            "residual.eval_frames",
             "residual.env_runner",
             "residual.learner_threads",
             "residual.frames",
