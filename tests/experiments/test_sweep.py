@@ -58,6 +58,29 @@ def test_only_keeps_the_named_tasks_and_seeds_in_the_specs_order_and_refuses_oth
         spec.only(seeds=(7,))
 
 
+def test_only_keeps_the_named_methods_and_caps_their_budgets_in_the_cells_commands():
+    two = {
+        "residual": {"method": "residual", "budgets": [100, 200]},
+        "td3": {"method": "residual", "budgets": [200]},
+    }
+    spec = _spec(seeds=[0], methods=two)
+    td3 = spec.only(methods=("td3",))
+    assert [m.name for m in td3.methods] == ["td3"]
+    assert {cell.method for cell in plan_cells(td3, Path("out"))} == {"data", "bc", "td3"}
+    capped = spec.only(methods=("residual",), max_frames=150)
+    assert [m.budgets for m in capped.methods] == [(100,)]
+    (train,) = next(cell for cell in plan_cells(capped, Path("out")) if cell.kind == "rl").commands
+    frames, points = train.index("--frames"), train.index("--residual.eval-frames")
+    assert train[frames + 1] == "100" and train[points + 1 : points + 3] == (
+        "100",
+        "--residual.no-eval-at-start",
+    )
+    with pytest.raises(ConfigError, match=r"--max-frames 150 is below every budget of 'td3' \(200\)"):
+        spec.only(max_frames=150)
+    with pytest.raises(ConfigError, match="has no method 'sac'; its methods are: residual, td3"):
+        spec.only(methods=("sac",))
+
+
 @pytest.mark.parametrize(
     ("changes", "message"),
     [

@@ -233,9 +233,9 @@ def test_a_run_written_before_the_one_directory_layout_resumes_and_reads_back(tm
 
 def test_a_run_resumes_with_a_larger_budget_and_evaluates_at_given_frames(tmp_path):
     run = tmp_path / "run"
-    first = _trainer(run, 130, eval_frames=(60, 200), eval_at_start=False)
+    first = _trainer(run, 130, eval_frames=(60,), eval_at_start=False)  # a sweep's budgets capped
     first.train(progress=False)
-    resumed = _trainer(run, 260, eval_frames=(60, 200), eval_at_start=False)  # the budget grows
+    resumed = _trainer(run, 260, eval_frames=(60, 200), eval_at_start=False)  # the budget and its points grow
     assert resumed.resuming and resumed.frames == 130 and resumed.replay.capacity == 260
     added = resumed.replay.num_added
     resumed.train(progress=False)
