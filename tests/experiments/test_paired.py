@@ -8,10 +8,11 @@ from dataclasses import replace
 
 import pytest
 
+from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
 from rrlfd.experiments.claims import paper_claims
-from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, paired_markdown
+from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
 from rrlfd.experiments.results import RESULTS_MD, write_results
 from rrlfd.experiments.table import ResultRow, options_json
 
@@ -62,7 +63,7 @@ def test_pooled_counts_per_seed_counts_and_length_ratio_match_the_rows():
     assert [(s, c.gained, c.lost) for s, c in late.per_seed] == [(0, 4, 0), (1, 5, 0)]
     assert (late.pooled.gained, late.pooled.lost) == (9, 0)
     assert late.pooled.p_value == pytest.approx(sign_p(9, 0)) == pytest.approx(2 / 2**9)
-    assert late.bc_success == pytest.approx(0.4) and late.success == pytest.approx(0.85)
+    assert late.reference_success == pytest.approx(0.4) and late.success == pytest.approx(0.85)
     assert late.length_ratio == pytest.approx((30 / 40 + 40 / 50) / 2)
     assert scratch.length_ratio is None and (scratch.pooled.gained, scratch.pooled.lost) == (0, 3)
 
@@ -138,3 +139,60 @@ def test_a_method_on_a_bc_grid_base_is_compared_with_that_base():
     pairs = {p.options: p.pooled for p in pair_with_bc(None, table, successes)}
     assert (pairs[options_json(few)].gained, pairs[options_json(few)].lost) == (1, 0)
     assert (pairs["{}"].gained, pairs["{}"].lost) == (0, 1)
+
+
+def test_two_learners_meet_on_the_same_base_at_the_same_frames(tmp_path):
+    few = {"bc.data.max-episodes": 5}
+    table = [
+        row("bc", 0, 0, {0}),
+        row("dmpo", 0, 100, {0, 1}),
+        row("dmpo", 0, 200, {0, 1, 2}),
+        row("dmpo", 1, 200, {0}),
+        row("dmpo", 0, 200, {0}, **few),
+        row("td3", 0, 100, {0, 1, 2, 3}),  # against dmpo's {0, 1}: gained 2
+        row("td3", 0, 200, {1, 2}),  # against {0, 1, 2}: lost 1
+        row("td3", 1, 200, {0, 5}),  # seed 1: gained 1
+        row("td3", 0, 300, set(range(STATES))),  # no dmpo at 300: left out
+        row("td3", 0, 200, {0, 4}, **few),  # against dmpo on its own base {0}: gained 1
+        row("td3", 0, 200, {0}, c=0.3),  # a grid point of td3 on the default base meets dmpo there too
+    ]
+    pairs = pair_with_method(None, table, "dmpo", successes)
+    got = [(p.label, p.frames, p.reference, p.pooled.gained, p.pooled.lost, len(p.per_seed)) for p in pairs]
+    assert got == [  # in the table's order of options
+        ("td3 bc.data.max-episodes=5", 200, "dmpo bc.data.max-episodes=5", 1, 0, 1),
+        ("td3 c=0.3", 200, "dmpo", 0, 2, 1),
+        ("td3", 100, "dmpo", 2, 0, 1),
+        ("td3", 200, "dmpo", 1, 1, 2),
+    ]
+    assert pairs[3].reference_success == pytest.approx((0.3 + 0.1) / 2)
+    markdown = "\n".join(paired_markdown(pairs, "dmpo"))
+    assert "### Against dmpo, state by state" in markdown and "| success length vs dmpo |" in markdown
+    with pytest.raises(
+        ConfigError, match="--against 'sac': the table has no such RL method; its methods are: dmpo, td3"
+    ):
+        pair_with_method(None, table, "sac", successes)
+    with pytest.raises(ConfigError, match="no such RL method"):
+        pair_with_method(None, table, "bc", successes)
+
+
+def test_results_against_a_method_write_its_table_and_summary(tmp_path):
+    bc_dir, dmpo_dir, td3_dir = tmp_path / "bc", tmp_path / "dmpo", tmp_path / "td3"
+    _episodes(bc_dir, f"eval/seed{DEFAULT_EVAL_SEED}_n{STATES}", {0})
+    for run_dir, solved in ((dmpo_dir, {0, 1}), (td3_dir, {0, 1, 2, 3, 4})):
+        _episodes(run_dir, "eval/residual_000000100", solved)
+        (run_dir / "evaluations.json").write_text(
+            json.dumps({"evaluations": [{"frames": 100, "eval_dir": "eval/residual_000000100"}]})
+        )
+    table = [
+        replace(row("bc", 0, 0, {0}), run="bc"),
+        replace(row("dmpo", 0, 100, {0, 1}), run="dmpo"),
+        replace(row("td3", 0, 100, {0, 1, 2, 3, 4}), run="td3"),
+    ]
+    summary = write_results(tmp_path, table, videos=False, reps=20, against=("dmpo",))
+    assert summary["against"] == {
+        "dmpo": {"pick": {"td3": {"frames": 100, "gained": 3, "lost": 0, "p_value": 0.25}}}
+    }
+    assert (
+        "| pick | td3 | 100 | 1 | 20.0 % | 50.0 % | 3 / 0, p = 0.25 |" in (tmp_path / RESULTS_MD).read_text()
+    )
+    assert "Against dmpo, state by state" in (tmp_path / "index.html").read_text()

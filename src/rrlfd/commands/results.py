@@ -29,12 +29,17 @@ class Args:
     """Film BC and each task's best variant side by side (`--no-videos`: skip; needs the run directories)."""
     title: str = "RRLfD results"
     """The title of the page and of `results.md`."""
+    against: tuple[str, ...] = ()
+    """Methods of the table (`dmpo-fast`) to meet every other RL method on the same base and frames, state by
+    state (two learners head to head)."""
 
 
 def run(args: Args) -> dict[str, Any]:
     """Write the tables, figures and page, and print the summary line."""
     from rrlfd.experiments.results import write_results
 
-    summary = write_results(args.dir, title=args.title, videos=args.videos, reps=args.reps)
+    summary = write_results(
+        args.dir, title=args.title, videos=args.videos, reps=args.reps, against=args.against
+    )
     print_json_line(summary)
     return summary

@@ -1,9 +1,11 @@
-"""Each method against its BC base on the same held-out states, seed by seed and pooled over seeds.
+"""Each method against its BC base (or another method) on the same held-out states, seed by seed and pooled.
 
 For a variant at one frame count, per seed: the states it solves and the same seed's BC does not (gained),
 the reverse (lost), and the exact sign test (``rrlfd.eval.stats.paired_sign_test``). Over seeds the
 (seed, state) pairs are pooled into one sign test. Beside it, the mean length of the successful episodes
-against BC's (Alakuijala et al. 2021: the residual's successes are 21 % shorter on average).
+against BC's (Alakuijala et al. 2021: the residual's successes are 21 % shorter on average). Against another
+method (``pair_with_method``: two learners head to head), each variant meets that method on the same base
+at the same frame count.
 
 The paper's claims, task by task, are checked on these comparisons in ``rrlfd.experiments.claims``.
 """
@@ -17,9 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from rrlfd import runs
+from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
-from rrlfd.experiments.table import ResultRow, group_rows, reference_base
+from rrlfd.experiments.aggregates import BC_METHOD
+from rrlfd.experiments.table import ResultRow, base_options, group_rows, reference_base
 
 ALPHA = 0.05
 """The sign test's significance level."""
@@ -27,21 +31,23 @@ ALPHA = 0.05
 
 @dataclass(frozen=True)
 class Paired:
-    """One variant at one frame count against its task's BC, on the seeds both were evaluated on."""
+    """One variant at one frame count against its reference (BC, or a method), on the seeds both have."""
 
     task: str
     method: str
     options: str
     label: str
     frames: int
-    bc_success: float
-    """Mean over the paired seeds of BC's success rate."""
+    reference_success: float
+    """Mean over the paired seeds of the reference's success rate (BC's, or the method's it meets)."""
     success: float
     """Mean over the paired seeds of this variant's success rate."""
     per_seed: tuple[tuple[int, PairedComparison], ...]
     pooled: PairedComparison
     length_ratio: float | None
     """Mean over seeds of (mean success length) / (BC's); ``None`` where no seed has successes in both."""
+    reference: str = "BC"
+    """What it is compared with: ``BC`` or the reference method's label."""
 
     @property
     def significant(self) -> bool:
@@ -63,9 +69,13 @@ Successes = Callable[[Path, ResultRow], dict[int, bool]]
 
 
 def _pair(
-    out_dir: Path, bc_rows: dict[int, ResultRow], rows: dict[int, ResultRow], successes: Successes
+    out_dir: Path,
+    bc_rows: dict[int, ResultRow],
+    rows: dict[int, ResultRow],
+    successes: Successes,
+    reference: str = "BC",
 ) -> Paired | None:
-    """One variant's rows at one frame count against BC's, on the seeds both have episodes for."""
+    """One variant's rows at one frame count against the reference's (BC's), on the seeds both have."""
     pairs = [(bc_rows[seed], rows[seed]) for seed in sorted(rows) if seed in bc_rows]
     per_seed, bc_all, all_ = [], {}, {}
     for bc, row in pairs:
@@ -82,9 +92,10 @@ def _pair(
     first = kept[0][1]
     return Paired(
         task=first.task, method=first.method, options=first.options, label=first.label, frames=first.frames,
-        bc_success=float(np.mean([bc.success for bc, _ in kept])),
+        reference_success=float(np.mean([bc.success for bc, _ in kept])),
         success=float(np.mean([row.success for _, row in kept])),
         per_seed=tuple(per_seed), pooled=paired_sign_test(bc_all, all_), length_ratio=_length_ratio(kept),
+        reference=reference,
     )  # fmt: skip
 
 
@@ -145,22 +156,51 @@ def pair_with_bc(
     return out
 
 
+def pair_with_method(
+    out_dir: Path, rows: Sequence[ResultRow], reference: str, successes: Successes = state_success
+) -> list[Paired]:
+    """Every other RL variant against ``reference``'s, on the same base, at the same frame counts.
+
+    Args:
+        out_dir: the results directory (the rows' runs are relative to it).
+        rows: the table's rows.
+        reference: a method of the table (``dmpo-fast``): its variant on each base (its options are only
+            the base's ``bc.*`` ones) meets every other non-BC variant on that base.
+        successes: ``(out_dir, row) -> {held-out seed: success}`` (default: the row's ``episodes.csv``).
+
+    Raises:
+        ConfigError: ``reference`` is not a method of the table, or is BC.
+    """
+    methods = sorted({row.method for row in rows} - {BC_METHOD})
+    if reference not in methods:
+        raise ConfigError(
+            f"--against {reference!r}: the table has no such RL method; its methods are: "
+            f"{', '.join(methods) or '(none)'}."
+        )
+    groups = group_rows(rows)
+    out = []
+    for (task, method, options), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
+        ref = groups.get((task, reference, base_options(options)))
+        if method in (BC_METHOD, reference) or ref is None:
+            continue
+        label = next(iter(next(iter(ref.values())).values())).label
+        for frames in sorted(set(by_frames) & set(ref)):
+            paired = _pair(out_dir, ref[frames], by_frames[frames], successes, reference=label)
+            out += [paired] if paired is not None else []
+    return out
+
+
 def counts(p: Paired) -> str:
     """``gained / lost, p = …`` of the pooled comparison."""
     return f"{p.pooled.gained} / {p.pooled.lost}, p = {p.pooled.p_value:.2g}"
 
 
-PAIRED_HEADER = (
-    "task",
-    "method",
-    "frames",
-    "seeds",
-    "BC",
-    "method's",
-    "gained / lost (pooled)",
-    "per seed",
-    "success length vs BC",
-)
+def paired_header(reference: str = "BC") -> tuple[str, ...]:
+    """The columns of a state-by-state table against ``reference``."""
+    return (
+        "task", "method", "frames", "seeds", reference, "method's", "gained / lost (pooled)", "per seed",
+        f"success length vs {reference}",
+    )  # fmt: skip
 
 
 def paired_cells(p: Paired) -> list[str]:
@@ -168,17 +208,24 @@ def paired_cells(p: Paired) -> list[str]:
     per_seed = "; ".join(f"s{seed}: {c.gained} / {c.lost}" for seed, c in p.per_seed)
     ratio = "–" if p.length_ratio is None else f"{p.length_ratio:.2f} ×"
     return [
-        p.task, p.label, f"{p.frames:,}", str(len(p.per_seed)), f"{100 * p.bc_success:.1f} %",
+        p.task, p.label, f"{p.frames:,}", str(len(p.per_seed)), f"{100 * p.reference_success:.1f} %",
         f"{100 * p.success:.1f} %", counts(p), per_seed, ratio,
     ]  # fmt: skip
 
 
-def paired_markdown(paired: Sequence[Paired]) -> list[str]:
-    """The markdown lines of the state-by-state comparison ([] without pairs)."""
+def paired_title(reference: str = "BC") -> str:
+    """The heading of a state-by-state table against ``reference``."""
+    return f"Against {reference}, state by state"
+
+
+def paired_markdown(paired: Sequence[Paired], reference: str = "BC") -> list[str]:
+    """The markdown lines of the state-by-state comparison with ``reference`` ([] without pairs)."""
     if not paired:
         return []
-    lines = ["", "### Against BC, state by state", "", _PAIRED_NOTE, ""]
-    lines += ["| " + " | ".join(PAIRED_HEADER) + " |", "|" + "---|" * len(PAIRED_HEADER)]
+    note = _PAIRED_NOTE if reference == "BC" else _METHOD_NOTE.format(reference=reference)
+    header = paired_header(reference)
+    lines = ["", f"### {paired_title(reference)}", "", note, ""]
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(c.replace("|", "\\|") for c in paired_cells(p)) + " |" for p in paired]
     return lines
 
@@ -187,4 +234,8 @@ _PAIRED_NOTE = (
     "Each method against the same seed's BC base on the same held-out states: states gained / lost "
     "(solved by one and not the other), with the exact sign test over the pooled (seed, state) pairs, and "
     "the mean length of successful episodes against BC's."
+)
+_METHOD_NOTE = (
+    "Each method against {reference} on the same BC base, at the same frame count, on the same held-out "
+    "states: states gained / lost, with the exact sign test over the pooled (seed, state) pairs."
 )

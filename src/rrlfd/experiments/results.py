@@ -47,11 +47,13 @@ from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
 from rrlfd.experiments.claims import NOTE as CLAIMS_NOTE
 from rrlfd.experiments.claims import claim_rows, claims_markdown
 from rrlfd.experiments.paired import (
-    PAIRED_HEADER,
     Paired,
     pair_with_bc,
+    pair_with_method,
     paired_cells,
+    paired_header,
     paired_markdown,
+    paired_title,
     state_success,
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
@@ -340,14 +342,22 @@ def _method_note(results: Results, reps: int) -> str:
     )
 
 
-def markdown(results: Results, title: str, reps: int = DEFAULT_REPS, paired: Sequence[Paired] = ()) -> str:
-    """The tables of ``results.md``: per task, all tasks, then against BC (for a README to include)."""
+def markdown(
+    results: Results,
+    title: str,
+    reps: int = DEFAULT_REPS,
+    paired: Sequence[Paired] = (),
+    head_to_head: Mapping[str, Sequence[Paired]] | None = None,
+) -> str:
+    """The tables of ``results.md``: per task, all tasks, against BC, then against each method asked for."""
     lines = [f"# {title}", "", _method_note(results, reps)]
     groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
         lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
     lines += claims_markdown(results, paired) + paired_markdown(paired)
+    for reference, pairs in (head_to_head or {}).items():
+        lines += paired_markdown(pairs, reference)
     return "\n".join(lines) + "\n"
 
 
@@ -372,6 +382,7 @@ def write_results(
     random_state: np.random.RandomState | None = None,
     extra_sections: Sequence[str] = (),
     against_bc: bool = True,
+    against: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Aggregate a results table and write ``results.md``, ``index.html`` and the figures under ``out_dir``.
 
@@ -385,14 +396,17 @@ def write_results(
         extra_sections: HTML sections appended to the page (the quickstart's stages, settings, files).
         against_bc: add each method against its BC, state by state, and the paper's claims
             (``rrlfd.experiments.paired``; needs the run directories' episodes).
+        against: methods of the table to compare every other RL method with, on the same base and frames.
 
     Returns:
         The summary: paths written, and each task's and variant's final mean success with its interval.
 
     Raises:
         DataError: no ``results.csv`` (or an empty or damaged one).
+        ConfigError: a method of ``against`` that the table does not have.
     """
     rows = read_rows(out_dir / RESULTS_FILE) if rows is None else list(rows)
+    head_to_head = {name: pair_with_method(out_dir, rows, name) for name in against}
     results = aggregate(rows, reps=reps, random_state=random_state)
     out_dir.mkdir(parents=True, exist_ok=True)
     films = film_videos(out_dir, results) if videos is True else dict(videos or {})
@@ -401,8 +415,9 @@ def write_results(
         sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
     paired = pair_with_bc(out_dir, rows) if against_bc else []
     sections += _paired_sections(results, paired)
+    sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
-    md.write_text(markdown(results, title, reps, paired))
+    md.write_text(markdown(results, title, reps, paired, head_to_head))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -412,6 +427,7 @@ def write_results(
         **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
         "videos": {task: str(film.path) for task, film in films.items()},
         **({"against_bc": _paired_summary(paired)} if paired else {}),
+        **({"against": {name: _paired_summary(p) for name, p in head_to_head.items()}} if against else {}),
     }
 
 
@@ -428,12 +444,16 @@ def _paired_sections(results: Results, paired: Sequence[Paired]) -> list[str]:
                 f"<p>{html.escape(CLAIMS_NOTE)}</p>" + table(CLAIMS_HEADER, claims),
             )
         )
+    return [*out, _paired_table(paired)]
+
+
+def _paired_table(paired: Sequence[Paired], reference: str = "BC") -> str:
     rows = [[html.escape(c) for c in paired_cells(p)] for p in paired]
-    return [*out, section("Against BC, state by state", table(PAIRED_HEADER, rows))]
+    return section(paired_title(reference), table(paired_header(reference), rows))
 
 
 def _paired_summary(paired: Sequence[Paired]) -> dict[str, dict[str, Any]]:
-    """Task -> variant -> its final frame count's pooled comparison with BC."""
+    """Task -> variant -> its final frame count's pooled comparison with its reference."""
     out: dict[str, dict[str, Any]] = {}
     for p in paired:  # frames increase within a variant: the last one stays
         out.setdefault(p.task, {})[p.label] = {"frames": p.frames, **p.pooled.as_dict()}
