@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from rrlfd.cli import main
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, write_rows
 
 _MARKER = "evil_ran"
 
@@ -56,6 +57,11 @@ def build_workspace(ws: Path) -> Path:
         weights.write_bytes(weights.read_bytes()[:100])
     (ws / "typo.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethod: {}\n")
     (ws / "pick.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethods: {}\n")
+    bc_row = ResultRow(
+        task="pick", method="bc", options="{}", seed=0, frames=0, success=0.5, ci_low=0.2, ci_high=0.8,
+        episodes=10, success_length=40.0, wall_s=1.0, machine="cpu", run="bc",
+    )  # fmt: skip
+    write_rows(ws / "table" / RESULTS_FILE, [bc_row])
     (ws / "bad.yaml").write_text("tasks: [pick\n")
     (ws / "nan_base.py").write_text(
         "import torch\nfrom rrlfd.rl.residual import ScriptedBase\n\n"
@@ -169,7 +175,13 @@ CASES = [
     ("sweep spec not YAML", "sweep {ws}/bad.yaml --out {new}/s", "not valid YAML"),
     ("missing sweep spec", "sweep {ws}/none.yaml --out {new}/s", "does not exist"),
     ("sweep of a task not in its spec", "sweep {ws}/pick.yaml --out {new}/s --tasks door", "no task 'door'"),
+    (
+        "sweep of a method not in its spec",
+        "sweep {ws}/pick.yaml --out {new}/s --methods td3",
+        "no method 'td3'",
+    ),
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
+    ("results against a method not in the table", "results {ws}/table --against td3", "no such RL method"),
     (
         "residual into a BC run",
         "train-residual --base scripted --task pick --out {ws}/bc --preset tiny",

@@ -170,7 +170,7 @@ class SweepSpec:
             if unknown:
                 raise ConfigError(
                     f"the spec {self.name!r} has no {kind} {unknown[0]!r}; its {kind}s are: "
-                    f"{', '.join(map(str, have))}."
+                    f"{', '.join(map(str, have)) or '(none)'}."
                 )
         keep = tuple(task for task in self.tasks if task in tasks) if tasks else self.tasks
         per_task = {task: entry for task, entry in self.per_task.items() if task in keep}
