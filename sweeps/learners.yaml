@@ -3,7 +3,8 @@
 # (BC features + robot state), evaluated at 10k, 25k, 50k and 100k frames on the quickstart spec's three
 # Pick bases (`--out` the same directory and its demos and bases are reused). Push and Door:
 # sweeps/learners_push_door.yaml. About 4 hours with two slots on a 2-core machine; resumable.
-#   rrlfd sweep sweeps/learners.yaml --out runs/pick && rrlfd results runs/pick
+#   rrlfd sweep sweeps/learners.yaml --out runs/pick && rrlfd results runs/pick --against dmpo-fast
+# (`--methods dmpo-fast td3-fast --max-frames 50000` first: the two learners to 50k; the rest resumes them.)
 name: learners
 tasks: [pick]
 seeds: [0, 1, 2]
