@@ -17,7 +17,7 @@ import yaml
 
 from rrlfd.errors import ConfigError
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep
+from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep, sweep_status
 from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
 TINY = Path(__file__).resolve().parents[2] / "sweeps" / "tiny.yaml"
@@ -246,6 +246,9 @@ def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
         if s == "done"
     }
     assert 3 <= len(before) < 10
+    states = {s["cell"]: s["state"] for s in sweep_status(spec, out)}
+    assert {c for c, s in states.items() if s == "done"} == set(before)
+    assert set(states.values()) <= {"done", "interrupted", "pending"} and "interrupted" in states.values()
 
     again = run_sweep(spec, out, threads=1, say=lambda line: None)
     assert again["reused"] == len(before) and again["ran"] == 10 - len(before) and again["failed"] == 0
@@ -258,6 +261,10 @@ def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
     third = run_sweep(spec, out, threads=1, say=lambda line: None)
     assert (third["reused"], third["ran"]) == (10, 0)
     assert read_rows(out / RESULTS_FILE) == table
+    status = {s["cell"]: s for s in sweep_status(spec.only(max_frames=100), out)}
+    assert status["cells/pick/residual/default/seed0"]["state"] == "changed"  # to run again, to 100 frames
+    assert status["cells/pick/residual/default/seed0"]["progress"].startswith("100: ")
+    assert status["cells/pick/bc/default/seed0"]["state"] == "done"
 
 
 @pytest.mark.slow
@@ -281,16 +288,26 @@ def test_a_failing_cell_is_recorded_its_dependents_skipped_and_the_rest_go_on(tm
     assert (again["reused"], again["ran"], again["failed"]) == (3, 2, 2)
     record = json.loads((tmp_path / "cells/pick/bad/default/seed0" / CELL_FILE).read_text())
     assert record["attempts"] == 2 and "--c -1" in record["commands"][0]
+    status = {s["cell"]: s for s in sweep_status(spec, tmp_path)}
+    assert status["cells/pick/bad/default/seed0"]["state"] == "failed"
+    assert "must be > 0" in status["cells/pick/bad/default/seed0"]["error"]
 
 
 def test_a_second_sweep_into_the_same_directory_is_refused(tmp_path):
     import fcntl
 
     tmp_path.mkdir(exist_ok=True)
+    record = tmp_path / "data/pick" / CELL_FILE
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({"status": "running", "seconds": 5.0, "started_at": time.time() - 60}))
     with (tmp_path / ".sweep.lock").open("w") as f:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         with pytest.raises(ConfigError, match="another `rrlfd sweep` is running"):
             run_sweep(_spec(), tmp_path)
+        (data, *_) = sweep_status(_spec(), tmp_path)
+        assert (data["cell"], data["state"]) == ("data/pick", "running") and 65 <= data["seconds"] < 120
+    (data, bc, *_) = sweep_status(_spec(), tmp_path)  # the sweep holding the lock is gone
+    assert (data["state"], data["seconds"], bc["state"]) == ("interrupted", 5.0, "pending")
 
 
 @pytest.mark.slow

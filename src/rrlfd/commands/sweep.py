@@ -41,6 +41,8 @@ class Args:
     """Cores per cell: torch threads and evaluation workers (0: this machine's cores / slots)."""
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
+    status: bool = False
+    """Print each cell's state (done, running, interrupted, failed, pending) and its results; run nothing."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -56,7 +58,23 @@ def run(args: Args) -> dict[str, Any]:
             for command in cell.commands:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         summary: dict[str, Any] = {"spec": spec.name, "cells": len(cells), "dry_run": True}
+    elif args.status:
+        summary = _print_status(spec, args.out)
     else:
         summary = run_sweep(spec, args.out, slots=args.slots, backend=args.backend, threads=args.threads)
     print_json_line(summary)
     return summary
+
+
+def _print_status(spec: Any, out: Path) -> dict[str, Any]:
+    from collections import Counter
+
+    from rrlfd.eval.report import fmt_seconds
+    from rrlfd.experiments.sweep import sweep_status
+
+    states = sweep_status(spec, out)
+    width = max((len(s["cell"]) for s in states), default=4)
+    for s in states:
+        time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
+        print(f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {s['progress']}  {s['error']}".rstrip())
+    return {"spec": spec.name, "cells": len(states), **Counter(s["state"] for s in states)}

@@ -549,6 +549,62 @@ def run_sweep(
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
 
 
+def _sweep_running(out: Path) -> bool:
+    """Whether a sweep holds ``OUT``'s lock now."""
+    lock = out / _LOCK_FILE
+    if not lock.is_file():
+        return False
+    with lock.open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return False
+
+
+def _cell_state(sweep: _Sweep, cell: Cell, record: Mapping[str, Any], live: bool) -> str:
+    status = record.get("status")
+    if status == "done" and not sweep.is_done(cell):
+        return "changed"  # done with other commands: the next sweep runs it again (a run resumes)
+    if status == "running":
+        return "running" if live else "interrupted"
+    return status or "pending"
+
+
+def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
+    """The cell's latest results: its rows, else (an RL cell under way) its evaluations so far."""
+    rows = [(row["frames"], row["success"]) for row in record.get("rows", [])]
+    history = out / cell.run / EVAL_HISTORY_FILE
+    if not rows and cell.kind == "rl" and history.is_file():
+        rows = [(e["frames"], e["success_rate"]) for e in runs.read_json(history)["evaluations"]]
+    return ", ".join(f"{frames:,}: {100 * success:.1f} %" if frames else f"{100 * success:.1f} %"
+                     for frames, success in rows)  # fmt: skip
+
+
+def sweep_status(spec: SweepSpec, out: Path) -> list[dict[str, Any]]:
+    """Every cell of ``spec`` in ``out`` as it stands, in the plan's order (reads, never writes).
+
+    Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
+    ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``attempts``, its
+    results so far (``progress``: success at each budget) and its error.
+    """
+    out = out.resolve()
+    sweep, live = _Sweep(spec, out, threads=1, say=lambda line: None), _sweep_running(out)
+    states = []
+    for cell in sweep.cells:
+        record = sweep.read_record(cell)
+        state, seconds = _cell_state(sweep, cell, record, live), record.get("seconds", 0.0)
+        if state == "running" and "started_at" in record:
+            seconds += max(0.0, time.time() - record["started_at"])
+        states.append({
+            "cell": cell.id, "state": state, "seconds": round(seconds, 1),
+            "attempts": record.get("attempts", 0), "progress": _progress(out, cell, record),
+            "error": record.get("error", ""),
+        })  # fmt: skip
+    return states
+
+
 def _canonical_table(path: Path, rows: list[ResultRow]) -> Path:
     """Rewrite the table as this spec's rows in plan order, then any other rows it held (earlier specs')."""
     from rrlfd.experiments.table import read_rows
