@@ -183,7 +183,7 @@ def pair_with_method(
         ref = groups.get((task, reference, base_options(options)))
         if method in (BC_METHOD, reference) or ref is None:
             continue
-        label = next(iter(next(iter(ref.values())).values())).label
+        (label,) = {row.label for by_seed in ref.values() for row in by_seed.values()}  # one variant
         for frames in sorted(set(by_frames) & set(ref)):
             paired = _pair(out_dir, ref[frames], by_frames[frames], successes, reference=label)
             out += [paired] if paired is not None else []
