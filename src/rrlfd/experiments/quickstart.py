@@ -66,7 +66,7 @@ QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
     # docs/results.md and benchmarks/residual_throughput.md.
     "cpu": QuickstartPreset(
         demos=100, image_size=64, camera="workspace", viewpoints=5, bc_preset="cpu", epochs=12,
-        residual_preset="fast", visible_state="robot", base_features=True, frames=50_000, eval_every=25_000,
+        residual_preset="fast", visible_state="robot", base_features=True, frames=50_000, eval_every=50_000,
         eval_episodes=200, num_envs=8, learner="td3",
     ),
     "tiny": QuickstartPreset(
