@@ -1,6 +1,7 @@
 # The full-state residual beside the paper's inputs on the UR5 tasks (the issue on all seven tasks): the
 # residual that also sees the object positions (privileged, `residual.visible-state: full`), on the demos
-# and BC bases of sweeps/seven_tasks.yaml (`--out` the same directory and they are shared).
+# and BC bases of sweeps/seven_tasks.yaml (`--out` the same directory and they are shared), with its learner
+# and budgets.
 #   rrlfd sweep sweeps/full_state_residual.yaml --out runs/seven && rrlfd results runs/seven
 name: full-state-residual
 tasks: [pick, bowl, push]
@@ -13,5 +14,5 @@ methods:
   residual-full-state:
     method: residual
     preset: fast
-    budgets: [12500, 25000]
-    options: {residual.visible-state: full, residual.base-features: true, num-envs: 8}
+    budgets: [10000, 25000, 50000, 100000]
+    options: {learner: td3, residual.visible-state: full, residual.base-features: true, num-envs: 8}

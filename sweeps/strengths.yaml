@@ -12,11 +12,11 @@ collect: {episodes: 100, image-size: 64, viewpoints: 5, camera: workspace}
 bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
 bc_grid: {bc.data.max-episodes: [25, 50]}
 methods:
-  residual:
+  td3-fast:
     method: residual
     preset: fast
-    budgets: [12500, 25000]
+    budgets: [10000, 25000, 50000, 100000]
     bases: all
-    options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+    options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
 per_task:
   door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
