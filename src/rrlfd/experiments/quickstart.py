@@ -62,8 +62,8 @@ class QuickstartPreset:
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
-    # The sizes, and why the residual sees the paper's inputs (BC features + robot state) on 8 envs:
-    # docs/results.md and benchmarks/residual_throughput.md.
+    # The sizes, and why the residual sees the paper's inputs (BC features + robot state) on 8 envs and
+    # learns with TD3 for 50k frames: docs/results.md, benchmarks/residual_{throughput,learners}.md.
     "cpu": QuickstartPreset(
         demos=100, image_size=64, camera="workspace", viewpoints=5, bc_preset="cpu", epochs=12,
         residual_preset="fast", visible_state="robot", base_features=True, frames=50_000, eval_every=50_000,
