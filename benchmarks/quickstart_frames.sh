@@ -13,6 +13,7 @@ mkdir -p "$ROOT"
 grep -m1 "model name" /proc/cpuinfo | tee "$ROOT/machine.txt"
 resume() {
   local seed=$1 run="$ROOT/seed$1"
+  [ -f "$run/eval/residual_$(printf %09d "$FRAMES")/episodes.csv" ] && return
   [ -d "$run" ] || cp -r "$QS/seed$seed/runs/quickstart/residual" "$run"
   OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 "$REPO/.venv/bin/rrlfd" train-residual --config "$run/config.yaml" \
     --out "$run" --frames "$FRAMES" --residual.eval-frames "$FRAMES" --residual.eval-workers 1 \
