@@ -67,6 +67,8 @@ def test_only_keeps_the_named_methods_and_caps_their_budgets_in_the_cells_comman
     td3 = spec.only(methods=("td3",))
     assert [m.name for m in td3.methods] == ["td3"]
     assert {cell.method for cell in plan_cells(td3, Path("out"))} == {"data", "bc", "td3"}
+    bases = spec.only(methods=("bc",))  # the bases alone, e.g. built with other slots than the methods
+    assert bases.methods == () and {cell.method for cell in plan_cells(bases, Path("out"))} == {"data", "bc"}
     capped = spec.only(methods=("residual",), max_frames=150)
     assert [m.budgets for m in capped.methods] == [(100,)]
     (train,) = next(cell for cell in plan_cells(capped, Path("out")) if cell.kind == "rl").commands
@@ -77,7 +79,7 @@ def test_only_keeps_the_named_methods_and_caps_their_budgets_in_the_cells_comman
     )
     with pytest.raises(ConfigError, match=r"--max-frames 150 is below every budget of 'td3' \(200\)"):
         spec.only(max_frames=150)
-    with pytest.raises(ConfigError, match="has no method 'sac'; its methods are: residual, td3"):
+    with pytest.raises(ConfigError, match="has no method 'sac'; its methods are: bc, residual, td3"):
         spec.only(methods=("sac",))
 
 

@@ -29,7 +29,8 @@ class Args:
     seeds: tuple[int, ...] = ()
     """Run only these of the spec's seeds (e.g. one seed of every task first)."""
     methods: tuple[str, ...] = ()
-    """Run only these of the spec's methods (by their names in the spec), beside the bases they need."""
+    """Run only these of the spec's methods (by their names in the spec), beside the bases they need;
+    `bc`: the bases alone."""
     max_frames: int = 0
     """Cap every method's budgets at this many frames (0: the spec's); the whole spec later resumes them."""
     slots: int = 1

@@ -160,7 +160,7 @@ class SweepSpec:
         Raises:
             ConfigError: a task, seed or method the spec does not list, or a cap below a method's budgets.
         """
-        names = tuple(method.name for method in self.methods)
+        names = ("bc", *(method.name for method in self.methods))  # `bc`: the bases alone
         for kind, wanted, have in (
             ("task", tasks, self.tasks),
             ("seed", seeds, self.seeds),
