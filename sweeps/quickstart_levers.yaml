@@ -1,8 +1,9 @@
-# The levers of the paper's grid on the quickstart (the issue on a fast residual loop: the quickstart must beat
-# its base on three seeds): the residual scale c and TD3's exploration σ around the quickstart's (c = 1,
-# σ = 0.1), on the quickstart's own bases (quickstart.yaml's demos and BC), TD3 `fast` at the quickstart's
-# 50k frames, the paper's inputs. `--slots 1` gives every cell `rrlfd quickstart`'s two threads, so the bases
-# and the (1.0, 0.1) cell are the quickstart's own; `--seeds 1` first (the strong base, where it gained nothing).
+# The levers on the quickstart (the issue on a fast residual loop: it must beat its base on three seeds):
+# the paper's grid, the residual scale c and TD3's exploration σ around the quickstart's (c = 1, σ = 0.1), and
+# TD3+BC's pull toward the base (α = 0.1 there; a larger α lets the residual move further). On the quickstart's
+# own bases (quickstart.yaml's demos and BC), TD3 `fast` at its 50k frames, the paper's inputs. `--slots 1`
+# gives every cell `rrlfd quickstart`'s two threads, so the bases and the (1.0, 0.1) cell are the quickstart's
+# own; `--seeds 1` first (the strong base, where it gained nothing).
 #   rrlfd sweep sweeps/quickstart_levers.yaml --out runs/qs --slots 1 && rrlfd results runs/qs
 name: quickstart-levers
 tasks: [pick]
@@ -20,3 +21,10 @@ methods:
     grid:
       c: [0.33, 1.0]
       td3.exploration-std: [0.03, 0.1]
+  residual-td3-alpha:
+    method: residual
+    preset: fast
+    budgets: [50000]
+    options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
+    grid:
+      td3.bc-alpha: [0.3, 1.0]
