@@ -20,7 +20,7 @@ methods:
     options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
     grid:
       c: [0.33, 1.0]
-      td3.exploration-std: [0.03, 0.1]
+      td3.exploration-std: [0.1, 0.03]
   residual-td3-alpha:
     method: residual
     preset: fast
