@@ -179,6 +179,8 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
         _spec(bc_grid={"epochs": [1, 2]})
     with pytest.raises(ConfigError, match="bases must be `default` or `all`"):
         _spec(methods={"r": {"method": "residual", "budgets": [5], "bases": "some"}})
+    with pytest.raises(ConfigError, match="`bc` always runs; do not list it"):
+        _spec(methods={"bc": {"method": "residual", "budgets": [5]}})
 
 
 def test_ingested_demos_are_one_data_cell_that_every_seed_of_the_task_shares(tmp_path):
