@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import re
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import imageio.v3 as iio
 import pytest
+import yaml
 
 from rrlfd import runs
 from rrlfd.cli import main
@@ -224,7 +226,7 @@ def test_adroit_quickstart_needs_an_expert(tmp_path):
 def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(tmp_path):
     args = Args(
         task="pick", out=tmp_path / "qs", preset="tiny", eval_every=200, visible_state="full",
-        base_features=False, workers=1, progress=False, learner="td3",
+        base_features=False, workers=1, progress=False, learner="td3", c=0.5, exploration_std=0.05,
     )  # fmt: skip
     run(args)
     evaluations = json.loads((tmp_path / "qs" / "residual" / "evaluations.json").read_text())["evaluations"]
@@ -236,8 +238,12 @@ def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(t
     assert summary["residual_inputs"] == "base action + robot state + object positions (privileged)"
     assert summary["learner"] == "td3" and summary["residual_preset"] == "tiny"  # the flag reached the run
     assert meta["learner"] == "td3"
+    config = yaml.safe_load((tmp_path / "qs" / "residual" / "config.yaml").read_text())
+    assert config["residual"]["residual_scale"] == 0.5 and config["td3"]["exploration_std"] == 0.05
     index = (tmp_path / "qs" / "report" / "index.html").read_text()
     assert "object positions (privileged)" in index and "TD3, preset tiny" in index
+    with pytest.raises(ConfigError, match="pass `--learner td3` with it."):
+        run(dataclasses.replace(args, learner="dmpo", out=tmp_path / "other"))
     rows = read_rows(tmp_path / "qs" / "report" / RESULTS_FILE)
     assert [(r.method, r.frames) for r in rows] == [("bc", 0), ("residual-td3", 200)]
 

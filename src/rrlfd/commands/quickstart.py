@@ -5,9 +5,10 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 1. collect scripted-expert demos with viewpoint randomization (``OUT/demos.h5``);
 2. train the BC base policy (``OUT/bc``);
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
-4. train the residual policy with DMPO on the frozen BC policy for a fixed frame budget (``OUT/residual``;
-   it sees the paper's inputs, the BC features and the robot state; ``--visible-state full
-   --base-features False`` gives the original's full-state residual, which reads the objects' positions);
+4. train the residual policy (TD3 at the `cpu` preset, or DMPO) on the frozen BC policy for a fixed frame
+   budget (``OUT/residual``; it sees the paper's inputs, the BC features and the robot state;
+   ``--visible-state full --base-features False`` gives the original's full-state residual, which reads
+   the objects' positions);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """
@@ -63,6 +64,10 @@ class Args:
     original's full-state residual). Default: the preset's on UR5, True on Adroit."""
     learner: Literal["dmpo", "td3"] | None = None
     """The residual's learner: `dmpo` (the paper's) or `td3` (default: the preset's)."""
+    c: float | None = None
+    """The residual's scale c: env action = base + c·σ·residual (default: the preset's)."""
+    exploration_std: float | None = None
+    """TD3's acting noise σ, in units of the action bound (default: the preset's; TD3 only)."""
     seed: int = 0
     """Seed of the demo seeds, BC and the residual (a different seed is a different experiment)."""
     workers: int = 0
@@ -84,7 +89,13 @@ def plan(args: Args) -> Any:
     visible_state, base_features = residual_inputs(args.visible_state, args.base_features, preset, spec.suite)
     flags = ("demos", "image_size", "camera", "epochs", "frames", "eval_every", "eval_episodes", "learner")
     overrides = {name: getattr(args, name) for name in flags if getattr(args, name)}
+    if args.c is not None:
+        overrides["residual_scale"] = args.c
+    if args.exploration_std is not None:
+        overrides["exploration_std"] = args.exploration_std
     sizes = dataclasses.replace(preset, **overrides, visible_state=visible_state, base_features=base_features)
+    if sizes.exploration_std is not None and sizes.learner != "td3":
+        raise ConfigError("`--exploration-std` is TD3's acting noise; pass `--learner td3` with it.")
     return QuickstartPlan(spec, args.out, sizes, args.expert, args.seed, args.workers, args.progress)
 
 

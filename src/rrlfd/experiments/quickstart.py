@@ -59,6 +59,10 @@ class QuickstartPreset:
     num_envs: int
     learner: str = "dmpo"
     """The residual's learner (``ResidualConfig.learner``), with the residual preset's settings for it."""
+    residual_scale: float = 1.0
+    """c, the residual's scale (``ResidualConfig.residual_scale``)."""
+    exploration_std: float | None = None
+    """TD3's acting σ (``TD3Config.exploration_std``; ``None``: the residual preset's)."""
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
@@ -210,10 +214,14 @@ def residual_stage(plan: QuickstartPlan, bc_dir: Path) -> tuple[dict[str, Any], 
         base_features=base_features,
         num_envs=sizes.num_envs,
         learner=sizes.learner,
+        residual_scale=sizes.residual_scale,
     )
+    td3 = RESIDUAL_PRESETS[sizes.residual_preset].td3
+    if sizes.exploration_std is not None:
+        td3 = dataclasses.replace(td3, exploration_std=sizes.exploration_std)
     done_before = (res_dir / runs.SUMMARY_FILE).is_file()
     summary = train_residual(
-        f"bc:{bc_dir}", plan.spec.name, res_dir, preset=sizes.residual_preset, residual=cfg,
+        f"bc:{bc_dir}", plan.spec.name, res_dir, preset=sizes.residual_preset, residual=cfg, td3=td3,
         progress=plan.progress,
     )  # fmt: skip
     runs.write_json(res_dir / runs.SUMMARY_FILE, summary)
@@ -324,10 +332,19 @@ def _report_settings(plan: QuickstartPlan) -> dict[str, Any]:
         "BC epochs": sizes.epochs,
         "residual inputs": _inputs(plan),
         "residual learner": f"{sizes.learner.upper()}, preset {sizes.residual_preset}",
+        "residual scale c": sizes.residual_scale,
+        **({"TD3 exploration σ": _exploration_std(sizes)} if sizes.learner == "td3" else {}),
         "residual frames": sizes.frames,
         "held-out episodes": sizes.eval_episodes,
         "seed": plan.seed,
     }
+
+
+def _exploration_std(sizes: QuickstartPreset) -> float:
+    """TD3's acting σ of this quickstart: its own, else the residual preset's."""
+    if sizes.exploration_std is not None:
+        return sizes.exploration_std
+    return RESIDUAL_PRESETS[sizes.residual_preset].td3.exploration_std
 
 
 def run_quickstart(plan: QuickstartPlan) -> dict[str, Any]:
