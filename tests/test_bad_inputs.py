@@ -141,6 +141,7 @@ CASES = [
     ("base of another task", "train-residual --bc {ws}/bc --task push --out {new}/r", "push"),
     ("zero frames", "train-residual --bc {ws}/bc --out {new}/r --frames 0", "frames"),
     ("negative scale", "train-residual --bc {ws}/bc --out {new}/r --c -1", "residual_scale"),
+    ("TD3's noise on DMPO", "quickstart --learner dmpo --exploration-std 0.1 --out {new}/q", "learner td3"),
     ("unknown base kind", "train-residual --base foo:bar --task pick --out {new}/r", "foo"),
     (
         "missing base module",
