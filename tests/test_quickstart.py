@@ -251,14 +251,15 @@ def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(t
 @pytest.mark.parametrize(
     ("visible_state", "base_features", "suite", "expected"),
     [
-        (None, None, "ur5", ("robot", True)),  # the paper's inputs
-        (None, None, "adroit", ("robot", True)),
-        ("full", False, "ur5", ("full", False)),  # the original's full-state residual
-        ("full", None, "ur5", ("full", True)),
+        (None, None, "ur5", ("full", False)),  # the original's full-state residual
+        (None, None, "adroit", ("robot", True)),  # no object positions there: the paper's inputs
+        ("robot", True, "ur5", ("robot", True)),  # the paper's inputs
+        ("robot", None, "ur5", ("robot", False)),
+        (None, True, "ur5", ("full", True)),
         (None, False, "adroit", ("robot", False)),
     ],
 )
-def test_the_cpu_preset_shows_the_residual_the_papers_inputs_unless_told(
+def test_the_cpu_preset_shows_ur5_residuals_the_full_state_and_adroit_ones_the_papers_inputs(
     visible_state, base_features, suite, expected
 ):
     assert residual_inputs(visible_state, base_features, QUICKSTART_PRESETS["cpu"], suite) == expected

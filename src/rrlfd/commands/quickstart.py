@@ -6,9 +6,9 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 2. train the BC base policy (``OUT/bc``);
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
 4. train the residual policy (TD3 at the `cpu` preset, or DMPO) on the frozen BC policy for a fixed frame
-   budget (``OUT/residual``; it sees the paper's inputs, the BC features and the robot state;
-   ``--visible-state full --base-features False`` gives the original's full-state residual, which reads
-   the objects' positions);
+   budget (``OUT/residual``; on UR5 at the `cpu` preset it is the original's full-state residual, which
+   reads the objects' positions and not the BC features; ``--visible-state robot --base-features True``
+   gives it the paper's inputs, the BC features and the robot state);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """

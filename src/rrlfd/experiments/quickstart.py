@@ -66,11 +66,12 @@ class QuickstartPreset:
 
 
 QUICKSTART_PRESETS: dict[str, QuickstartPreset] = {
-    # The sizes, and why the residual sees the paper's inputs (BC features + robot state) on 8 envs and
-    # learns with TD3 for 50k frames: docs/results.md, benchmarks/residual_{throughput,learners}.md.
+    # The sizes, and why the residual sees the original's full state (robot state + object positions, no BC
+    # features) on 8 envs and learns with TD3 for 50k frames: on one of three bases the paper's inputs did
+    # not beat BC at this budget (docs/results.md, benchmarks/residual_{throughput,learners}.md).
     "cpu": QuickstartPreset(
         demos=100, image_size=64, camera="workspace", viewpoints=5, bc_preset="cpu", epochs=12,
-        residual_preset="fast", visible_state="robot", base_features=True, frames=50_000, eval_every=50_000,
+        residual_preset="fast", visible_state="full", base_features=False, frames=50_000, eval_every=50_000,
         eval_episodes=200, num_envs=8, learner="td3",
     ),
     "tiny": QuickstartPreset(
