@@ -36,6 +36,7 @@ from rrlfd.experiments.results import RESULTS_MD, aggregate, film_videos, write_
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, machine_name, row_from_evaluation, write_rows
 from rrlfd.policies import read_run_info
 from rrlfd.rl.residual import EVAL_HISTORY_FILE, RESIDUAL_PRESETS, describe_inputs
+from rrlfd.rl.td3 import TD3Config
 
 STAGES_FILE = "stages.json"
 
@@ -217,12 +218,9 @@ def residual_stage(plan: QuickstartPlan, bc_dir: Path) -> tuple[dict[str, Any], 
         learner=sizes.learner,
         residual_scale=sizes.residual_scale,
     )
-    td3 = RESIDUAL_PRESETS[sizes.residual_preset].td3
-    if sizes.exploration_std is not None:
-        td3 = dataclasses.replace(td3, exploration_std=sizes.exploration_std)
     done_before = (res_dir / runs.SUMMARY_FILE).is_file()
     summary = train_residual(
-        f"bc:{bc_dir}", plan.spec.name, res_dir, preset=sizes.residual_preset, residual=cfg, td3=td3,
+        f"bc:{bc_dir}", plan.spec.name, res_dir, preset=sizes.residual_preset, residual=cfg, td3=_td3(sizes),
         progress=plan.progress,
     )  # fmt: skip
     runs.write_json(res_dir / runs.SUMMARY_FILE, summary)
@@ -334,18 +332,19 @@ def _report_settings(plan: QuickstartPlan) -> dict[str, Any]:
         "residual inputs": _inputs(plan),
         "residual learner": f"{sizes.learner.upper()}, preset {sizes.residual_preset}",
         "residual scale c": sizes.residual_scale,
-        **({"TD3 exploration σ": _exploration_std(sizes)} if sizes.learner == "td3" else {}),
+        **({"TD3 exploration σ": _td3(sizes).exploration_std} if sizes.learner == "td3" else {}),
         "residual frames": sizes.frames,
         "held-out episodes": sizes.eval_episodes,
         "seed": plan.seed,
     }
 
 
-def _exploration_std(sizes: QuickstartPreset) -> float:
-    """TD3's acting σ of this quickstart: its own, else the residual preset's."""
-    if sizes.exploration_std is not None:
-        return sizes.exploration_std
-    return RESIDUAL_PRESETS[sizes.residual_preset].td3.exploration_std
+def _td3(sizes: QuickstartPreset) -> TD3Config:
+    """TD3's settings of this quickstart: the residual preset's, with its own acting σ if it has one."""
+    td3 = RESIDUAL_PRESETS[sizes.residual_preset].td3
+    if sizes.exploration_std is None:
+        return td3
+    return dataclasses.replace(td3, exploration_std=sizes.exploration_std)
 
 
 def run_quickstart(plan: QuickstartPlan) -> dict[str, Any]:
