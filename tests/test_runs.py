@@ -3,6 +3,8 @@ version."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,6 +50,17 @@ def test_a_directory_that_is_not_a_run_is_refused(tmp_path: Path) -> None:
     (tmp_path / "mine" / "notes.txt").write_text("keep")
     with pytest.raises(ConfigError, match="is not an rrlfd run"):
         check_same_run(RunDir(tmp_path / "mine"), STORED)
+
+
+def test_a_killed_first_config_write_leaves_a_new_run(tmp_path: Path) -> None:
+    writer = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
+    folder = tmp_path / "killed"
+    folder.mkdir()
+    (folder / f".config.yaml.tmp-{writer.stdout.strip()}").write_text("kind: resid")
+    assert check_same_run(RunDir(folder), STORED) is False
+    assert not any(folder.iterdir())
 
 
 def test_ignored_keys_may_differ(run: RunDir) -> None:

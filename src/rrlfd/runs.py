@@ -23,7 +23,7 @@ from typing import Any
 import yaml
 
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.utils import atomic_write, to_jsonable
+from rrlfd.utils import atomic_write, remove_stale_temporaries, to_jsonable
 
 CONFIG_FILE = "config.yaml"
 RUN_FILE = "run.json"
@@ -230,12 +230,15 @@ def check_same_run(
             when it is at its default, which is what that run did.
 
     Returns:
-        ``False`` if the directory is new (absent or empty), ``True`` if it holds this run.
+        ``False`` if the directory is new (absent, empty, or holding only the temporary of a first
+        ``config.yaml`` that a killed process never renamed), ``True`` if it holds this run.
 
     Raises:
         ConfigError: if the directory holds something else: files but no ``config.yaml``, or a run with a
             different identity (the message lists the first differences).
     """
+    if not run.config.is_file():
+        remove_stale_temporaries(run.config)  # a kill during the first config write leaves only that
     if run.is_empty():
         return False
     if not run.config.is_file():
