@@ -254,7 +254,9 @@ def test_eval_every_the_residual_inputs_and_the_learner_reach_the_residual_run(t
         (None, None, "ur5", ("full", False)),  # the original's full-state residual
         (None, None, "adroit", ("robot", True)),  # no object positions there: the paper's inputs
         ("robot", True, "ur5", ("robot", True)),  # the paper's inputs
-        ("robot", None, "ur5", ("robot", False)),
+        ("robot", None, "ur5", ("robot", True)),  # a named state brings its usual features
+        ("full", None, "ur5", ("full", False)),
+        ("robot", False, "ur5", ("robot", False)),  # the ablation without features
         (None, True, "ur5", ("full", True)),
         (None, False, "adroit", ("robot", False)),
     ],

@@ -7,8 +7,8 @@ Stages (each one is reused or resumed when the command runs again in the same ``
 3. evaluate BC on the held-out states (``OUT/bc/eval/...``);
 4. train the residual policy (TD3 at the `cpu` preset, or DMPO) on the frozen BC policy for a fixed frame
    budget (``OUT/residual``; on UR5 at the `cpu` preset it is the original's full-state residual, which
-   reads the objects' positions and not the BC features; ``--visible-state robot --base-features True``
-   gives it the paper's inputs, the BC features and the robot state);
+   reads the objects' positions and not the BC features; ``--visible-state robot`` gives it the paper's
+   inputs, the BC features and the robot state);
 5. evaluate the residual agent on the same held-out states (the residual run's last evaluation);
 6. write ``OUT/report/index.html`` and print the summary line.
 """
@@ -61,7 +61,8 @@ class Args:
     `full` (also the object positions; UR5 only). Default: the preset's on UR5, `robot` on Adroit."""
     base_features: bool | None = None
     """Whether the residual sees the BC features (the paper: True; False with `--visible-state full`: the
-    original's full-state residual). Default: the preset's on UR5, True on Adroit."""
+    original's full-state residual). Default: with `--visible-state`, True for `robot` and False for `full`;
+    without it, the preset's on UR5, True on Adroit."""
     learner: Literal["dmpo", "td3"] | None = None
     """The residual's learner: `dmpo` (the paper's) or `td3` (default: the preset's)."""
     c: float | None = None

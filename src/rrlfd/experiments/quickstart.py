@@ -187,12 +187,14 @@ def residual_inputs(
 ) -> tuple[str, bool]:
     """(visible_state, base_features): the flags, else the preset's on UR5; on Adroit, the paper's.
 
-    Adroit has no object positions, so its residual sees the robot state and the BC features.
+    Adroit has no object positions, so its residual sees the robot state and the BC features. A named
+    state alone brings its usual features: ``robot`` the paper's inputs, ``full`` the original's
+    full-state residual (no features).
     """
     ur5 = suite == "ur5"
     visible = visible_state or (preset.visible_state if ur5 else "robot")
     if base_features is None:
-        base_features = preset.base_features if ur5 else True
+        base_features = preset.base_features if ur5 and visible_state is None else visible != "full"
     return visible, base_features
 
 
