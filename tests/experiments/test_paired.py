@@ -104,28 +104,49 @@ def _episodes(run_dir, name: str, solved: set[int]) -> None:
     path.write_text("seed,success\n" + "\n".join(lines) + "\n")
 
 
-def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_shows_it(tmp_path):
+def _budget_runs(tmp_path, method: str = "residual") -> list:
+    """A BC run and a residual run evaluated at 104 and 200 frames (8 envs overshot 100), on disk."""
     bc_dir, rl_dir = tmp_path / "bc", tmp_path / "rl"
     _episodes(bc_dir, f"eval/seed{DEFAULT_EVAL_SEED}_n{STATES}", {0})
     _episodes(rl_dir, "eval/residual_000000104", {0, 1, 2})
     _episodes(rl_dir, "eval/residual_000000200", {0, 1, 2, 3})
     records = [{"frames": f, "eval_dir": f"eval/residual_{f:09d}"} for f in (104, 200)]
     (rl_dir / "evaluations.json").write_text(json.dumps({"evaluations": records}))
+    return [
+        replace(row("bc", 0, 0, {0}), run="bc"),
+        replace(row(method, 0, 100, {0, 1, 2}), run="rl"),
+        replace(row(method, 0, 200, {0, 1, 2, 3}), run="rl"),
+    ]
+
+
+CLAIM = "| pick | 1 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 200 | 1 s | ✗ p = 0.25 | ✓ 2 / 0"
+
+
+def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_shows_it(tmp_path):
+    table = _budget_runs(tmp_path)
+    rl_dir = tmp_path / "rl"
     assert evaluation_dir(rl_dir, 100, STATES) == rl_dir / "eval/residual_000000104"  # 8 envs overshot
     assert evaluation_dir(rl_dir, 200, STATES) == rl_dir / "eval/residual_000000200"
-    table = [
-        replace(row("bc", 0, 0, {0}), run="bc"),
-        replace(row("residual", 0, 100, {0, 1, 2}), run="rl"),
-        replace(row("residual", 0, 200, {0, 1, 2, 3}), run="rl"),
-    ]
     summary = write_results(tmp_path, table, videos=False, reps=20)
     final = {"frames": 200, "gained": 3, "lost": 0, "p_value": 0.25}
     assert summary["against_bc"] == {"pick": {"residual": final}}
     md = (tmp_path / RESULTS_MD).read_text()
     assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
-    claim = "| pick | 1 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 200 | 1 s | ✗ p = 0.25 | ✓ 2 / 0"
-    assert claim in md, md
+    assert CLAIM in md, md
     assert "The paper&#x27;s claim, task by task" in (tmp_path / "index.html").read_text()
+
+
+def test_the_claims_are_checked_on_the_method_named(tmp_path):
+    table = _budget_runs(tmp_path, "td3-fast")
+    write_results(tmp_path, table, videos=False, reps=20)
+    assert "task by task" not in (tmp_path / RESULTS_MD).read_text()  # no `residual` rows
+    write_results(tmp_path, table, videos=False, reps=20, claims_on="td3-fast")
+    md = (tmp_path / RESULTS_MD).read_text()
+    assert CLAIM in md and "on the `td3-fast` rows" in md
+    with pytest.raises(
+        ConfigError, match=r"--claims-on 'dmpo': the table has no such RL method; .* td3-fast"
+    ):
+        write_results(tmp_path, table, videos=False, reps=20, claims_on="dmpo")
 
 
 def test_a_method_on_a_bc_grid_base_is_compared_with_that_base():

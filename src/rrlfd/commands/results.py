@@ -32,6 +32,8 @@ class Args:
     against: tuple[str, ...] = ()
     """Methods of the table (`dmpo-fast`) to meet every other RL method on the same base and frames, state by
     state (two learners head to head)."""
+    claims_on: str = "residual"
+    """The method whose rows the paper's claims are checked on, task by task (a spec's name: `td3-fast`)."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -39,7 +41,8 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.results import write_results
 
     summary = write_results(
-        args.dir, title=args.title, videos=args.videos, reps=args.reps, against=args.against
-    )
+        args.dir, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
+        claims_on=args.claims_on,
+    )  # fmt: skip
     print_json_line(summary)
     return summary

@@ -3,10 +3,11 @@
 The row holds BC's and the residual's final mean success over seeds with their 95 % intervals
 (``rrlfd.experiments.results``), the states gained and lost against BC pooled over seeds with the sign test
 and the successes' length against BC's (``rrlfd.experiments.paired``), the frames and the mean wall time of
-the residual's runs. The claims of Alakuijala et al. 2021 it marks, on the variant named ``residual``
-without options: the residual beats its BC base (pooled p < 0.05 with more states gained than lost), with
-little or no initial drop (its first evaluation is not significantly below BC), and its successes are
-shorter than BC's (21 % on average in the paper).
+the residual's runs. The claims of Alakuijala et al. 2021 it marks, on one method's variant without
+options (``residual`` unless the caller names another, as a spec's ``td3-fast``): the residual beats its
+BC base (pooled p < 0.05 with more states gained than lost), with little or no initial drop (its first
+evaluation is not significantly below BC), and its successes are shorter than BC's (21 % on average in
+the paper).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from rrlfd.experiments.aggregates import Aggregate, Results
 from rrlfd.experiments.paired import Paired, counts
 
 RESIDUAL = "residual"
-"""The method whose rows the claims are checked on."""
+"""The method whose rows the claims are checked on by default."""
 CLAIMS = ("beats BC", "little or no initial drop", "shorter successes")
 HEADER = (
     "task",
@@ -54,21 +55,24 @@ def _interval(agg: Aggregate, markup: bool) -> str:
     return fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup)
 
 
-def claim_rows(results: Results, paired: Sequence[Paired], markup: bool) -> list[list[str]]:
-    """One row (``HEADER``) per task that has BC and a plain ``residual`` compared state by state.
+def claim_rows(
+    results: Results, paired: Sequence[Paired], markup: bool, method: str = RESIDUAL
+) -> list[list[str]]:
+    """One row (``HEADER``) per task that has BC and ``method`` without options compared state by state.
 
     Args:
         results: the aggregated table (the means and intervals).
         paired: the state-by-state comparisons (``pair_with_bc``).
         markup: HTML cells (escaped text, intervals in grey), else markdown's plain text.
+        method: the residual's method name in the table.
     """
     rows = []
     for task in results.tasks:
         bc = results.bc(task)
-        plain = [v for v in results.of_task(task) if (v.final.method, v.final.options) == (RESIDUAL, "{}")]
+        plain = [v for v in results.of_task(task) if (v.final.method, v.final.options) == (method, "{}")]
         residual = plain[0] if plain else None
         curve = sorted(
-            (p for p in paired if p.task == task and p.method == RESIDUAL and p.options == "{}"),
+            (p for p in paired if p.task == task and p.method == method and p.options == "{}"),
             key=lambda p: p.frames,
         )
         if bc is None or residual is None or not curve:
@@ -85,19 +89,22 @@ def claim_rows(results: Results, paired: Sequence[Paired], markup: bool) -> list
     return rows
 
 
-NOTE = (
-    "The paper's claims checked task by task on the `residual` rows: BC and the residual's final mean "
-    "success over seeds [95 % interval]; the states gained / lost against the same seed's BC, pooled over "
-    "seeds, with the exact sign test (beats BC: p < 0.05 with more gained); the initial drop: the first "
-    "evaluation significantly below BC; the successes' mean length against BC's (the paper: 21 % shorter)."
-)
+def note(method: str = RESIDUAL) -> str:
+    """What the claims table shows, naming the method whose rows it checks."""
+    return (
+        f"The paper's claims checked task by task on the `{method}` rows: BC and the residual's final mean "
+        "success over seeds [95 % interval]; the states gained / lost against the same seed's BC, pooled "
+        "over seeds, with the exact sign test (beats BC: p < 0.05 with more gained); the initial drop: the "
+        "first evaluation significantly below BC; the successes' mean length against BC's (the paper: 21 % "
+        "shorter)."
+    )
 
 
-def claims_markdown(results: Results, paired: Sequence[Paired]) -> list[str]:
-    """The markdown lines of the per-task claims table ([] without a task to show)."""
-    rows = claim_rows(results, paired, markup=False)
+def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
+    """The markdown lines of the per-task claims table on ``method`` ([] without a task to show)."""
+    rows = claim_rows(results, paired, markup=False, method=method)
     if not rows:
         return []
-    lines = ["", "### The paper's claim, task by task", "", NOTE, ""]
+    lines = ["", "### The paper's claim, task by task", "", note(method), ""]
     lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     return lines + ["| " + " | ".join(row) + " |" for row in rows]

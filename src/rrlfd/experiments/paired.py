@@ -156,6 +156,16 @@ def pair_with_bc(
     return out
 
 
+def check_rl_method(rows: Sequence[ResultRow], method: str, flag: str) -> None:
+    """Raise a ConfigError naming ``flag`` unless ``method`` is an RL method of the table."""
+    methods = sorted({row.method for row in rows} - {BC_METHOD})
+    if method not in methods:
+        raise ConfigError(
+            f"{flag} {method!r}: the table has no such RL method; its methods are: "
+            f"{', '.join(methods) or '(none)'}."
+        )
+
+
 def pair_with_method(
     out_dir: Path, rows: Sequence[ResultRow], reference: str, successes: Successes = state_success
 ) -> list[Paired]:
@@ -171,12 +181,7 @@ def pair_with_method(
     Raises:
         ConfigError: ``reference`` is not a method of the table, or is BC.
     """
-    methods = sorted({row.method for row in rows} - {BC_METHOD})
-    if reference not in methods:
-        raise ConfigError(
-            f"--against {reference!r}: the table has no such RL method; its methods are: "
-            f"{', '.join(methods) or '(none)'}."
-        )
+    check_rl_method(rows, reference, "--against")
     groups = group_rows(rows)
     out = []
     for (task, method, options), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):

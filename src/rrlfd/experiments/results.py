@@ -44,10 +44,11 @@ from rrlfd.experiments.aggregates import (
     reference_variant,
 )
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
-from rrlfd.experiments.claims import NOTE as CLAIMS_NOTE
-from rrlfd.experiments.claims import claim_rows, claims_markdown
+from rrlfd.experiments.claims import RESIDUAL, claim_rows, claims_markdown
+from rrlfd.experiments.claims import note as claims_note
 from rrlfd.experiments.paired import (
     Paired,
+    check_rl_method,
     pair_with_bc,
     pair_with_method,
     paired_cells,
@@ -348,6 +349,7 @@ def markdown(
     reps: int = DEFAULT_REPS,
     paired: Sequence[Paired] = (),
     head_to_head: Mapping[str, Sequence[Paired]] | None = None,
+    claims_on: str = RESIDUAL,
 ) -> str:
     """The tables of ``results.md``: per task, all tasks, against BC, then against each method asked for."""
     lines = [f"# {title}", "", _method_note(results, reps)]
@@ -355,7 +357,7 @@ def markdown(
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
         lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
-    lines += claims_markdown(results, paired) + paired_markdown(paired)
+    lines += claims_markdown(results, paired, claims_on) + paired_markdown(paired)
     for reference, pairs in (head_to_head or {}).items():
         lines += paired_markdown(pairs, reference)
     return "\n".join(lines) + "\n"
@@ -383,6 +385,7 @@ def write_results(
     extra_sections: Sequence[str] = (),
     against_bc: bool = True,
     against: Sequence[str] = (),
+    claims_on: str = RESIDUAL,
 ) -> dict[str, Any]:
     """Aggregate a results table and write ``results.md``, ``index.html`` and the figures under ``out_dir``.
 
@@ -397,15 +400,19 @@ def write_results(
         against_bc: add each method against its BC, state by state, and the paper's claims
             (``rrlfd.experiments.paired``; needs the run directories' episodes).
         against: methods of the table to compare every other RL method with, on the same base and frames.
+        claims_on: the method whose rows the paper's claims are checked on (``residual``, or a spec's name).
 
     Returns:
         The summary: paths written, and each task's and variant's final mean success with its interval.
 
     Raises:
         DataError: no ``results.csv`` (or an empty or damaged one).
-        ConfigError: a method of ``against`` that the table does not have.
+        ConfigError: a method of ``against``, or a ``claims_on`` other than the default, that the table does
+            not have.
     """
     rows = read_rows(out_dir / RESULTS_FILE) if rows is None else list(rows)
+    if claims_on != RESIDUAL:  # the default may be absent: the table then has no claims
+        check_rl_method(rows, claims_on, "--claims-on")
     head_to_head = {name: pair_with_method(out_dir, rows, name) for name in against}
     results = aggregate(rows, reps=reps, random_state=random_state)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -414,10 +421,10 @@ def write_results(
     if results.overall:
         sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
     paired = pair_with_bc(out_dir, rows) if against_bc else []
-    sections += _paired_sections(results, paired)
+    sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
-    md.write_text(markdown(results, title, reps, paired, head_to_head))
+    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -431,17 +438,17 @@ def write_results(
     }
 
 
-def _paired_sections(results: Results, paired: Sequence[Paired]) -> list[str]:
+def _paired_sections(results: Results, paired: Sequence[Paired], claims_on: str) -> list[str]:
     """The HTML of the per-task claims and of the state-by-state comparison with BC ([] without pairs)."""
     if not paired:
         return []
     out = []
-    claims = claim_rows(results, paired, markup=True)
+    claims = claim_rows(results, paired, markup=True, method=claims_on)
     if claims:
         out.append(
             section(
                 "The paper's claim, task by task",
-                f"<p>{html.escape(CLAIMS_NOTE)}</p>" + table(CLAIMS_HEADER, claims),
+                f"<p>{html.escape(claims_note(claims_on))}</p>" + table(CLAIMS_HEADER, claims),
             )
         )
     return [*out, _paired_table(paired)]
