@@ -12,6 +12,8 @@ bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
 bc_grid: {bc.data.max-episodes: [25, 50]}
 methods: {}
 per_task:
+  bowl: {collect: {image-size: 84}}  # BC 15 % at 64 px with 100 demos (seed 0)
+  push: {collect: {image-size: 84}}  # BC 8 % at 64 px with 100 demos (seed 0, twice), 42 % at 84 px
   door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
   hammer: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}}
   pen: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/pen-v0.pickle}}

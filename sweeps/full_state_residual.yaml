@@ -16,3 +16,6 @@ methods:
     preset: fast
     budgets: [10000, 25000, 50000, 100000]
     options: {learner: td3, residual.visible-state: full, residual.base-features: true, num-envs: 8}
+per_task:
+  bowl: {collect: {image-size: 84}}  # BC 15 % at 64 px with 100 demos (seed 0)
+  push: {collect: {image-size: 84}}  # BC 8 % at 64 px with 100 demos (seed 0, twice), 42 % at 84 px

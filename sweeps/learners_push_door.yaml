@@ -25,4 +25,5 @@ methods:
     budgets: [10000, 25000, 50000, 100000]
     options: {residual.visible-state: robot, residual.base-features: true, num-envs: 8}
 per_task:
+  push: {collect: {image-size: 84}}  # BC 8 % at 64 px with 100 demos (seed 0, twice), 42 % at 84 px
   door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}

@@ -18,3 +18,5 @@ methods:
     grid:
       c: [0.1, 0.33, 1.0]
       dmpo.policy-init-std: [0.01, 0.1]
+per_task:
+  push: {collect: {image-size: 84}}  # BC 8 % at 64 px with 100 demos (seed 0, twice), 42 % at 84 px
