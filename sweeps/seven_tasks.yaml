@@ -6,7 +6,7 @@
 # TD3 `fast` learner on 8 envs, evaluated at 10k-100k frames (the cells of sweeps/learners_push_door.yaml's
 # td3-fast on seed 0), 200 held-out states. Estimated 20 hours to 50k on a 2-core machine, 25 to 100k;
 # resumable, so the table to 50k first, then the whole spec resumes each run to 100k:
-#   rrlfd sweep sweeps/seven_tasks.yaml --out runs/seven --max-frames 50000 && rrlfd results runs/seven --claims-on td3-fast
+#   rrlfd sweep sweeps/seven_tasks.yaml --out runs/seven --max-frames 50000 && rrlfd results runs/seven --spec sweeps/seven_tasks.yaml --claims-on td3-fast
 name: seven-tasks
 tasks: [pick, bowl, push, door, hammer, pen, relocate]
 seeds: [0, 1, 2]

@@ -2,7 +2,7 @@
 # BC from 25, 50 and 100 demos per seed (sweeps/bc_demos.yaml's bases), three seeds, and the residual with the
 # paper's inputs on each base, compared with its own base. The residual on the 100-demo bases is
 # sweeps/seven_tasks.yaml's: `--out` the same directory and every shared cell runs once.
-#   rrlfd sweep sweeps/strengths.yaml --out runs/seven && rrlfd results runs/seven --claims-on td3-fast
+#   rrlfd sweep sweeps/strengths.yaml --out runs/seven && rrlfd results runs/seven --spec sweeps/strengths.yaml --claims-on td3-fast
 name: strengths
 tasks: [pick, door]
 seeds: [0, 1, 2]

@@ -184,6 +184,11 @@ CASES = [
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
     ("results against a method not in the table", "results {ws}/table --against td3", "no such RL method"),
     (
+        "results of a spec the table lacks",
+        "results {ws}/table --spec {ws}/pick.yaml",
+        "has no row of the cells of spec",
+    ),
+    (
         "residual into a BC run",
         "train-residual --base scripted --task pick --out {ws}/bc --preset tiny",
         "different",

@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rrlfd.errors import ConfigError
+from rrlfd.cli import main
+from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep, sweep_status
-from rrlfd.experiments.table import RESULTS_FILE, read_rows
+from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep, spec_rows, sweep_status
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
 
 TINY = Path(__file__).resolve().parents[2] / "sweeps" / "tiny.yaml"
 
@@ -378,3 +379,25 @@ def test_sigterm_stops_the_sweep_and_its_running_command_promptly(tmp_path):
     assert str(out) not in ps  # no command of the sweep left running
     again = run_sweep(SweepSpec.from_file(spec), out, threads=1, say=lambda line: None)
     assert (again["reused"], again["ran"], again["failed"]) == (1, 1, 0)
+
+
+def _row(task: str, method: str, seed: int, frames: int, run: str) -> ResultRow:
+    return ResultRow(task, method, "{}", seed, frames, 0.5, 0.2, 0.8, 2, 40.0, 1.0, "here", run)
+
+
+def test_results_of_one_spec_keep_its_rows_where_specs_share_a_directory(tmp_path, capsys):
+    ours = [
+        _row(task, "bc", seed, 0, f"cells/{task}/bc/default/seed{seed}/run")
+        for task in ("pick", "push")
+        for seed in (0, 1)
+    ] + [
+        _row("pick", "residual", 0, frames, "cells/pick/residual/default/seed0/run") for frames in (100, 200)
+    ]
+    theirs = [_row("pick", "td3-fast", 0, 100, "cells/pick/td3-fast/default/seed0/run")]
+    assert spec_rows(SweepSpec.from_file(TINY), tmp_path, [*theirs, *ours]) == ours
+    with pytest.raises(DataError, match="has no row of the cells of spec 'tiny'"):
+        spec_rows(SweepSpec.from_file(TINY), tmp_path, theirs)
+    write_rows(tmp_path / RESULTS_FILE, [*ours, *theirs])
+    assert main(["results", str(tmp_path), "--spec", str(TINY), "--no-videos", "--reps", "20"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["rows"] == len(ours) and "td3-fast" not in (tmp_path / "results.md").read_text()

@@ -32,6 +32,8 @@ class Args:
     against: tuple[str, ...] = ()
     """Methods of the table (`dmpo-fast`) to meet every other RL method on the same base and frames, state by
     state (two learners head to head)."""
+    spec: Path | None = None
+    """Keep only this spec's rows (its BC bases and methods), where several specs share DIR."""
     claims_on: str = "residual"
     """The method whose rows the paper's claims are checked on, task by task (a spec's name: `td3-fast`)."""
 
@@ -39,9 +41,15 @@ class Args:
 def run(args: Args) -> dict[str, Any]:
     """Write the tables, figures and page, and print the summary line."""
     from rrlfd.experiments.results import write_results
+    from rrlfd.experiments.spec import SweepSpec
+    from rrlfd.experiments.sweep import spec_rows
+    from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
+    rows = None
+    if args.spec is not None:
+        rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, read_rows(args.dir / RESULTS_FILE))
     summary = write_results(
-        args.dir, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
+        args.dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
         claims_on=args.claims_on,
     )  # fmt: skip
     print_json_line(summary)

@@ -31,13 +31,13 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
-from rrlfd.errors import ConfigError
+from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, SUMMARY_FILE, default_eval_dir
 from rrlfd.experiments.spec import MethodSpec, SweepSpec
 from rrlfd.experiments.table import (
@@ -263,6 +263,22 @@ def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[Result
         )  # fmt: skip
         for e in evaluations
     ]
+
+
+def spec_rows(spec: SweepSpec, out: Path, rows: Sequence[ResultRow]) -> list[ResultRow]:
+    """The rows of ``spec``'s cells (its BC bases and methods) among those of a directory specs share.
+
+    Raises:
+        DataError: no row is one of the spec's cells.
+    """
+    planned = {cell.run for cell in plan_cells(spec, out) if cell.kind != "data"}
+    kept = [row for row in rows if row.run in planned]
+    if not kept:
+        raise DataError(
+            f"{out / RESULTS_FILE} has no row of the cells of spec {spec.name!r}; run `rrlfd sweep SPEC "
+            f"--out {out}` first, or leave out `--spec`."
+        )
+    return kept
 
 
 def _budget(frames: int, budgets: tuple[int, ...]) -> int:
