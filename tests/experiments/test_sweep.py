@@ -18,7 +18,15 @@ import yaml
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import CELL_FILE, flag_args, plan_cells, run_sweep, spec_rows, sweep_status
+from rrlfd.experiments.sweep import (
+    CELL_FILE,
+    _canonical_table,
+    flag_args,
+    plan_cells,
+    run_sweep,
+    spec_rows,
+    sweep_status,
+)
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
 
 TINY = Path(__file__).resolve().parents[2] / "sweeps" / "tiny.yaml"
@@ -401,3 +409,13 @@ def test_results_of_one_spec_keep_its_rows_where_specs_share_a_directory(tmp_pat
     assert main(["results", str(tmp_path), "--spec", str(TINY), "--no-videos", "--reps", "20"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["rows"] == len(ours) and "td3-fast" not in (tmp_path / "results.md").read_text()
+
+
+def test_the_table_drops_rows_of_the_specs_runs_that_are_gone_and_keeps_other_specs_rows(tmp_path):
+    kept = _row("pick", "bc", 0, 0, "cells/pick/bc/default/seed0/run")
+    gone = _row("push", "bc", 0, 0, "cells/push/bc/default/seed0/run")  # moved away, to be redone
+    foreign = _row("pick", "td3-fast", 0, 100, "cells/pick/td3-fast/default/seed0/run")  # another spec's
+    (tmp_path / kept.run).mkdir(parents=True)
+    write_rows(tmp_path / RESULTS_FILE, [gone, foreign, kept])
+    _canonical_table(tmp_path / RESULTS_FILE, [kept], {kept.run, gone.run})
+    assert read_rows(tmp_path / RESULTS_FILE) == [kept, foreign]

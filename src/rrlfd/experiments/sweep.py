@@ -559,7 +559,7 @@ def run_sweep(
             runner.close(stop=True)
             raise
         runner.close()
-        table = _canonical_table(out / RESULTS_FILE, list(sweep.rows()))
+        table = _canonical_table(out / RESULTS_FILE, list(sweep.rows()), {cell.run for cell in sweep.cells})
     sweep.summary.seconds = round(time.perf_counter() - started, 1)
     return {"spec": spec.name, "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
@@ -621,10 +621,16 @@ def sweep_status(spec: SweepSpec, out: Path) -> list[dict[str, Any]]:
     return states
 
 
-def _canonical_table(path: Path, rows: list[ResultRow]) -> Path:
-    """Rewrite the table as this spec's rows in plan order, then any other rows it held (earlier specs')."""
+def _canonical_table(path: Path, rows: list[ResultRow], planned: set[str]) -> Path:
+    """Rewrite the table as this spec's rows in plan order, then the rows of other specs' cells it held.
+
+    A held row of one of this spec's runs (``planned``) whose run directory is gone (deleted or moved
+    away to be redone) is stale and goes; the rows of runs still there stay until their cell replaces them.
+    """
     from rrlfd.experiments.table import read_rows
 
     keys = {row.key for row in rows}
-    others = [row for row in read_rows(path) if row.key not in keys] if path.is_file() else []
+    held = read_rows(path) if path.is_file() else []
+    gone = {row.run for row in held if row.run in planned and not (path.parent / row.run).is_dir()}
+    others = [row for row in held if row.key not in keys and row.run not in gone]
     return write_rows(path, rows + others)
