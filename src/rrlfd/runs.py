@@ -239,9 +239,8 @@ def check_same_run(
     """
     if not run.config.is_file():
         remove_stale_temporaries(run.config)  # a kill during the first config write leaves only that
-    if run.is_empty():
-        return False
-    if not run.config.is_file():
+        if run.is_empty():
+            return False
         raise ConfigError(
             f"{run.path} exists and is not an rrlfd run (no {CONFIG_FILE}); pass a new `--out` instead of "
             "overwriting it."

@@ -46,6 +46,7 @@ from rrlfd.experiments.table import (
     append_rows,
     machine_name,
     options_json,
+    read_rows,
     row_from_evaluation,
     write_rows,
 )
@@ -627,8 +628,6 @@ def _canonical_table(path: Path, rows: list[ResultRow], planned: set[str]) -> Pa
     A held row of one of this spec's runs (``planned``) whose run directory is gone (deleted or moved
     away to be redone) is stale and goes; the rows of runs still there stay until their cell replaces them.
     """
-    from rrlfd.experiments.table import read_rows
-
     keys = {row.key for row in rows}
     held = read_rows(path) if path.is_file() else []
     gone = {row.run for row in held if row.run in planned and not (path.parent / row.run).is_dir()}
