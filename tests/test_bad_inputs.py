@@ -57,6 +57,7 @@ def build_workspace(ws: Path) -> Path:
         weights.write_bytes(weights.read_bytes()[:100])
     (ws / "typo.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethod: {}\n")
     (ws / "pick.yaml").write_text("tasks: [pick]\nseeds: [0]\nmethods: {}\n")
+    (ws / "pick_longer.yaml").write_text("tasks: [pick]\nseeds: [0]\nbc: {bc.epochs: 2}\nmethods: {}\n")
     bc_row = ResultRow(
         task="pick", method="bc", options="{}", seed=0, frames=0, success=0.5, ci_low=0.2, ci_high=0.8,
         episodes=10, success_length=40.0, wall_s=1.0, machine="cpu", run="bc",
@@ -180,6 +181,12 @@ CASES = [
         "sweep of a method not in its spec",
         "sweep {ws}/pick.yaml --out {new}/s --methods td3",
         "no method 'td3'",
+    ),
+    ("sweep without a spec", "sweep --out {new}/s", "name a sweep spec"),
+    (
+        "sweep of two specs that plan one cell two ways",
+        "sweep {ws}/pick.yaml {ws}/pick_longer.yaml --out {new}/s",
+        "with different commands",
     ),
     ("results without a table", "results {ws}/plain_dir", "results.csv"),
     ("results against a method not in the table", "results {ws}/table --against td3", "no such RL method"),

@@ -17,12 +17,13 @@ import yaml
 
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.experiments.spec import SweepSpec
+from rrlfd.experiments.spec import SweepSpec, select
 from rrlfd.experiments.sweep import (
     CELL_FILE,
     _canonical_table,
     flag_args,
     plan_cells,
+    plan_union,
     run_sweep,
     spec_rows,
     sweep_status,
@@ -365,6 +366,58 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
         tasks = {cell.split("/")[1] for cell in first} & {cell.split("/")[1] for cell in second}
         assert all(f"cells/{task}/bc/default/seed0" in common for task in tasks)
         assert all(first[cell] == second[cell] for cell in common)
+
+
+def test_several_specs_plan_each_shared_cell_once_and_refuse_a_cell_planned_two_ways(tmp_path):
+    first = _spec(name="first", methods={})
+    second = _spec(name="second", seeds=[1], bc_grid={"bc.data.max-episodes": [1]})
+    cells = plan_union([first, second], tmp_path)
+    ids = [cell.id for cell in cells]
+    assert len(ids) == len(set(ids)) and set(ids) == {
+        cell.id for spec in (first, second) for cell in plan_cells(spec, tmp_path)
+    }
+    assert ids[: len(plan_cells(first, tmp_path))] == [cell.id for cell in plan_cells(first, tmp_path)]
+    for position, cell in enumerate(cells):  # what a cell needs comes before it, whichever spec planned it
+        assert set(cell.needs) <= set(ids[:position])
+    other = _spec(name="other", bc={"preset": "tiny", "bc.epochs": 2})
+    with pytest.raises(ConfigError, match="specs 'first' and 'other' plan cells/pick/bc/default/seed0 with"):
+        plan_union([first, other], tmp_path)
+
+
+def test_select_of_several_specs_keeps_each_ones_share_and_refuses_a_value_none_has():
+    pick = _spec(name="pick-only", tasks=["pick"], methods={})
+    both = _spec(name="both", seeds=[1])
+    assert [spec.name for spec in select([pick, both], tasks=("push",))] == ["both"]
+    kept = select([pick, both], tasks=("pick",), seeds=(0, 1))
+    assert [(spec.name, spec.tasks, spec.seeds) for spec in kept] == [
+        ("pick-only", ("pick",), (0, 1)), ("both", ("pick",), (1,)),
+    ]  # fmt: skip
+    assert [spec.name for spec in select([pick, both], methods=("residual",))] == ["both"]
+    assert [spec.methods for spec in select([pick, both], methods=("bc",))] == [(), ()]
+    with pytest.raises(ConfigError, match="none of the specs 'pick-only', 'both' has the task 'door'"):
+        select([pick, both], tasks=("door",))
+    with pytest.raises(ConfigError, match="has no task 'push'; its tasks are: pick"):
+        select([pick], tasks=("push",))  # one spec: as strict as `only`
+
+
+@pytest.mark.slow
+def test_two_specs_sweep_into_one_directory_in_one_call(tmp_path, capsys):
+    specs = []
+    for name, grid in (("bases", {}), ("fewer", {"bc.data.max-episodes": [1]})):
+        data = {**yaml.safe_load(TINY.read_text()), "name": name, "tasks": ["pick"], "seeds": [0]}
+        specs.append(tmp_path / f"{name}.yaml")
+        specs[-1].write_text(yaml.safe_dump({**data, "methods": {}, "bc_grid": grid}))
+    out = tmp_path / "out"
+    main(["sweep", *map(str, specs), "--out", str(out), "--slots", "2", "--threads", "1"])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (summary["spec"], summary["cells"], summary["ran"]) == ("bases + fewer", 3, 3)
+    assert summary["failed"] == 0
+    runs = {row.run for row in read_rows(out / RESULTS_FILE)}
+    assert runs == {"cells/pick/bc/default/seed0/run", "cells/pick/bc/bc.data.max-episodes=1/seed0/run"}
+    main(["sweep", str(specs[0]), "--out", str(out), "--threads", "1"])  # one of them alone: all done
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (again["reused"], again["ran"]) == (2, 0)
+    assert {row.run for row in read_rows(out / RESULTS_FILE)} == runs
 
 
 @pytest.mark.slow

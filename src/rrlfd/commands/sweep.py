@@ -20,8 +20,8 @@ class Args:
     The spec format: sweeps/tiny.yaml.
     """
 
-    spec: tyro.conf.Positional[Path]
-    """The sweep spec (YAML)."""
+    spec: tyro.conf.Positional[tuple[Path, ...]]
+    """The sweep spec (YAML); several that share `--out` run their cells once each, in one set of slots."""
     out: Path
     """The sweep's directory (its cells, datasets and results.csv); rerun with the same one to continue."""
     tasks: tuple[str, ...] = ()
@@ -48,34 +48,38 @@ class Args:
 
 def run(args: Args) -> dict[str, Any]:
     """Run (or continue) the sweep and print the summary line."""
-    from rrlfd.experiments.spec import SweepSpec
-    from rrlfd.experiments.sweep import THREADS, cell_threads, plan_cells, run_sweep
+    from rrlfd.errors import ConfigError
+    from rrlfd.experiments.spec import SweepSpec, select
+    from rrlfd.experiments.sweep import THREADS, cell_threads, plan_union, run_sweep, specs_name
 
-    spec = SweepSpec.from_file(args.spec).only(args.tasks, args.seeds, args.methods, args.max_frames)
+    if not args.spec:
+        raise ConfigError("name a sweep spec: `rrlfd sweep SPEC.yaml --out DIR` (format: sweeps/tiny.yaml).")
+    wanted = (args.tasks, args.seeds, args.methods, args.max_frames)
+    specs = select([SweepSpec.from_file(path) for path in args.spec], *wanted)
     if args.dry_run:
-        cells, threads = plan_cells(spec, args.out), str(cell_threads(args.threads, args.slots))
+        cells, threads = plan_union(specs, args.out), str(cell_threads(args.threads, args.slots))
         for cell in cells:
             print(cell.id)
             for command in cell.commands:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
-        summary: dict[str, Any] = {"spec": spec.name, "cells": len(cells), "dry_run": True}
+        summary: dict[str, Any] = {"spec": specs_name(specs), "cells": len(cells), "dry_run": True}
     elif args.status:
-        summary = _print_status(spec, args.out)
+        summary = _print_status(specs, args.out)
     else:
-        summary = run_sweep(spec, args.out, slots=args.slots, backend=args.backend, threads=args.threads)
+        summary = run_sweep(specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads)
     print_json_line(summary)
     return summary
 
 
-def _print_status(spec: Any, out: Path) -> dict[str, Any]:
+def _print_status(specs: Any, out: Path) -> dict[str, Any]:
     from collections import Counter
 
     from rrlfd.eval.report import fmt_seconds
-    from rrlfd.experiments.sweep import sweep_status
+    from rrlfd.experiments.sweep import specs_name, sweep_status
 
-    states = sweep_status(spec, out)
+    states = sweep_status(specs, out)
     width = max((len(s["cell"]) for s in states), default=4)
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
         print(f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {s['progress']}  {s['error']}".rstrip())
-    return {"spec": spec.name, "cells": len(states), **Counter(s["state"] for s in states)}
+    return {"spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states)}

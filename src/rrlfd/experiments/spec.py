@@ -252,6 +252,38 @@ class SweepSpec:
         )
 
 
+def select(
+    specs: Sequence[SweepSpec],
+    tasks: tuple[str, ...] = (),
+    seeds: tuple[int, ...] = (),
+    methods: tuple[str, ...] = (),
+    max_frames: int = 0,
+) -> list[SweepSpec]:
+    """Part of several specs that share a directory: each keeps what it has of the given values.
+
+    One spec is :meth:`SweepSpec.only`, strict. Of several, a spec that has none of the ``tasks``, ``seeds``
+    or ``methods`` asked for drops out; a value that no spec has is an error.
+
+    Raises:
+        ConfigError: a task, seed or method none of the specs lists, or a cap below a method's budgets.
+    """
+    if len(specs) == 1:
+        return [specs[0].only(tasks, seeds, methods, max_frames)]
+    have = [(spec.tasks, spec.seeds, ("bc", *(method.name for method in spec.methods))) for spec in specs]
+    for kind, wanted, index in (("task", tasks, 0), ("seed", seeds, 1), ("method", methods, 2)):
+        unknown = [value for value in wanted if not any(value in lists[index] for lists in have)]
+        if unknown:
+            names = ", ".join(repr(spec.name) for spec in specs)
+            raise ConfigError(f"none of the specs {names} has the {kind} {unknown[0]!r}.")
+    kept = []
+    for spec, (its_tasks, its_seeds, its_methods) in zip(specs, have, strict=True):
+        parts = [tuple(v for v in wanted if v in own) for wanted, own in
+                 ((tasks, its_tasks), (seeds, its_seeds), (methods, its_methods))]  # fmt: skip
+        if all(part or not wanted for part, wanted in zip(parts, (tasks, seeds, methods), strict=True)):
+            kept.append(spec.only(*parts, max_frames))
+    return kept
+
+
 def _known(entry: Any, allowed: set[str], source: Path | str, where: str) -> None:
     if not isinstance(entry, dict):
         raise ConfigError(f"{source}: {where} must be a mapping; got {entry!r}.")

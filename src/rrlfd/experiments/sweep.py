@@ -5,7 +5,7 @@ states) or an RL method on that base (``train-residual``, evaluated at its budge
 child processes, so a cell that crashes takes nothing else down, and each writes a run directory that
 ``rrlfd eval`` and ``rrlfd results`` read like any other. The layout of ``OUT``::
 
-    spec.yaml                       the spec of the last sweep into OUT
+    spec.yaml                       the spec (or specs) of the last sweep into OUT
     results.csv                     one row per run and evaluation (``rrlfd.experiments.table``)
     data/TASK/                      a task's demos (demos.h5)
     cells/TASK/METHOD/VARIANT/seedS/run/        the run directory
@@ -146,6 +146,35 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
                 for base, point in zip(bases[:on], points[:on], strict=True):
                     cells += [_rl_cell(spec, method, point, v, base, out) for v in method.variants()]
     return cells
+
+
+def plan_union(specs: Sequence[SweepSpec], out: Path) -> list[Cell]:
+    """The cells of several specs that share ``OUT``, each once, in the specs' order.
+
+    Specs of one directory share cells (a base that two specs train is one cell); a cell two specs plan
+    with different commands cannot share the directory.
+    """
+    cells: dict[str, Cell] = {}
+    planner: dict[str, str] = {}
+    for spec in specs:
+        for cell in plan_cells(spec, out):
+            known = cells.setdefault(cell.id, cell)
+            planner.setdefault(cell.id, spec.name)
+            if known.commands != cell.commands:
+                raise ConfigError(
+                    f"specs {planner[cell.id]!r} and {spec.name!r} plan {cell.id} with different commands; "
+                    "sweep them into separate `--out` directories."
+                )
+    return list(cells.values())
+
+
+def _specs(spec: SweepSpec | Sequence[SweepSpec]) -> tuple[SweepSpec, ...]:
+    return (spec,) if isinstance(spec, SweepSpec) else tuple(spec)
+
+
+def specs_name(specs: Sequence[SweepSpec]) -> str:
+    """How a summary names the specs a sweep ran: ``seven-tasks + strengths``."""
+    return " + ".join(spec.name for spec in specs)
 
 
 def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell | None:
@@ -403,9 +432,8 @@ class SweepSummary:
 class _Sweep:
     """The state of one call: which cells are done, which run, and their records in ``cell.json``."""
 
-    def __init__(self, spec: SweepSpec, out: Path, threads: int, say: Callable[[str], None]) -> None:
-        self.out, self.threads, self.say = out, threads, say
-        self.cells = plan_cells(spec, out)
+    def __init__(self, cells: list[Cell], out: Path, threads: int, say: Callable[[str], None]) -> None:
+        self.out, self.threads, self.say, self.cells = out, threads, say, cells
         self.status: dict[str, str] = {}
         self.machine = machine_name()
         self.summary = SweepSummary(cells=len(self.cells))
@@ -516,7 +544,7 @@ def cell_threads(threads: int, slots: int) -> int:
 
 
 def run_sweep(
-    spec: SweepSpec,
+    spec: SweepSpec | Sequence[SweepSpec],
     out: Path,
     *,
     slots: int = 1,
@@ -527,7 +555,7 @@ def run_sweep(
     """Run (or continue) every cell of ``spec`` into ``out``; returns the summary.
 
     Args:
-        spec: the grid.
+        spec: the grid, or several grids sharing ``out`` (their cells run once each, in one set of slots).
         out: the sweep's directory.
         slots: cells at once.
         backend: ``local`` (child processes here) or ``ray`` (Ray tasks, ``RAY_ADDRESS``'s cluster).
@@ -544,9 +572,12 @@ def run_sweep(
     out = out.resolve()
     threads = cell_threads(threads, slots)
     started = time.perf_counter()
+    specs = _specs(spec)
+    cells = plan_union(specs, out)  # before the lock: specs that cannot share OUT leave it untouched
     with _exclusive(out):
-        runs.write_yaml(out / SPEC_FILE, dataclasses.asdict(spec))
-        sweep = _Sweep(spec, out, threads, say)
+        written = [dataclasses.asdict(one) for one in specs]
+        runs.write_yaml(out / SPEC_FILE, written[0] if len(written) == 1 else {"specs": written})
+        sweep = _Sweep(cells, out, threads, say)
         for cell in sweep.cells:
             if sweep.is_done(cell):
                 sweep.status[cell.id] = "done"
@@ -562,7 +593,7 @@ def run_sweep(
         runner.close()
         table = _canonical_table(out / RESULTS_FILE, list(sweep.rows()), {cell.run for cell in sweep.cells})
     sweep.summary.seconds = round(time.perf_counter() - started, 1)
-    return {"spec": spec.name, "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
+    return {"spec": specs_name(specs), "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
 
 
@@ -599,15 +630,16 @@ def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
                      for frames, success in rows)  # fmt: skip
 
 
-def sweep_status(spec: SweepSpec, out: Path) -> list[dict[str, Any]]:
-    """Every cell of ``spec`` in ``out`` as it stands, in the plan's order (reads, never writes).
+def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[str, Any]]:
+    """Every cell of ``spec`` (or specs) in ``out`` as it stands, in the plan's order (reads, never writes).
 
     Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
     ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``attempts``, its
     results so far (``progress``: success at each budget) and its error.
     """
     out = out.resolve()
-    sweep, live = _Sweep(spec, out, threads=1, say=lambda line: None), _sweep_running(out)
+    sweep = _Sweep(plan_union(_specs(spec), out), out, threads=1, say=lambda line: None)
+    live = _sweep_running(out)
     states = []
     for cell in sweep.cells:
         record = sweep.read_record(cell)
