@@ -173,3 +173,25 @@ def test_a_bc_grid_gets_its_figure_and_its_residuals_are_compared_with_their_own
     assert (tmp_path / "figures/pick_bc_grid.png").stat().st_size > 0
     write_results(tmp_path / "plain", table(), videos=False, reps=REPS)
     assert not (tmp_path / "plain/figures/pick_bc_grid.png").exists()  # BC without a grid: no figure
+
+
+def test_the_default_base_joins_the_bc_grid_figure_at_the_value_its_run_took(tmp_path):
+    from rrlfd import runs
+    from rrlfd.experiments.results import _default_base_flags
+
+    few = {"bc.data.max-episodes": 5}
+    rows = table() + [row("pick", "bc", s, 0, 0.1, **few) for s in range(8)]
+    bases = [v for v in aggregate(rows, reps=REPS).of_task("pick") if v.is_bc]
+    assert _default_base_flags(tmp_path, bases) is None  # no run directory to read the default from
+    figure = tmp_path / "figures/pick_bc_grid.png"
+    write_results(tmp_path, rows, videos=False, reps=REPS)
+    assert not figure.exists()  # one grid point alone is no curve
+    for seed in range(8):  # the default base's runs, as train-bc writes their config
+        config = {"kind": "bc", "config": {"data": {"max_episodes": 100, "num_frames": 3}, "epochs": 12}}
+        runs.write_yaml(tmp_path / row("pick", "bc", seed, 0, 0.0).run / "config.yaml", config)
+    assert _default_base_flags(tmp_path, bases) == {"bc.data.max-episodes": 100}
+    write_results(tmp_path, rows, videos=False, reps=REPS)
+    assert figure.stat().st_size > 0  # 5 and 100 demos
+    shorter = table() + [row("pick", "bc", s, 0, 0.1, **{"bc.epochs": 3}) for s in range(8)]
+    bases = [v for v in aggregate(shorter, reps=REPS).of_task("pick") if v.is_bc]
+    assert _default_base_flags(tmp_path, bases) == {"bc.epochs": 12}

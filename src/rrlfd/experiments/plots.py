@@ -8,7 +8,7 @@ written with matplotlib's Agg backend.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -171,20 +171,28 @@ def plot_grid(variants: Sequence[Variant], path: Path, title: str = "") -> Path 
     return _save(fig, ax, path, title, rate_axis=False)
 
 
-def plot_against_flag(variants: Sequence[Variant], path: Path, title: str = "") -> Path | None:
+def plot_against_flag(
+    variants: Sequence[Variant], path: Path, title: str = "", default: Mapping[str, Any] | None = None
+) -> Path | None:
     """Plot final mean success (95 % interval) against the one flag that tells variants apart.
 
     For BC's ``bc_grid`` of one flag, e.g. success against the number of demos (the paper's BC figure).
 
     Args:
-        variants: variants of one method on one task; those without options (the default) are left out.
+        variants: variants of one method on one task.
         path: the PNG to write.
         title: the figure title.
+        default: the flags the variant without options (the default base) ran with, where known; without
+            them that variant is left out.
 
     Returns:
         The path written, or ``None`` unless two or more variants differ in one numeric flag.
     """
-    points = [(json.loads(v.final.options), v.final) for v in variants if v.final.options != "{}"]
+    points = [
+        (json.loads(v.final.options) if v.final.options != "{}" else dict(default or {}), v.final)
+        for v in variants
+        if v.final.options != "{}" or default
+    ]
     keys = {tuple(p) for p, _ in points}
     if len(points) < 2 or len(keys) != 1 or len(next(iter(keys))) != 1:
         return None

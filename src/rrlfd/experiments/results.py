@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import html
+import json
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.report import (
@@ -58,6 +60,7 @@ from rrlfd.experiments.paired import (
     state_success,
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
+from rrlfd.experiments.spec import BASE_FLAG_PREFIX
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
 
 DEFAULT_REPS = 2000
@@ -258,8 +261,29 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
         path = plot_grid(grid, out_dir / FIGURES_DIR / f"{task}_grid_{method}.png", f"{task}: {method}")
         paths += [path] if path is not None else []
     bc_grid = [v for v in variants if v.is_bc]
-    path = plot_against_flag(bc_grid, out_dir / FIGURES_DIR / f"{task}_bc_grid.png", f"{task}: BC")
+    figure = out_dir / FIGURES_DIR / f"{task}_bc_grid.png"
+    path = plot_against_flag(bc_grid, figure, f"{task}: BC", _default_base_flags(out_dir, bc_grid))
     return paths + ([path] if path is not None else [])
+
+
+def _default_base_flags(out_dir: Path, bases: Sequence[Variant]) -> dict[str, Any] | None:
+    """The value the default BC base took for the flag its grid varies, read from its run's config.
+
+    A grid over ``bc.data.max-episodes`` beside a default of 100 demos plots the default at 100 too (the
+    row's options name only what differs from the spec's common flags). ``None`` where unknown.
+    """
+    flags = {key for v in bases if v.final.options != "{}" for key in json.loads(v.final.options)}
+    default = next((v for v in bases if v.final.options == "{}"), None)
+    if default is None or len(flags) != 1 or not default.final_rows:
+        return None
+    (flag,) = flags
+    config = out_dir / default.final_rows[0].run / "config.yaml"
+    if not flag.startswith(BASE_FLAG_PREFIX) or not config.is_file():
+        return None
+    value: Any = runs.read_yaml(config).get("config", {})
+    for part in flag.removeprefix(BASE_FLAG_PREFIX).replace("-", "_").split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return {flag: value} if value is not None else None
 
 
 def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
