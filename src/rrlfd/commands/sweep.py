@@ -25,7 +25,8 @@ class Args:
     out: Path
     """The sweep's directory (its cells, datasets and results.csv); rerun with the same one to continue."""
     tasks: tuple[str, ...] = ()
-    """Run only these of the spec's tasks (their cells alone; the table keeps every other row)."""
+    """Run only these of the spec's tasks (their cells alone; the table keeps every other row). With several
+    specs, `--tasks`, `--seeds` and `--methods` keep what each spec has of them."""
     seeds: tuple[int, ...] = ()
     """Run only these of the spec's seeds (e.g. one seed of every task first)."""
     methods: tuple[str, ...] = ()
