@@ -269,17 +269,17 @@ def select(
     """
     if len(specs) == 1:
         return [specs[0].only(tasks, seeds, methods, max_frames)]
+    asked = (tasks, seeds, methods)
     have = [(spec.tasks, spec.seeds, ("bc", *(method.name for method in spec.methods))) for spec in specs]
-    for kind, wanted, index in (("task", tasks, 0), ("seed", seeds, 1), ("method", methods, 2)):
-        unknown = [value for value in wanted if not any(value in lists[index] for lists in have)]
+    for index, (kind, wanted) in enumerate(zip(("task", "seed", "method"), asked, strict=True)):
+        unknown = [value for value in wanted if not any(value in owned[index] for owned in have)]
         if unknown:
             names = ", ".join(repr(spec.name) for spec in specs)
             raise ConfigError(f"none of the specs {names} has the {kind} {unknown[0]!r}.")
     kept = []
-    for spec, (its_tasks, its_seeds, its_methods) in zip(specs, have, strict=True):
-        parts = [tuple(v for v in wanted if v in own) for wanted, own in
-                 ((tasks, its_tasks), (seeds, its_seeds), (methods, its_methods))]  # fmt: skip
-        if all(part or not wanted for part, wanted in zip(parts, (tasks, seeds, methods), strict=True)):
+    for spec, owned in zip(specs, have, strict=True):
+        parts = [tuple(v for v in wanted if v in own) for wanted, own in zip(asked, owned, strict=True)]
+        if all(part or not wanted for part, wanted in zip(parts, asked, strict=True)):
             kept.append(spec.only(*parts, max_frames))
     return kept
 
