@@ -20,6 +20,7 @@ methods:
     method: residual
     preset: tiny
     budgets: [100, 200]
-# Per-task additions: `collect` / `bc` flags, or `data: FILE.h5` (an existing dataset, e.g. ingested demos).
+# Per-task additions: `collect` / `bc` flags, `data: FILE.h5` (an existing dataset, e.g. ingested demos), or
+# a `bc_grid` of its own in place of the common one (e.g. fewer demos where the task has only 25).
 # per_task:
 #   door: {collect: {expert: ../shared/data/adroit/door-v0.pickle}}

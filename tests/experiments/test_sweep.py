@@ -187,6 +187,27 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
     assert [c.needs for c in cells if c.method == "scratch"] == [(bc[0].id,)]  # bases: default
     with pytest.raises(ConfigError, match="takes train-bc's `bc.\\*` flags"):
         _spec(bc_grid={"epochs": [1, 2]})
+    with pytest.raises(ConfigError, match="per_task.push.bc_grid.epochs: a BC grid takes train-bc's"):
+        _spec(per_task={"push": {"bc_grid": {"epochs": [1]}}})
+
+
+def test_a_tasks_own_bc_grid_replaces_the_common_one_for_it_alone(tmp_path):
+    fewer = {"bc_grid": {"bc.data.max-episodes": [5, 10]}}
+    spec = _spec(seeds=[0], methods={}, bc_grid={"bc.data.max-episodes": [25]}, per_task={"push": fewer})
+    bases = {task: [c.id for c in plan_cells(spec, tmp_path) if c.kind == "bc" and c.task == task]
+             for task in ("pick", "push")}  # fmt: skip
+    assert bases == {
+        "pick": ["cells/pick/bc/default/seed0", "cells/pick/bc/bc.data.max-episodes=25/seed0"],
+        "push": [
+            "cells/push/bc/default/seed0",
+            "cells/push/bc/bc.data.max-episodes=5/seed0",
+            "cells/push/bc/bc.data.max-episodes=10/seed0",
+        ],
+    }
+    alone = _spec(seeds=[0], methods={}, per_task={"push": {"bc_grid": None}}, bc_grid={"bc.epochs": [2]})
+    assert [c.id for c in plan_cells(alone, tmp_path) if c.kind == "bc" and c.task == "push"] == [
+        "cells/push/bc/default/seed0"  # an empty grid of its own: the default base alone
+    ]
     with pytest.raises(ConfigError, match="bases must be `default` or `all`"):
         _spec(methods={"r": {"method": "residual", "budgets": [5], "bases": "some"}})
     with pytest.raises(ConfigError, match="`bc` always runs; do not list it"):

@@ -38,7 +38,7 @@ DEMO_SEED_STRIDE = 100_000
 _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
 BASE_FLAG_PREFIX = "bc."
 """A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
-_PER_TASK_KEYS = {"collect", "data", "bc", "ingest"}
+_PER_TASK_KEYS = {"collect", "data", "bc", "ingest", "bc_grid"}
 INGESTERS = ("hand-dapg", "minari")
 """The ``rrlfd ingest`` commands a task's demos may come from."""
 
@@ -107,7 +107,8 @@ class SweepSpec:
         bc: ``rrlfd train-bc`` flags (``preset`` among them).
         per_task: task -> ``collect`` / ``bc`` flags that add to the common ones, ``data: FILE.h5`` (an
             existing dataset instead of collecting one), or ``ingest: {ingester: hand-dapg, source: FILE,
-            ...flags}`` (``rrlfd ingest`` makes the dataset once, for every seed: the paper's human demos).
+            ...flags}`` (``rrlfd ingest`` makes the dataset once, for every seed: the paper's human demos),
+            or a ``bc_grid`` of its own in place of the common one.
         bc_grid: ``train-bc`` flags (``bc.*``) -> values: beside the default base, one BC base per
             combination on the same demos (BC against the number of demos, bases of several strengths).
         name: the spec's name (default: the file's stem).
@@ -124,9 +125,10 @@ class SweepSpec:
     bc_grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     name: str = "sweep"
 
-    def bc_variants(self) -> list[dict[str, Any]]:
-        """The BC bases of each task and seed: the default (``{}``), then every ``bc_grid`` point."""
-        return [{}, *grid_points(self.bc_grid)] if self.bc_grid else [{}]
+    def bc_variants(self, task: str) -> list[dict[str, Any]]:
+        """The BC bases of each seed of ``task``: the default (``{}``), then each point of its ``bc_grid``."""
+        grid = self.per_task.get(task, {}).get("bc_grid", self.bc_grid)
+        return [{}, *grid_points(grid)] if grid else [{}]
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
         """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
@@ -228,13 +230,11 @@ class SweepSpec:
                 raise ConfigError(f"{source}: `per_task` names {task!r}, which is not in `tasks`.")
             _known(entry, _PER_TASK_KEYS, source, f"per_task.{task}")
             _check_ingest(entry.get("ingest"), source, task)
-        bc_grid = _grid(data.get("bc_grid") or {}, source, "bc_grid")
-        wrong = [key for key in bc_grid if not key.startswith(BASE_FLAG_PREFIX)]
-        if wrong:
-            raise ConfigError(
-                f"{source}: bc_grid.{wrong[0]}: a BC grid takes train-bc's `{BASE_FLAG_PREFIX}*` flags "
-                f"(e.g. `bc.data.max-episodes`)."
-            )
+        per_task = {task: dict(entry) for task, entry in per_task.items()}
+        for task, entry in per_task.items():
+            if "bc_grid" in entry:
+                entry["bc_grid"] = _base_grid(entry["bc_grid"] or {}, source, f"per_task.{task}.bc_grid")
+        bc_grid = _base_grid(data.get("bc_grid") or {}, source, "bc_grid")
         episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
         if episodes < 1:
             raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
@@ -246,7 +246,7 @@ class SweepSpec:
             collect=dict(data.get("collect") or {}),
             demos_per_seed=bool(data.get("demos_per_seed", False)),
             bc=dict(data.get("bc") or {}),
-            per_task={task: dict(entry) for task, entry in per_task.items()},
+            per_task=per_task,
             bc_grid=bc_grid,
             name=str(data.get("name") or Path(str(source)).stem),
         )
@@ -342,6 +342,17 @@ def _check_ingest(entry: Any, source: Path | str, task: str) -> None:
             f"{source}: per_task.{task}.ingest needs `ingester` ({' or '.join(INGESTERS)}) and `source`; "
             f"got {entry!r}."
         )
+
+
+def _base_grid(grid: Any, source: Path | str, where: str) -> dict[str, tuple[Any, ...]]:
+    checked = _grid(grid, source, where)
+    wrong = [key for key in checked if not key.startswith(BASE_FLAG_PREFIX)]
+    if wrong:
+        raise ConfigError(
+            f"{source}: {where}.{wrong[0]}: a BC grid takes train-bc's `{BASE_FLAG_PREFIX}*` flags "
+            f"(e.g. `bc.data.max-episodes`)."
+        )
+    return checked
 
 
 def _grid(grid: Any, source: Path | str, where: str) -> dict[str, tuple[Any, ...]]:

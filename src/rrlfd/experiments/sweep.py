@@ -138,7 +138,7 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
                 data_cell = _data_cell(spec, task, seed, out)
                 cells += [data_cell] if data_cell else []
             data = spec.dataset(task) or out / (data_cell.run if data_cell else "") / "demos.h5"
-            points = spec.bc_variants()
+            points = spec.bc_variants(task)
             bases = [_bc_cell(spec, task, seed, data, out, data_cell, point) for point in points]
             cells += bases
             for method in spec.methods:
