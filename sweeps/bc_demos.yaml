@@ -14,7 +14,9 @@ methods: {}
 per_task:
   bowl: {collect: {image-size: 84}}  # BC 15 % at 64 px with 100 demos (seed 0)
   push: {collect: {image-size: 84}}  # BC 8 % at 64 px with 100 demos (seed 0, twice), 42 % at 84 px
-  door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
+  door:  # 25 expert demos already give BC 100 % (seed 0), 25 human demos 0 %: fewer expert demos
+    collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}
+    bc_grid: {bc.data.max-episodes: [5, 10, 25, 50]}
   hammer: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}}
   pen: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/pen-v0.pickle}}
   relocate: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/relocate-v0.pickle}}

@@ -19,4 +19,6 @@ methods:
     bases: all
     options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
 per_task:
-  door: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}}
+  door:  # 25 expert demos already give BC 100 % (seed 0), 25 human demos 0 %: fewer expert demos
+    collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}
+    bc_grid: {bc.data.max-episodes: [5, 10, 25]}
