@@ -14,7 +14,7 @@ bc: {preset: tiny, bc.epochs: 1}
 # Methods beside BC, each on the BC base of its task and seed: `method` (what runs), `preset`, `budgets`
 # (frames it is evaluated at; it trains to the largest), `options` (flags of every variant), `grid`
 # (flag -> values: one variant per combination, e.g. the paper's `c` x `dmpo.policy-init-std`) and `bases`
-# (`default`, or `all`: on every `bc_grid` base too, each compared with its own base).
+# (`default`; `all`: on every `bc_grid` base too, each compared with its own base; `grid`: on those alone).
 methods:
   residual:
     method: residual

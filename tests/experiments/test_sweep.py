@@ -159,6 +159,7 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
         methods={
             "residual": {"method": "residual", "budgets": [100], "bases": "all", "grid": {"c": [0.1]}},
             "scratch": {"method": "scratch-state", "budgets": [100]},
+            "tuned": {"method": "finetune-frozen", "budgets": [100], "bases": "grid"},
         },
     )
     cells = plan_cells(spec, tmp_path)
@@ -185,6 +186,13 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
     assert f"--base bc:{tmp_path}/{bc[2].run} " in " ".join(residual[2].commands[0])
     assert "--bc.data" not in " ".join(residual[2].commands[0])  # the base's flag is not the method's
     assert [c.needs for c in cells if c.method == "scratch"] == [(bc[0].id,)]  # bases: default
+    assert [c.needs for c in cells if c.method == "tuned"] == [(bc[1].id,), (bc[2].id,)]  # the grid's alone
+    with pytest.raises(ConfigError, match="methods.tuned runs on `bases: grid` but push has no bc_grid"):
+        _spec(
+            per_task={"push": {"bc_grid": None}},
+            bc_grid={"bc.data.max-episodes": [1]},
+            methods={"tuned": {"method": "finetune-frozen", "budgets": [5], "bases": "grid"}},
+        )
     with pytest.raises(ConfigError, match="takes train-bc's `bc.\\*` flags"):
         _spec(bc_grid={"epochs": [1, 2]})
     with pytest.raises(ConfigError, match="per_task.push.bc_grid.epochs: a BC grid takes train-bc's"):
@@ -208,7 +216,7 @@ def test_a_tasks_own_bc_grid_replaces_the_common_one_for_it_alone(tmp_path):
     assert [c.id for c in plan_cells(alone, tmp_path) if c.kind == "bc" and c.task == "push"] == [
         "cells/push/bc/default/seed0"  # an empty grid of its own: the default base alone
     ]
-    with pytest.raises(ConfigError, match="bases must be `default` or `all`"):
+    with pytest.raises(ConfigError, match="bases must be `default`, `all` or `grid`"):
         _spec(methods={"r": {"method": "residual", "budgets": [5], "bases": "some"}})
     with pytest.raises(ConfigError, match="`bc` always runs; do not list it"):
         _spec(methods={"bc": {"method": "residual", "budgets": [5]}})

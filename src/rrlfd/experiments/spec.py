@@ -36,6 +36,7 @@ _TOP_KEYS = {
 DEMO_SEED_STRIDE = 100_000
 """Seed s's demos start at reset seed s · 100 000 (the quickstart's; far from the held-out 5000 on)."""
 _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
+_BASES = ("default", "all", "grid")
 BASE_FLAG_PREFIX = "bc."
 """A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
 _PER_TASK_KEYS = {"collect", "data", "bc", "ingest", "bc_grid"}
@@ -60,7 +61,8 @@ class MethodSpec:
         options: flags of the command for every variant (``{residual.visible-state: full}``).
         grid: flag -> values; every combination is a variant (the paper's c × σ grid).
         bases: ``default`` runs it on the task and seed's default BC base; ``all`` also on every point of
-            the spec's ``bc_grid`` (bases of several strengths), the base's flags among its options.
+            the spec's ``bc_grid`` (bases of several strengths), the base's flags among its options;
+            ``grid`` on the grid's points alone (a comparison on a weaker base than the default).
     """
 
     name: str
@@ -74,6 +76,10 @@ class MethodSpec:
     def variants(self) -> list[dict[str, Any]]:
         """Every grid point (``[{}]`` without a grid), in the order the file lists the values."""
         return grid_points(self.grid)
+
+    def on_bases(self) -> slice:
+        """Which of a seed's bases it runs on: they are the default, then the ``bc_grid``'s points."""
+        return {"default": slice(0, 1), "all": slice(None), "grid": slice(1, None)}[self.bases]
 
 
 def _capped(method: MethodSpec, max_frames: int) -> MethodSpec:
@@ -235,13 +241,15 @@ class SweepSpec:
             if "bc_grid" in entry:
                 entry["bc_grid"] = _base_grid(entry["bc_grid"] or {}, source, f"per_task.{task}.bc_grid")
         bc_grid = _base_grid(data.get("bc_grid") or {}, source, "bc_grid")
+        parsed = tuple(_method(name, entry, source) for name, entry in methods.items())
+        _check_grid_bases(parsed, tasks, per_task, bc_grid, source)
         episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
         if episodes < 1:
             raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
         return cls(
             tasks=tuple(tasks),
             seeds=seeds,
-            methods=tuple(_method(name, entry, source) for name, entry in methods.items()),
+            methods=parsed,
             eval_episodes=episodes,
             collect=dict(data.get("collect") or {}),
             demos_per_seed=bool(data.get("demos_per_seed", False)),
@@ -321,8 +329,10 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
         raise ConfigError(f"{source}: methods.{name}: `budgets` must be a list of positive frame counts.")
     grid = _grid(entry.get("grid") or {}, source, f"methods.{name}.grid")
     bases = str(entry.get("bases", "default"))
-    if bases not in ("default", "all"):
-        raise ConfigError(f"{source}: methods.{name}.bases must be `default` or `all`; got {bases!r}.")
+    if bases not in _BASES:
+        raise ConfigError(
+            f"{source}: methods.{name}.bases must be `default`, `all` or `grid`; got {bases!r}."
+        )
     return MethodSpec(
         name=name,
         method=method,
@@ -332,6 +342,23 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
         grid=grid,
         bases=bases,
     )
+
+
+def _check_grid_bases(
+    methods: Sequence[MethodSpec],
+    tasks: Sequence[str],
+    per_task: Mapping[str, Mapping[str, Any]],
+    bc_grid: Mapping[str, Any],
+    source: Path | str,
+) -> None:
+    """A method on the grid's bases alone needs a grid on every task, or it would plan nothing there."""
+    bare = [task for task in tasks if not per_task.get(task, {}).get("bc_grid", bc_grid)]
+    for method in methods:
+        if method.bases == "grid" and bare:
+            raise ConfigError(
+                f"{source}: methods.{method.name} runs on `bases: grid` but {bare[0]} has no bc_grid; "
+                "give it one (or per_task.TASK.bc_grid) or use `bases: default`."
+            )
 
 
 def _check_ingest(entry: Any, source: Path | str, task: str) -> None:
