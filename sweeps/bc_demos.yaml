@@ -17,6 +17,8 @@ per_task:
   door:  # 25 expert demos already give BC 100 % (seed 0), 25 human demos 0 %: fewer expert demos
     collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}
     bc_grid: {bc.data.max-episodes: [5, 10, 25, 50]}
-  hammer: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}}
+  hammer:  # 100 demos give BC 100 % (seed 0): Door's counts
+    collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}
+    bc_grid: {bc.data.max-episodes: [5, 10, 25]}
   pen: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/pen-v0.pickle}}
   relocate: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/relocate-v0.pickle}}

@@ -1,7 +1,7 @@
 # The paper's claim on all seven tasks (issue: all seven tasks measured): BC and the residual with the
 # paper's inputs (BC features + robot state) on Pick, Bowl, Push, Door, Hammer, Pen and Relocate, three
 # seeds each, at the quickstart's settings: 100 expert demos per seed (Adroit: the DAPG experts of
-# hand_dapg, `../shared/data/adroit/`; Door also 5, where BC lands in the 20-70 % band), 64 px UR5
+# hand_dapg, `../shared/data/adroit/`; Door and Hammer also 5: from 100 BC leaves no room), 64 px UR5
 # depth (Bowl and Push 84 px: at 64 px their BC fell below the band) / 84 px Adroit RGB, 12 BC epochs, the quickstart's
 # TD3 `fast` learner on 8 envs, evaluated at 10k-100k frames (the cells of sweeps/learners_push_door.yaml's
 # td3-fast on seed 0), 200 held-out states. Estimated 20 hours to 50k on a 2-core machine, 25 to 100k;
@@ -19,7 +19,6 @@ methods:
     method: residual
     preset: fast
     budgets: [10000, 25000, 50000, 100000]
-    bases: all  # the default base and a task's own bc_grid below (Door: 100 demos leave nothing to gain)
     options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
 # Adroit: its own camera (`vil_camera`) at 84 px, one view, the DAPG expert (a task's null drops a flag).
 per_task:
@@ -28,6 +27,10 @@ per_task:
   door:  # BC 99.5 % from 100 demos, 73.5 % from 5 (seed 0): the residual on both (sweeps/strengths.yaml's cells)
     collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/door-v0.pickle}
     bc_grid: {bc.data.max-episodes: [5]}
-  hammer: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}}
+    bases: all
+  hammer:  # BC 100 % from 100 demos (seed 0): the residual on the 5-demo base alone
+    collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/hammer-v0.pickle}
+    bc_grid: {bc.data.max-episodes: [5]}
+    bases: grid
   pen: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/pen-v0.pickle}}
   relocate: {collect: {image-size: 84, viewpoints: null, camera: null, expert: ../shared/data/adroit/relocate-v0.pickle}}

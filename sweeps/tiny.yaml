@@ -21,6 +21,7 @@ methods:
     preset: tiny
     budgets: [100, 200]
 # Per-task additions: `collect` / `bc` flags, `data: FILE.h5` (an existing dataset, e.g. ingested demos), or
-# a `bc_grid` of its own in place of the common one (e.g. fewer demos where the task has only 25).
+# a `bc_grid` of its own in place of the common one (e.g. fewer demos where the task has only 25), and
+# `bases` (as a method's) for every method on that task (`grid`: where the default base leaves no room).
 # per_task:
 #   door: {collect: {expert: ../shared/data/adroit/door-v0.pickle}}

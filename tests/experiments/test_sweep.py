@@ -187,6 +187,18 @@ def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_e
     assert "--bc.data" not in " ".join(residual[2].commands[0])  # the base's flag is not the method's
     assert [c.needs for c in cells if c.method == "scratch"] == [(bc[0].id,)]  # bases: default
     assert [c.needs for c in cells if c.method == "tuned"] == [(bc[1].id,), (bc[2].id,)]  # the grid's alone
+    task_bases = _spec(
+        tasks=["pick", "push"],
+        seeds=[0],
+        per_task={"push": {"bc_grid": {"bc.data.max-episodes": [1]}, "bases": "grid"}},
+        methods={"scratch": {"method": "scratch-state", "budgets": [100]}},
+    )
+    assert [c.needs for c in plan_cells(task_bases, tmp_path) if c.method == "scratch"] == [
+        ("cells/pick/bc/default/seed0",),  # the method's own `bases: default`
+        ("cells/push/bc/bc.data.max-episodes=1/seed0",),  # the task's `bases: grid`
+    ]
+    with pytest.raises(ConfigError, match="per_task.push.bases must be `default`, `all` or `grid`"):
+        _spec(per_task={"push": {"bases": "none"}})
     with pytest.raises(ConfigError, match="methods.tuned runs on `bases: grid` but push has no bc_grid"):
         _spec(
             per_task={"push": {"bc_grid": None}},

@@ -39,7 +39,7 @@ _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
 _BASES = ("default", "all", "grid")
 BASE_FLAG_PREFIX = "bc."
 """A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
-_PER_TASK_KEYS = {"collect", "data", "bc", "ingest", "bc_grid"}
+_PER_TASK_KEYS = {"collect", "data", "bc", "ingest", "bc_grid", "bases"}
 INGESTERS = ("hand-dapg", "minari")
 """The ``rrlfd ingest`` commands a task's demos may come from."""
 
@@ -76,10 +76,6 @@ class MethodSpec:
     def variants(self) -> list[dict[str, Any]]:
         """Every grid point (``[{}]`` without a grid), in the order the file lists the values."""
         return grid_points(self.grid)
-
-    def on_bases(self) -> slice:
-        """Which of a seed's bases it runs on: they are the default, then the ``bc_grid``'s points."""
-        return {"default": slice(0, 1), "all": slice(None), "grid": slice(1, None)}[self.bases]
 
 
 def _capped(method: MethodSpec, max_frames: int) -> MethodSpec:
@@ -135,6 +131,16 @@ class SweepSpec:
         """The BC bases of each seed of ``task``: the default (``{}``), then each point of its ``bc_grid``."""
         grid = self.per_task.get(task, {}).get("bc_grid", self.bc_grid)
         return [{}, *grid_points(grid)] if grid else [{}]
+
+    def bases_of(self, task: str, method: MethodSpec) -> str:
+        """Which bases ``method`` runs on for ``task``: the task's ``bases`` if it sets one, else its own."""
+        return str(self.per_task.get(task, {}).get("bases", method.bases))
+
+    def on_bases(self, task: str, method: MethodSpec) -> slice:
+        """The part of a seed's bases (the default, then the ``bc_grid``'s points) ``method`` runs on."""
+        return {"default": slice(0, 1), "all": slice(None), "grid": slice(1, None)}[
+            self.bases_of(task, method)
+        ]
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
         """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
@@ -242,11 +248,10 @@ class SweepSpec:
                 entry["bc_grid"] = _base_grid(entry["bc_grid"] or {}, source, f"per_task.{task}.bc_grid")
         bc_grid = _base_grid(data.get("bc_grid") or {}, source, "bc_grid")
         parsed = tuple(_method(name, entry, source) for name, entry in methods.items())
-        _check_grid_bases(parsed, tasks, per_task, bc_grid, source)
         episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
         if episodes < 1:
             raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
-        return cls(
+        spec = cls(
             tasks=tuple(tasks),
             seeds=seeds,
             methods=parsed,
@@ -258,6 +263,8 @@ class SweepSpec:
             bc_grid=bc_grid,
             name=str(data.get("name") or Path(str(source)).stem),
         )
+        _check_bases(spec, source)
+        return spec
 
 
 def select(
@@ -344,21 +351,20 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
     )
 
 
-def _check_grid_bases(
-    methods: Sequence[MethodSpec],
-    tasks: Sequence[str],
-    per_task: Mapping[str, Mapping[str, Any]],
-    bc_grid: Mapping[str, Any],
-    source: Path | str,
-) -> None:
-    """A method on the grid's bases alone needs a grid on every task, or it would plan nothing there."""
-    bare = [task for task in tasks if not per_task.get(task, {}).get("bc_grid", bc_grid)]
-    for method in methods:
-        if method.bases == "grid" and bare:
+def _check_bases(spec: SweepSpec, source: Path | str) -> None:
+    """Each task's ``bases`` is a known value, and a method on the grid's bases alone has a grid there."""
+    for task, entry in spec.per_task.items():
+        if entry.get("bases", "default") not in _BASES:
             raise ConfigError(
-                f"{source}: methods.{method.name} runs on `bases: grid` but {bare[0]} has no bc_grid; "
-                "give it one (or per_task.TASK.bc_grid) or use `bases: default`."
+                f"{source}: per_task.{task}.bases must be `default`, `all` or `grid`; got {entry['bases']!r}."
             )
+    for task in spec.tasks:
+        for method in spec.methods:
+            if spec.bases_of(task, method) == "grid" and len(spec.bc_variants(task)) == 1:
+                raise ConfigError(
+                    f"{source}: methods.{method.name} runs on `bases: grid` but {task} has no bc_grid; "
+                    "give it one (or per_task.TASK.bc_grid) or use `bases: default`."
+                )
 
 
 def _check_ingest(entry: Any, source: Path | str, task: str) -> None:

@@ -142,7 +142,7 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
             bases = [_bc_cell(spec, task, seed, data, out, data_cell, point) for point in points]
             cells += bases
             for method in spec.methods:
-                on = method.on_bases()
+                on = spec.on_bases(task, method)
                 for base, point in zip(bases[on], points[on], strict=True):
                     cells += [_rl_cell(spec, method, point, v, base, out) for v in method.variants()]
     return cells
