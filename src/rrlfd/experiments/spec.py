@@ -36,7 +36,9 @@ _TOP_KEYS = {
 DEMO_SEED_STRIDE = 100_000
 """Seed s's demos start at reset seed s · 100 000 (the quickstart's; far from the held-out 5000 on)."""
 _METHOD_KEYS = {"method", "preset", "budgets", "options", "grid", "bases"}
-_BASES = ("default", "all", "grid")
+_BASE_PARTS = {"default": slice(0, 1), "all": slice(None), "grid": slice(1, None)}
+"""A method's ``bases``: which of a seed's bases (the default, then the ``bc_grid``'s points) it runs on."""
+_BASES = tuple(_BASE_PARTS)
 BASE_FLAG_PREFIX = "bc."
 """A BC grid's flags are ``train-bc``'s nested ones, so a row's options say which base it ran on."""
 _PER_TASK_KEYS = {"collect", "data", "bc", "ingest", "bc_grid", "bases"}
@@ -138,9 +140,7 @@ class SweepSpec:
 
     def on_bases(self, task: str, method: MethodSpec) -> slice:
         """The part of a seed's bases (the default, then the ``bc_grid``'s points) ``method`` runs on."""
-        return {"default": slice(0, 1), "all": slice(None), "grid": slice(1, None)}[
-            self.bases_of(task, method)
-        ]
+        return _BASE_PARTS[self.bases_of(task, method)]
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
         """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
@@ -247,14 +247,13 @@ class SweepSpec:
             if "bc_grid" in entry:
                 entry["bc_grid"] = _base_grid(entry["bc_grid"] or {}, source, f"per_task.{task}.bc_grid")
         bc_grid = _base_grid(data.get("bc_grid") or {}, source, "bc_grid")
-        parsed = tuple(_method(name, entry, source) for name, entry in methods.items())
         episodes = int(data.get("eval_episodes", DEFAULT_EVAL_EPISODES))
         if episodes < 1:
             raise ConfigError(f"{source}: `eval_episodes` must be at least 1; got {episodes}.")
         spec = cls(
             tasks=tuple(tasks),
             seeds=seeds,
-            methods=parsed,
+            methods=tuple(_method(name, entry, source) for name, entry in methods.items()),
             eval_episodes=episodes,
             collect=dict(data.get("collect") or {}),
             demos_per_seed=bool(data.get("demos_per_seed", False)),
