@@ -334,11 +334,7 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
     if not isinstance(budgets, list) or not budgets or any(not isinstance(b, int) or b < 1 for b in budgets):
         raise ConfigError(f"{source}: methods.{name}: `budgets` must be a list of positive frame counts.")
     grid = _grid(entry.get("grid") or {}, source, f"methods.{name}.grid")
-    bases = str(entry.get("bases", "default"))
-    if bases not in _BASES:
-        raise ConfigError(
-            f"{source}: methods.{name}.bases must be `default`, `all` or `grid`; got {bases!r}."
-        )
+    bases = _bases_value(entry, source, f"methods.{name}")
     return MethodSpec(
         name=name,
         method=method,
@@ -350,13 +346,17 @@ def _method(name: str, entry: Any, source: Path | str) -> MethodSpec:
     )
 
 
+def _bases_value(entry: Mapping[str, Any], source: Path | str, where: str) -> str:
+    bases = str(entry.get("bases", "default"))
+    if bases not in _BASES:
+        raise ConfigError(f"{source}: {where}.bases must be `default`, `all` or `grid`; got {bases!r}.")
+    return bases
+
+
 def _check_bases(spec: SweepSpec, source: Path | str) -> None:
     """Each task's ``bases`` is a known value, and a method on the grid's bases alone has a grid there."""
     for task, entry in spec.per_task.items():
-        if entry.get("bases", "default") not in _BASES:
-            raise ConfigError(
-                f"{source}: per_task.{task}.bases must be `default`, `all` or `grid`; got {entry['bases']!r}."
-            )
+        _bases_value(entry, source, f"per_task.{task}")
     for task in spec.tasks:
         for method in spec.methods:
             if spec.bases_of(task, method) == "grid" and len(spec.bc_variants(task)) == 1:
