@@ -11,9 +11,9 @@ import pytest
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.claims import paper_claims
+from rrlfd.experiments.claims import claim_rows, paper_claims
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
-from rrlfd.experiments.results import RESULTS_MD, write_results
+from rrlfd.experiments.results import RESULTS_MD, aggregate, write_results
 from rrlfd.experiments.table import ResultRow, options_json
 
 STATES = 10
@@ -160,6 +160,23 @@ def test_a_method_on_a_bc_grid_base_is_compared_with_that_base():
     pairs = {p.options: p.pooled for p in pair_with_bc(None, table, successes)}
     assert (pairs[options_json(few)].gained, pairs[options_json(few)].lost) == (1, 0)
     assert (pairs["{}"].gained, pairs["{}"].lost) == (0, 1)
+
+
+def test_the_claims_have_a_row_for_each_base_the_residual_ran_on():
+    few = {"bc.data.max-episodes": 5}
+    table = [
+        row("bc", 0, 0, set(range(STATES))),
+        row("bc", 0, 0, {0}, **few),
+        row("residual", 0, 100, set(range(STATES))),  # the default base: no room, nothing gained
+        row("residual", 0, 100, {0, 1, 2, 3}, **few),  # against its own base {0}: gained 3
+        row("residual", 0, 100, {0}, c=0.3),  # a grid point of the method's own: no row
+    ]
+    rows_ = claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), markup=False)
+    got = [(r[0], r[2], r[3], r[4]) for r in rows_]
+    assert got == [
+        ("pick", "100 % [72, 100]", "100 % [72, 100]", "0 / 0, p = 1"),
+        ("pick (bc.data.max-episodes=5)", "10 % [2, 40]", "40 % [17, 69]", "3 / 0, p = 0.25"),
+    ]
 
 
 def test_two_learners_meet_on_the_same_base_at_the_same_frames(tmp_path):

@@ -1,10 +1,11 @@
-"""The paper's claim task by task: one row per task for BC and the residual, with ✓ or ✗ for each claim.
+"""The paper's claim task by task: one row per task and base for BC and the residual, with ✓ or ✗ per claim.
 
 The row holds BC's and the residual's final mean success over seeds with their 95 % intervals
 (``rrlfd.experiments.results``), the states gained and lost against BC pooled over seeds with the sign test
 and the successes' length against BC's (``rrlfd.experiments.paired``), the frames and the mean wall time of
-the residual's runs. The claims of Alakuijala et al. 2021 it marks, on one method's variant without
-options (``residual`` unless the caller names another, as a spec's ``td3-fast``): the residual beats its
+the residual's runs. The claims of Alakuijala et al. 2021 it marks, on one method's variants without options
+of their own (``residual`` unless the caller names another, as a spec's ``td3-fast``; one row for each BC
+base it ran on, a spec's ``bc_grid`` bases beside the default, against that base): the residual beats its
 BC base (pooled p < 0.05 with more states gained than lost), with little or no initial drop (its first
 evaluation is not significantly below BC), and its successes are shorter than BC's (21 % on average in
 the paper).
@@ -13,11 +14,13 @@ the paper).
 from __future__ import annotations
 
 import html
+import json
 from collections.abc import Sequence
 
 from rrlfd.eval.report import fmt_interval, fmt_seconds
-from rrlfd.experiments.aggregates import Aggregate, Results
+from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
+from rrlfd.experiments.table import base_options
 
 RESIDUAL = "residual"
 """The method whose rows the claims are checked on by default."""
@@ -55,10 +58,19 @@ def _interval(agg: Aggregate, markup: bool) -> str:
     return fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup)
 
 
+def _base_label(task: str, options: str) -> str:
+    """The row's name: the task, with its base's grid point when it is not the default base."""
+    values = json.loads(options)
+    return task if not values else f"{task} ({' '.join(f'{k}={v}' for k, v in values.items())})"
+
+
 def claim_rows(
     results: Results, paired: Sequence[Paired], markup: bool, method: str = RESIDUAL
 ) -> list[list[str]]:
-    """One row (``HEADER``) per task that has BC and ``method`` without options compared state by state.
+    """One row (``HEADER``) per task and BC base that has BC and ``method`` compared state by state.
+
+    ``method``'s variants without options of their own count: the one on the default base, and one per
+    ``bc_grid`` base it ran on (its options are that base's ``bc.*`` alone), each against its own base.
 
     Args:
         results: the aggregated table (the means and intervals).
@@ -68,25 +80,26 @@ def claim_rows(
     """
     rows = []
     for task in results.tasks:
-        bc = results.bc(task)
-        plain = [v for v in results.of_task(task) if (v.final.method, v.final.options) == (method, "{}")]
-        residual = plain[0] if plain else None
-        curve = sorted(
-            (p for p in paired if p.task == task and p.method == method and p.options == "{}"),
-            key=lambda p: p.frames,
-        )
-        if bc is None or residual is None or not curve:
-            continue
-        final, claims = residual.final, paper_claims(curve)
-        text = [
-            counts(curve[-1]),
-            f"{final.frames:,}",
-            fmt_seconds(final.wall_s),
-            *(claims[c] for c in CLAIMS),
-        ]
-        text = [html.escape(cell) for cell in text] if markup else text
-        rows.append([task, str(final.n), _interval(bc.final, markup), _interval(final, markup), *text])
+        for residual in sorted(results.of_task(task), key=lambda v: v.final.options != "{}"):  # default first
+            options = residual.final.options
+            if residual.final.method != method or base_options(options) != options:
+                continue
+            bc = reference_variant(results.variants, task, options)
+            curve = sorted(
+                (p for p in paired if (p.task, p.method, p.options) == (task, method, options)),
+                key=lambda p: p.frames,
+            )
+            if bc is not None and curve:
+                rows.append(_claim_row(_base_label(task, options), bc, residual, curve, markup))
     return rows
+
+
+def _claim_row(name: str, bc: Variant, residual: Variant, curve: Sequence[Paired], markup: bool) -> list[str]:
+    final, claims = residual.final, paper_claims(curve)
+    text = [counts(curve[-1]), f"{final.frames:,}", fmt_seconds(final.wall_s), *(claims[c] for c in CLAIMS)]
+    text = [html.escape(cell) for cell in text] if markup else text
+    name = html.escape(name) if markup else name
+    return [name, str(final.n), _interval(bc.final, markup), _interval(final, markup), *text]
 
 
 def note(method: str = RESIDUAL) -> str:
