@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 
+from rrlfd.envs import TASKS
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
@@ -177,6 +178,18 @@ def test_the_claims_have_a_row_for_each_base_the_residual_ran_on():
         ("pick", "100 % [72, 100]", "100 % [72, 100]", "0 / 0, p = 1"),
         ("pick (bc.data.max-episodes=5)", "10 % [2, 40]", "40 % [17, 69]", "3 / 0, p = 0.25"),
     ]
+
+
+def test_the_length_claim_is_left_unmarked_where_every_success_runs_the_whole_horizon():
+    door = [replace(r, task="door") for r in (row("bc", 0, 0, {0}), row("residual", 0, 100, {0, 1}))]
+    horizon = TASKS["door"].max_episode_steps
+    for lengths, mark in (
+        ((horizon, horizon), "– (every success runs the whole horizon)"),
+        ((150, 120), "✓ 0.80"),
+    ):
+        table = [replace(r, success_length=float(n)) for r, n in zip(door, lengths, strict=True)]
+        (got,) = claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), markup=False)
+        assert got[-1].startswith(mark), got
 
 
 def test_two_learners_meet_on_the_same_base_at_the_same_frames(tmp_path):

@@ -17,6 +17,7 @@ import html
 import json
 from collections.abc import Sequence
 
+from rrlfd.envs import TASKS
 from rrlfd.eval.report import fmt_interval, fmt_seconds
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
@@ -41,17 +42,32 @@ def _mark(holds: bool, why: str) -> str:
     return ("✓ " if holds else "✗ ") + why
 
 
-def paper_claims(curve: Sequence[Paired]) -> dict[str, str]:
-    """Claim -> ✓ or ✗ with the numbers behind it, from one variant's comparisons in increasing frames."""
+def paper_claims(curve: Sequence[Paired], full_horizon: bool = False) -> dict[str, str]:
+    """Claim -> ✓ or ✗ with the numbers behind it, from one variant's comparisons in increasing frames.
+
+    ``full_horizon``: every success ran the task's whole horizon (Adroit's success is a goal held to the
+    end), so the lengths cannot tell the two apart and the length claim gets no mark.
+    """
     first, last = curve[0], curve[-1]
     beats = last.significant and last.pooled.gained > last.pooled.lost
     drop = first.significant and first.pooled.lost > first.pooled.gained
     ratio = last.length_ratio
+    if full_horizon:
+        shorter = "– (every success runs the whole horizon)"
+    else:
+        shorter = "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length")
     return {
         "beats BC": _mark(beats, f"p = {last.pooled.p_value:.2g}"),
         "little or no initial drop": _mark(not drop, f"{counts(first)} at {first.frames:,} frames"),
-        "shorter successes": "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length"),
+        "shorter successes": shorter,
     }
+
+
+def _runs_full_horizon(task: str, variants: Sequence[Variant]) -> bool:
+    """Whether the final successes of ``variants`` all ran ``task``'s horizon (an unknown task: no)."""
+    spec = TASKS.get(task)
+    lengths = [r.success_length for v in variants for r in v.final_rows if r.success_length is not None]
+    return spec is not None and bool(lengths) and all(n == spec.max_episode_steps for n in lengths)
 
 
 def _interval(agg: Aggregate, markup: bool) -> str:
@@ -90,12 +106,15 @@ def claim_rows(
                 key=lambda p: p.frames,
             )
             if bc is not None and curve:
-                rows.append(_claim_row(_base_label(task, options), bc, residual, curve, markup))
+                claims = paper_claims(curve, _runs_full_horizon(task, (bc, residual)))
+                rows.append(_claim_row(_base_label(task, options), bc, residual, curve, claims, markup))
     return rows
 
 
-def _claim_row(name: str, bc: Variant, residual: Variant, curve: Sequence[Paired], markup: bool) -> list[str]:
-    final, claims = residual.final, paper_claims(curve)
+def _claim_row(
+    name: str, bc: Variant, residual: Variant, curve: Sequence[Paired], claims: dict[str, str], markup: bool
+) -> list[str]:
+    final = residual.final
     text = [counts(curve[-1]), f"{final.frames:,}", fmt_seconds(final.wall_s), *(claims[c] for c in CLAIMS)]
     text = [html.escape(cell) for cell in text] if markup else text
     name = html.escape(name) if markup else name
