@@ -195,3 +195,24 @@ def test_the_default_base_joins_the_bc_grid_figure_at_the_value_its_run_took(tmp
     shorter = table() + [row("pick", "bc", s, 0, 0.1, **{"bc.epochs": 3}) for s in range(8)]
     bases = [v for v in aggregate(shorter, reps=REPS).of_task("pick") if v.is_bc]
     assert _default_base_flags(tmp_path, bases) == {"bc.epochs": 12}
+
+
+def test_the_curves_draw_the_bases_the_variants_stand_on_in_their_colours():
+    from rrlfd.experiments.plots import _BC_COLOR, _bases_drawn
+
+    few = options_json({"bc.data.max-episodes": 5})
+    bc = table()[:8] + [row("pick", "bc", s, 0, 0.1, **{"bc.data.max-episodes": 5}) for s in range(8)]
+    on_default = [row("pick", "residual", s, 100, 0.5) for s in range(8)]
+    on_few = [row("pick", "residual", s, 100, 0.5, **{"bc.data.max-episodes": 5}) for s in range(8)]
+
+    def drawn(rows):
+        variants = aggregate(rows, reps=20).of_task("pick")
+        others, bases = [v for v in variants if not v.is_bc], [v for v in variants if v.is_bc]
+        colors = {v.final.options: f"C{i}" for i, v in enumerate(others)}  # each curve's colour
+        return [(b.final.options, c) for b, c in _bases_drawn(others, list(colors.values()), bases)], colors
+
+    assert drawn(bc + on_default)[0] == [("{}", _BC_COLOR)]  # the unused grid base is left out
+    assert drawn(bc + on_few)[0] == [(few, "C0")]  # the grid base alone, in its curve's colour
+    both, colors = drawn(bc + on_default + on_few)
+    assert both == [("{}", _BC_COLOR), (few, colors[few])]  # the default first
+    assert drawn(table()[:8])[0] == [("{}", _BC_COLOR)]  # BC alone: the default base

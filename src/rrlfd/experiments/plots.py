@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rrlfd.experiments.aggregates import reference_variant
+
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
@@ -54,12 +56,15 @@ def _save(fig: Any, ax: Axes, path: Path, title: str, rate_axis: bool = True) ->
     return path
 
 
-def plot_curves(variants: Sequence[Variant], bc: Variant | None, path: Path, title: str = "") -> Path:
-    """Plot mean success against frames per variant with its 95 % band, and BC as a horizontal band.
+def plot_curves(variants: Sequence[Variant], bases: Sequence[Variant], path: Path, title: str = "") -> Path:
+    """Plot mean success against frames per variant with its 95 % band, and each BC base as a horizontal band.
+
+    A variant on a ``bc_grid`` base shares its base's colour (the default base is grey); a base no variant
+    stands on is left out, unless none is used (BC alone: the default base).
 
     Args:
         variants: the task's non-BC variants.
-        bc: the task's BC variant, if any.
+        bases: the task's BC variants (``aggregates.reference_variant`` picks each variant's own).
         path: the PNG to write.
         title: the figure title.
 
@@ -68,14 +73,10 @@ def plot_curves(variants: Sequence[Variant], bc: Variant | None, path: Path, tit
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
-    if bc is not None:
-        low, high = _bounds(bc.final)
-        ax.axhspan(low, high, color=_BC_COLOR, alpha=_BAND_ALPHA / 1.5, linewidth=0)
-        rate = bc.final.mean.value
-        ax.axhline(rate, color=_BC_COLOR, linestyle="--", label=f"BC (n={bc.final.n})")
-        # Before any learning a residual agent is its base: the curves start from BC at frame 0.
-        ax.errorbar([0], [rate], yerr=[[rate - low], [high - rate]], fmt="s", color=_BC_COLOR, capsize=3)
-    for variant, color in zip(variants, _colors(variants), strict=True):
+    colors = _colors(variants)
+    for base, color in _bases_drawn(variants, colors, bases):
+        _draw_base(ax, base, color)
+    for variant, color in zip(variants, colors, strict=True):
         frames = [a.frames for a in variant.curve]
         bounds = [_bounds(a) for a in variant.curve]
         means = [a.mean.value for a in variant.curve]
@@ -88,6 +89,33 @@ def plot_curves(variants: Sequence[Variant], bc: Variant | None, path: Path, tit
     # Below the axes: a sweep's many variants would hide the curves.
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize="small")
     return _save(fig, ax, path, title)
+
+
+def _bases_drawn(
+    variants: Sequence[Variant], colors: Sequence[str], bases: Sequence[Variant]
+) -> list[tuple[Variant, str]]:
+    """The bases the variants stand on, each with its colour: grey for the default, else its first user's."""
+    drawn: dict[str, tuple[Variant, str]] = {}
+    for variant, color in zip(variants, colors, strict=True):
+        base = reference_variant(bases, variant.final.task, variant.final.options)
+        if base is not None and base.final.options not in drawn:
+            drawn[base.final.options] = (base, _BC_COLOR if base.final.options == "{}" else color)
+    default = next((b for b in bases if b.final.options == "{}"), bases[0] if bases else None)
+    if not drawn and default is not None:
+        drawn[default.final.options] = (default, _BC_COLOR)
+    return sorted(drawn.values(), key=lambda pair: pair[0].final.options != "{}")  # the default first
+
+
+def _draw_base(ax: Axes, base: Variant, color: str) -> None:
+    """A BC base as its mean (dashed) over its interval, with a marker at frame 0 where a residual starts."""
+    low, high = _bounds(base.final)
+    rate = base.final.mean.value
+    ax.axhspan(low, high, color=color, alpha=_BAND_ALPHA / 1.5, linewidth=0)
+    label = "BC" + base.final.label.removeprefix(base.final.method)
+    linestyle = "--" if base.final.options == "{}" else ":"
+    ax.axhline(rate, color=color, linestyle=linestyle, label=f"{label} (n={base.final.n})")
+    # Before any learning a residual agent is its base: its curve starts from the base at frame 0.
+    ax.errorbar([0], [rate], yerr=[[rate - low], [high - rate]], fmt="s", color=color, capsize=3)
 
 
 def plot_final(variants: Sequence[Variant], path: Path, title: str = "") -> Path:

@@ -252,17 +252,17 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
     """Plot a task's learning curves, final bars, each 2-parameter grid and BC's one-flag grid."""
     variants = results.of_task(task)
     others = [v for v in variants if not v.is_bc]
+    bases = [v for v in variants if v.is_bc]
     paths = [
-        plot_curves(others, results.bc(task), out_dir / curve_file(task), f"{task}: success against frames"),
+        plot_curves(others, bases, out_dir / curve_file(task), f"{task}: success against frames"),
         plot_final(variants, out_dir / FIGURES_DIR / f"{task}_final.png", f"{task}: final success"),
     ]
     for method in sorted({v.final.method for v in others}):
         grid = [v for v in others if v.final.method == method]
         path = plot_grid(grid, out_dir / FIGURES_DIR / f"{task}_grid_{method}.png", f"{task}: {method}")
         paths += [path] if path is not None else []
-    bc_grid = [v for v in variants if v.is_bc]
     figure = out_dir / FIGURES_DIR / f"{task}_bc_grid.png"
-    path = plot_against_flag(bc_grid, figure, f"{task}: BC", _default_base_flags(out_dir, bc_grid))
+    path = plot_against_flag(bases, figure, f"{task}: BC", _default_base_flags(out_dir, bases))
     return paths + ([path] if path is not None else [])
 
 
