@@ -46,6 +46,8 @@ INFO_FAILURE = "failure"
 """str: why the episode failed ('' if it did not)."""
 INFO_GRASPED = "grasped"
 """bool: the gripper holds an object (UR5: closed with the object attached by the kinematic grasp)."""
+INFO_STAGE = "stage"
+"""str: the furthest of the task's ordered stages reached so far in the episode (UR5: ``UR5Env.stages``)."""
 
 # Batch keys: what the BC data pipeline yields and the BC network consumes.
 BATCH_IMAGE = "observation.image"

@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from rrlfd import keys as rk
-from rrlfd.envs import get_task, make_env
+from rrlfd.envs import get_task, make_env, run_episode, stage_names
 from rrlfd.envs.ur5 import (
     DEFAULT_VIEWPOINT,
     BowlEnv,
@@ -26,6 +26,7 @@ from rrlfd.envs.ur5.kinematics import UR5Kinematics, quaternion_matrix
 from rrlfd.envs.ur5.model import INITIAL_JOINTS
 from rrlfd.envs.ur5.rewards import bowl_dense_reward, pick_dense_reward, push_dense_reward
 from rrlfd.errors import ConfigError
+from rrlfd.experts import make_expert
 
 TASKS = ("pick", "bowl", "push")
 CLASSES = {"pick": PickEnv, "bowl": BowlEnv, "push": PushEnv}
@@ -72,7 +73,8 @@ def test_observations_match_the_space_and_the_task_spec(task):
         assert obs[key].dtype == np.float32 and obs[key].ndim == 1
     assert obs[rk.GRIP_STATE].shape == (1,) and obs[rk.TOOL_POSITION].shape == (3,)
     assert env.observation_space.contains(obs)
-    assert info == {rk.INFO_SUCCESS: False, rk.INFO_GRASPED: False, rk.INFO_FAILURE: ""}
+    first = stage_names(task)[0]
+    assert info == {rk.INFO_SUCCESS: False, rk.INFO_GRASPED: False, rk.INFO_FAILURE: "", rk.INFO_STAGE: first}
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs) and isinstance(reward, float)
     assert env.action_space.shape == (spec.action_dim,)
@@ -599,3 +601,19 @@ def test_sim_state_round_trip_reproduces_observations():
         replay.set_sim_state(recorded[0][0][:-1])
     env.close()
     replay.close()
+
+
+@pytest.mark.parametrize("task", ["pick", "bowl", "push"])
+def test_the_expert_goes_through_the_tasks_stages_in_order(task):
+    env = make_env(task, image_size=None)
+    try:
+        seen: list[str] = []
+        run_episode(env, make_expert(task), seed=0, on_step=lambda *step: seen.append(step[-1]["stage"]))
+        assert list(dict.fromkeys(seen)) == list(stage_names(task))  # every stage, in order, none skipped
+        state = env.unwrapped.get_sim_state()
+        _, info = env.reset(seed=0)
+        assert info["stage"] == stage_names(task)[0]
+        env.unwrapped.set_sim_state(state)  # a restored success counts from there
+        assert env.step(np.zeros(4, np.float32))[-1]["stage"] == "success"
+    finally:
+        env.close()

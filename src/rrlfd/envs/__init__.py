@@ -7,7 +7,7 @@ an env is built.
 from typing import Any
 
 from rrlfd import keys as rk
-from rrlfd.envs.registry import TASKS, TaskSpec, get_task, make_env, register_task
+from rrlfd.envs.registry import TASKS, TaskSpec, get_task, make_env, register_task, stage_names
 from rrlfd.envs.rollout import EpisodeResult, Policy, run_episode
 from rrlfd.envs.wrappers import FrameStack
 
@@ -76,6 +76,7 @@ __all__ = [
     "Policy",
     "TaskSpec",
     "get_task",
+    "stage_names",
     "make_env",
     "register_task",
     "run_episode",

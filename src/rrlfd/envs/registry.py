@@ -6,6 +6,7 @@ Tasks are registered with Gymnasium too (ids such as ``rrlfd/UR5Pick-v0``), so `
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, TypeVar
@@ -75,6 +76,12 @@ def get_task(name: str) -> TaskSpec:
         if spec.gym_id == name:
             return spec
     raise ConfigError(f"unknown task {name!r}; choose one of: {', '.join(sorted(TASKS))}.")
+
+
+def stage_names(task: str) -> tuple[str, ...]:
+    """The task's stages in the order an episode reaches them (``UR5Env.stages``); () for a task without."""
+    module, name = get_task(task).entry_point.split(":")
+    return tuple(getattr(getattr(importlib.import_module(module), name), "stages", ()))
 
 
 def make_env(task: str, *, frame_stack: int | None = None, **kwargs: Any) -> gym.Env:

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from rrlfd.envs import EpisodeResult, Policy, make_env, run_episode
+from rrlfd import keys as rk
+from rrlfd.envs import EpisodeResult, Policy, make_env, run_episode, stage_names
 from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.envs.vector import single_threaded_children
 from rrlfd.eval.batch import PolicyBatch, SeedSource, resolve_num_envs, run_batched_episodes
@@ -84,11 +85,12 @@ class EvalConfig:
 
 
 EPISODES_FILE = "episodes.csv"
+STAGE_COLUMN = "stage"
 SUMMARY_FILE = "summary.json"
 
 
-def read_per_seed_success(eval_dir: Path) -> dict[int, bool]:
-    """Seed -> success from an evaluation directory (``EvalResult.save``); {} if it holds none.
+def read_episode_rows(eval_dir: Path) -> list[dict[str, str]]:
+    """The per-episode rows of an evaluation directory (``EvalResult.save``); [] if it holds none.
 
     Also reads the per-episode CSV itself, and ``eval_dir.csv`` beside it (residual runs before the
     one-directory layout wrote ``eval/residual_<frames>.csv``).
@@ -99,9 +101,14 @@ def read_per_seed_success(eval_dir: Path) -> dict[int, bool]:
     )
     path = next((c for c in candidates if c.is_file()), None)
     if path is None:
-        return {}
+        return []
     with path.open(newline="") as f:
-        return {int(row["seed"]): row["success"] == "1" for row in csv.DictReader(f)}
+        return list(csv.DictReader(f))
+
+
+def read_per_seed_success(eval_dir: Path) -> dict[int, bool]:
+    """Seed -> success from an evaluation directory (``read_episode_rows``); {} if it holds none."""
+    return {int(row["seed"]): row["success"] == "1" for row in read_episode_rows(eval_dir)}
 
 
 def default_eval_dir(run_dir: Path, seed: int, episodes: int) -> Path:
@@ -158,7 +165,13 @@ class EvalResult:
             "mean_length": float(np.mean([e.length for e in self.episodes])),
             "seconds": round(self.seconds, 2),
             "steps_per_s": round(total_steps / self.seconds, 1) if self.seconds > 0 else None,
+            **({"stages": self.stage_counts()} if stage_names(self.task) else {}),
         }
+
+    def stage_counts(self) -> dict[str, int]:
+        """Stage -> the episodes whose furthest stage it is, in the task's order (``rk.INFO_STAGE``)."""
+        reached = [e.info.get(rk.INFO_STAGE) for e in self.episodes]
+        return {stage: reached.count(stage) for stage in stage_names(self.task)}
 
     def save(self, out_dir: Path) -> dict[str, Any]:
         """Write ``episodes.csv`` and ``summary.json`` into ``out_dir``; returns the summary written.
@@ -178,15 +191,21 @@ class EvalResult:
         return summary
 
     def write_csv(self, path: Path) -> Path:
-        """Write one row per episode (seed, success, length, return, seconds, failure)."""
+        """Write one row per episode (seed, success, length, return, seconds, failure, stage).
+
+        ``stage``: the furthest of the task's stages the episode reached (``rrlfd.keys.INFO_STAGE``; '' for a
+        task without stages).
+        """
         path.parent.mkdir(parents=True, exist_ok=True)
         with path.open("w", newline="") as f:
             writer = csv.writer(f)
-            writer.writerow(["seed", "success", "length", "return", "seconds", "terminated", "failure"])
+            writer.writerow(
+                ["seed", "success", "length", "return", "seconds", "terminated", "failure", STAGE_COLUMN]
+            )
             for e in self.episodes:
-                failure = e.info.get("failure", "")
+                failure, stage = e.info.get(rk.INFO_FAILURE, ""), e.info.get(rk.INFO_STAGE, "")
                 row = [e.seed, int(e.success), e.length, f"{e.total_reward:.6g}", f"{e.seconds:.3f}"]
-                writer.writerow([*row, int(e.terminated), failure])
+                writer.writerow([*row, int(e.terminated), failure, stage])
         return path
 
 

@@ -209,6 +209,7 @@ class UR5Env(gym.Env):
         self._ids: R.RobotIds | None = None
         self._arm: R.ArmController | None = None
         self._gripper: R.Gripper | None = None
+        self._furthest_stage = 0
 
     # ----------------------------------------------------------------------------------------------------
     # Gymnasium API.
@@ -228,6 +229,7 @@ class UR5Env(gym.Env):
         self._gripper = R.Gripper(self._ids, client)
         self._objects = self._reset_task(self.np_random)
         self._gripper.reset(graspable=tuple(self._objects))
+        self._furthest_stage = self._stage()
         if self.config.random_viewpoint:
             self.viewpoint = self.sample_viewpoints(self.np_random, 1)[0]
         else:
@@ -256,6 +258,7 @@ class UR5Env(gym.Env):
         if self.config.reward == "dense":
             reward += self.config.dense_reward_multiplier * self._dense_reward()
         terminated = bool(failure) or (success and self.config.end_on_success)
+        self._furthest_stage = max(self._furthest_stage, self._stage())
         return obs, reward, terminated, False, self._info(success=success, failure=failure)
 
     def render(self) -> np.ndarray | None:
@@ -396,6 +399,7 @@ class UR5Env(gym.Env):
             p.resetBaseVelocity(body, body_state[7:10], body_state[10:13], physicsClientId=client)
         if int(attached[0]) != _NOT_ATTACHED:
             gripper.attach(self._objects[int(attached[0])], (attach_pos, attach_orn))
+        self._furthest_stage = self._stage()  # the episode's progress counts from the restored state
 
     # ----------------------------------------------------------------------------------------------------
     # What the experts and the tasks read.
@@ -462,6 +466,14 @@ class UR5Env(gym.Env):
         """The dense reward term of the current state."""
         raise NotImplementedError
 
+    stages: ClassVar[tuple[str, ...]] = ("not solved", "success")
+    """The task's stages in the order an episode goes through them, the last one success: ``info["stage"]``
+    names the furthest reached so far, so a failed evaluation episode says where it stopped."""
+
+    def _stage(self) -> int:
+        """The index in ``stages`` of the scene's current state."""
+        return len(self.stages) - 1 if self.is_success() else 0
+
     full_state_keys: ClassVar[tuple[str, ...]] = ()
 
     # ----------------------------------------------------------------------------------------------------
@@ -511,7 +523,12 @@ class UR5Env(gym.Env):
 
     def _info(self, success: bool, failure: str) -> dict[str, Any]:
         grasped = self._require_scene()[1].grasped
-        return {rk.INFO_SUCCESS: bool(success), rk.INFO_GRASPED: grasped, rk.INFO_FAILURE: failure}
+        return {
+            rk.INFO_SUCCESS: bool(success),
+            rk.INFO_GRASPED: grasped,
+            rk.INFO_FAILURE: failure,
+            rk.INFO_STAGE: self.stages[self._furthest_stage],
+        }
 
     def _sim_state_sizes(self) -> list[int]:
         """Sizes of the parts of ``get_sim_state``, in order."""

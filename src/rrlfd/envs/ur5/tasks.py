@@ -59,6 +59,10 @@ _CUBE_RGBA = (0.0, 0.8, 0.0, 1.0)
 _BOWL_RGBA = (1.0, 1.0, 1.0, 1.0)
 _GOAL_RGBA = (0.85, 0.1, 0.1, 1.0)
 _GRIPPER_CLEARANCE = 0.01
+_LIFT_CLEARANCE = 0.02
+"""How high (m) the cube's bottom must be above the table to count as lifted (a stage, not success)."""
+_MOVED = 0.01
+"""How far (m) the cube must be from its start to count as moved (Push's stage)."""
 
 
 class _CubeTask(UR5Env):
@@ -81,6 +85,10 @@ class _CubeTask(UR5Env):
         low[:2] += _START_MARGIN
         high[:2] -= _START_MARGIN
         return low, high
+
+    def _cube_lifted(self) -> bool:
+        """The cube's bottom is more than ``_LIFT_CLEARANCE`` above the table."""
+        return bool(self.body_aabb(self.cube)[0, 2] > _LIFT_CLEARANCE)
 
     def _place_tool(self, rng: np.random.Generator) -> np.ndarray:
         low, high = self._start_box()
@@ -113,6 +121,11 @@ class PickEnv(_CubeTask):
     def is_success(self) -> bool:
         """Cube centre above 8 cm."""
         return bool(self.cube_position[2] > self.success_height)
+
+    stages = ("not grasped", "grasped", "success")
+
+    def _stage(self) -> int:
+        return 2 if self.is_success() else int(self.grasped)
 
     def _task_observation(self) -> dict[str, np.ndarray]:
         return {rk.CUBE_POSITION: self.cube_position}
@@ -183,6 +196,17 @@ class BowlEnv(_CubeTask):
         inside = np.linalg.norm(self.cube_position[:2] - bowl[:2]) < self.success_radius
         return bool(high_enough and inside)
 
+    stages = ("not grasped", "grasped", "lifted", "over the bowl", "success")
+    """Over the bowl: the cube's centre within the rim in xy (carried or dropped there), not yet a success."""
+
+    def _stage(self) -> int:
+        if self.is_success():
+            return 4
+        offset = np.linalg.norm(self.cube_position[:2] - self.bowl_position[:2])
+        if offset < self.bowl_geometry.diameter / 2:
+            return 3
+        return 2 if self.grasped and self._cube_lifted() else int(self.grasped)
+
     def _task_observation(self) -> dict[str, np.ndarray]:
         return {rk.BOWL_POSITION: self.bowl_position, rk.CUBE_POSITION: self.cube_position}
 
@@ -217,6 +241,9 @@ class PushEnv(_CubeTask):
     """The goal box; the cube centre must lie inside it."""
     _GOAL_MARKER_HALF_THICKNESS = 0.0005
 
+    cube_start: np.ndarray
+    """[3] where the cube started this episode."""
+
     def __init__(self, lateral_friction: float = 0.5, **kwargs: Any) -> None:
         if not lateral_friction > 0:
             raise ConfigError(f"`lateral_friction` must be positive; got {lateral_friction}.")
@@ -235,6 +262,7 @@ class PushEnv(_CubeTask):
         low, high = self.cube_start_box
         centre = sample_without_overlap(rng, half, low, high, [gripper_aabb(tool)], _GRIPPER_CLEARANCE)
         self.cube = add_box(self.client, half, self.cube_mass, centre, _CUBE_RGBA)
+        self.cube_start = self.cube_position
         for body in (self.cube, self.table):
             p.changeDynamics(body, -1, lateralFriction=self.lateral_friction, physicsClientId=self.client)
         goal_half = (*(np.ptp(self.goal_workspace[:, :2], axis=0) / 2), self._GOAL_MARKER_HALF_THICKNESS)
@@ -246,6 +274,17 @@ class PushEnv(_CubeTask):
         """The cube centre lies inside ``goal_workspace``."""
         cube = self.cube_position
         return bool(np.all(cube >= self.goal_workspace[0]) and np.all(cube <= self.goal_workspace[1]))
+
+    stages = ("not moved", "moved", "halfway", "success")
+    """Moved: the cube over 1 cm from its start; halfway: at most half its start's distance to the goal."""
+
+    def _stage(self) -> int:
+        if self.is_success():
+            return 3
+        cube, goal = self.cube_position[:2], self.goal_position[:2]
+        if np.linalg.norm(cube - goal) <= np.linalg.norm(self.cube_start[:2] - goal) / 2:
+            return 2
+        return int(np.linalg.norm(cube - self.cube_start[:2]) > _MOVED)
 
     def _task_observation(self) -> dict[str, np.ndarray]:
         return {rk.CUBE_POSITION: self.cube_position, rk.GOAL_POSITION: self.goal_position}

@@ -1,0 +1,43 @@
+"""Where a UR5 policy's episodes stop: the furthest stage per held-out state, for BC and its residual.
+
+Prints the markdown tables of ``rrlfd.eval.stages``: for each evaluation the episodes per furthest stage
+(Bowl: not grasped, grasped, lifted, over the bowl, success), and for two on the same states which stage each
+state moved from and to. Evaluations written before the ``stage`` column existed must be run again
+(``rrlfd eval --policy RUN --episodes 200 --seed 5000 --out DIR``).
+
+    python benchmarks/failure_stages.py --task bowl BC=runs/bc/eval/seed5000_n200 \
+        "residual 50k"=runs/residual/eval/residual_000050000
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from rrlfd.errors import RrlfdError
+from rrlfd.eval.stages import stages_markdown
+
+
+def _labelled(text: str) -> tuple[str, Path]:
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"expected LABEL=EVAL_DIR, got {text!r}")
+    return label, Path(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", required=True, help="the UR5 task the evaluations ran (pick, bowl, push)")
+    parser.add_argument("evals", nargs="+", type=_labelled, help="LABEL=EVAL_DIR, one per evaluation")
+    args = parser.parse_args(argv)
+    try:
+        print("\n".join(stages_markdown(args.task, args.evals)))
+    except RrlfdError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
