@@ -98,19 +98,27 @@ def test_rows_without_episodes_are_left_out_and_nothing_is_written_for_them(tmp_
     assert "Against BC" not in (tmp_path / RESULTS_MD).read_text()
 
 
-def _episodes(run_dir, name: str, solved: set[int]) -> None:
+def _episodes(run_dir, name: str, solved: set[int], grasped: set[int] | None = None) -> None:
+    """An evaluation's episodes.csv; with ``grasped``, Pick's stage column (the others: not grasped)."""
     path = run_dir / name / "episodes.csv"
-    path.parent.mkdir(parents=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     lines = [f"{DEFAULT_EVAL_SEED + i},{int(i in solved)}" for i in range(STATES)]
-    path.write_text("seed,success\n" + "\n".join(lines) + "\n")
+    if grasped is None:
+        path.write_text("seed,success\n" + "\n".join(lines) + "\n")
+        return
+    stages = [
+        "success" if i in solved else "grasped" if i in grasped else "not grasped" for i in range(STATES)
+    ]
+    rows = [f"{line},{stage}" for line, stage in zip(lines, stages, strict=True)]
+    path.write_text("seed,success,stage\n" + "\n".join(rows) + "\n")
 
 
-def _budget_runs(tmp_path, method: str = "residual") -> list:
+def _budget_runs(tmp_path, method: str = "residual", grasped: set[int] | None = None) -> list:
     """A BC run and a residual run evaluated at 104 and 200 frames (8 envs overshot 100), on disk."""
     bc_dir, rl_dir = tmp_path / "bc", tmp_path / "rl"
-    _episodes(bc_dir, f"eval/seed{DEFAULT_EVAL_SEED}_n{STATES}", {0})
-    _episodes(rl_dir, "eval/residual_000000104", {0, 1, 2})
-    _episodes(rl_dir, "eval/residual_000000200", {0, 1, 2, 3})
+    _episodes(bc_dir, f"eval/seed{DEFAULT_EVAL_SEED}_n{STATES}", {0}, grasped)
+    _episodes(rl_dir, "eval/residual_000000104", {0, 1, 2}, grasped)
+    _episodes(rl_dir, "eval/residual_000000200", {0, 1, 2, 3}, grasped)
     records = [{"frames": f, "eval_dir": f"eval/residual_{f:09d}"} for f in (104, 200)]
     (rl_dir / "evaluations.json").write_text(json.dumps({"evaluations": records}))
     return [
@@ -135,6 +143,27 @@ def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_sh
     assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
     assert CLAIM in md, md
     assert "The paper&#x27;s claim, task by task" in (tmp_path / "index.html").read_text()
+
+
+def test_where_the_episodes_stop_is_shown_once_both_evaluations_recorded_stages(tmp_path):
+    write_results(tmp_path / "old", _budget_runs(tmp_path / "old"), videos=False, reps=20)
+    assert "Where the episodes stop" not in (tmp_path / "old" / RESULTS_MD).read_text()  # no stage column
+    table = _budget_runs(tmp_path, grasped={1, 2, 3, 4, 5})
+    write_results(tmp_path, table, videos=False, reps=20)
+    md = (tmp_path / RESULTS_MD).read_text()
+    section = md[md.index("### Where the episodes stop") :]
+    assert "#### pick (seeds 0)" in section
+    for line in (  # BC solved {0}, the residual {0, 1, 2, 3}; {1, ..., 5} grasped where not solved
+        "| furthest stage | BC | residual at 200 |",
+        "| not grasped | 4 | 4 |",
+        "| grasped | 5 | 2 |",
+        "| success | 1 | 4 |",
+        "| episodes | 10 | 10 |",
+        "| not grasped | 4 | 0 | 0 |",  # states 6-9 stayed where they were
+        "| grasped | 0 | 2 | 3 |",  # 1, 2, 3 solved; 4, 5 still grasped only
+        "| success | 0 | 0 | 1 |",
+    ):
+        assert line in section, section
 
 
 def test_the_claims_are_checked_on_the_method_named(tmp_path):

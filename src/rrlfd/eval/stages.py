@@ -7,7 +7,7 @@ removes and which it adds: the base's failure modes, measured.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from rrlfd.envs import stage_names
@@ -38,6 +38,40 @@ def _row(cells: Sequence[object]) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
 
+def count_table(order: Sequence[str], columns: Sequence[tuple[str, Sequence[str]]]) -> list[str]:
+    """Markdown: per stage (rows, in ``order``), the episodes of each column whose furthest stage it is.
+
+    Args:
+        order: the task's stages.
+        columns: (label, the furthest stage of each of its episodes).
+    """
+    lines = [_row(["furthest stage", *(label for label, _ in columns)]), "|---" * (1 + len(columns)) + "|"]
+    lines += [_row([stage, *(list(reached).count(stage) for _, reached in columns)]) for stage in order]
+    return lines + [_row(["episodes", *(len(reached) for _, reached in columns)])]
+
+
+StageMap = Mapping[int, str]
+"""Held-out seed -> the furthest stage its episode reached (``read_stages``)."""
+
+
+def move_table(
+    order: Sequence[str], labels: tuple[str, str], pairs: Sequence[tuple[StageMap, StageMap]]
+) -> list[str]:
+    """Markdown: how many states went from each furthest stage of the first to each of the second.
+
+    Args:
+        order: the task's stages.
+        labels: the two evaluations' names.
+        pairs: (first's, second's) seed -> stage maps, e.g. one pair per training seed; their common
+            states are pooled.
+    """
+    moves = [(a[s], b[s]) for a, b in pairs for s in sorted(a.keys() & b.keys())]
+    first, second = labels
+    lines = [f"{len(moves)} states: rows {first}'s furthest stage, columns {second}'s.", ""]
+    lines += [_row([f"{first} \\ {second}", *order]), "|---" * (1 + len(order)) + "|"]
+    return lines + [_row([row, *(moves.count((row, col)) for col in order)]) for row in order]
+
+
 def stages_markdown(task: str, evals: Sequence[tuple[str, Path]]) -> list[str]:
     """Markdown tables: episodes per furthest stage for each evaluation; for two, the state-by-state moves.
 
@@ -52,19 +86,10 @@ def stages_markdown(task: str, evals: Sequence[tuple[str, Path]]) -> list[str]:
     if not order:
         raise DataError(f"task {task!r} records no stages (only the UR5 tasks do).")
     stages = [(label, read_stages(path)) for label, path in evals]
-    lines = [_row(["furthest stage", *(label for label, _ in stages)]), "|---" * (1 + len(stages)) + "|"]
-    for stage in order:
-        lines.append(_row([stage, *(list(s.values()).count(stage) for _, s in stages)]))
-    lines.append(_row(["episodes", *(len(s) for _, s in stages)]))
+    lines = count_table(order, [(label, list(s.values())) for label, s in stages])
     if len(stages) != 2:
         return lines
     (first, a), (second, b) = stages
-    seeds = sorted(a.keys() & b.keys())
-    if not seeds:
+    if not a.keys() & b.keys():
         raise DataError(f"{first!r} and {second!r} share no held-out state; evaluate both on the same seeds.")
-    lines += ["", f"{len(seeds)} states: rows {first}'s furthest stage, columns {second}'s.", ""]
-    lines += [_row([f"{first} \\ {second}", *order]), "|---" * (1 + len(order)) + "|"]
-    for row_stage in order:
-        counts = [sum(a[s] == row_stage and b[s] == col for s in seeds) for col in order]
-        lines.append(_row([row_stage, *counts]))
-    return lines
+    return [*lines, "", *move_table(order, (first, second), [(a, b)])]

@@ -16,6 +16,7 @@ from __future__ import annotations
 import html
 import json
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from rrlfd.envs import TASKS
 from rrlfd.eval.report import fmt_interval, fmt_seconds
@@ -80,23 +81,28 @@ def _base_label(task: str, options: str) -> str:
     return task if not values else f"{task} ({' '.join(f'{k}={v}' for k, v in values.items())})"
 
 
-def claim_rows(
-    results: Results, paired: Sequence[Paired], markup: bool, method: str = RESIDUAL
-) -> list[list[str]]:
-    """One row (``HEADER``) per task and BC base that has BC and ``method`` compared state by state.
+@dataclass(frozen=True)
+class ClaimPair:
+    """One row of the claims table: ``method`` on one BC base of a task, against that base."""
+
+    task: str
+    name: str
+    """The row's name: the task, with the base's grid point when it is not the default base."""
+    bc: Variant
+    residual: Variant
+    curve: tuple[Paired, ...]
+    """The residual against the base state by state, in increasing frames."""
+
+
+def claim_pairs(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[ClaimPair]:
+    """Each task and BC base that has BC and ``method`` compared state by state, the default base first.
 
     ``method``'s variants without options of their own count: the one on the default base, and one per
     ``bc_grid`` base it ran on (its options are that base's ``bc.*`` alone), each against its own base.
-
-    Args:
-        results: the aggregated table (the means and intervals).
-        paired: the state-by-state comparisons (``pair_with_bc``).
-        markup: HTML cells (escaped text, intervals in grey), else markdown's plain text.
-        method: the residual's method name in the table.
     """
-    rows = []
+    pairs = []
     for task in results.tasks:
-        for residual in sorted(results.of_task(task), key=lambda v: v.final.options != "{}"):  # default first
+        for residual in sorted(results.of_task(task), key=lambda v: v.final.options != "{}"):
             options = residual.final.options
             if residual.final.method != method or base_options(options) != options:
                 continue
@@ -106,8 +112,25 @@ def claim_rows(
                 key=lambda p: p.frames,
             )
             if bc is not None and curve:
-                claims = paper_claims(curve, _runs_full_horizon(task, (bc, residual)))
-                rows.append(_claim_row(_base_label(task, options), bc, residual, curve, claims, markup))
+                pairs.append(ClaimPair(task, _base_label(task, options), bc, residual, tuple(curve)))
+    return pairs
+
+
+def claim_rows(
+    results: Results, paired: Sequence[Paired], markup: bool, method: str = RESIDUAL
+) -> list[list[str]]:
+    """One row (``HEADER``) per ``claim_pairs`` entry.
+
+    Args:
+        results: the aggregated table (the means and intervals).
+        paired: the state-by-state comparisons (``pair_with_bc``).
+        markup: HTML cells (escaped text, intervals in grey), else markdown's plain text.
+        method: the residual's method name in the table.
+    """
+    rows = []
+    for pair in claim_pairs(results, paired, method):
+        claims = paper_claims(pair.curve, _runs_full_horizon(pair.task, (pair.bc, pair.residual)))
+        rows.append(_claim_row(pair.name, pair.bc, pair.residual, pair.curve, claims, markup))
     return rows
 
 

@@ -61,6 +61,7 @@ from rrlfd.experiments.paired import (
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
 from rrlfd.experiments.spec import BASE_FLAG_PREFIX
+from rrlfd.experiments.stages import stages_markdown
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
 
 DEFAULT_REPS = 2000
@@ -374,14 +375,19 @@ def markdown(
     paired: Sequence[Paired] = (),
     head_to_head: Mapping[str, Sequence[Paired]] | None = None,
     claims_on: str = RESIDUAL,
+    stage_lines: Sequence[str] = (),
 ) -> str:
-    """The tables of ``results.md``: per task, all tasks, against BC, then against each method asked for."""
+    """The tables of ``results.md``: per task, all tasks, claims, ``stage_lines``, against BC, then others.
+
+    ``stage_lines``: where the episodes stop (``rrlfd.experiments.stages``); the others: against each
+    method asked for.
+    """
     lines = [f"# {title}", "", _method_note(results, reps)]
     groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
         lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
-    lines += claims_markdown(results, paired, claims_on) + paired_markdown(paired)
+    lines += [*claims_markdown(results, paired, claims_on), *stage_lines, *paired_markdown(paired)]
     for reference, pairs in (head_to_head or {}).items():
         lines += paired_markdown(pairs, reference)
     return "\n".join(lines) + "\n"
@@ -448,7 +454,8 @@ def write_results(
     sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
-    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on))
+    stage_lines = stages_markdown(out_dir, results, paired, claims_on)
+    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stage_lines))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
