@@ -164,6 +164,8 @@ def test_where_the_episodes_stop_is_shown_once_both_evaluations_recorded_stages(
         "| success | 0 | 0 | 1 |",
     ):
         assert line in section, section
+    page = (tmp_path / "index.html").read_text()
+    assert "Where the episodes stop" in page and "<th>BC \\ residual at 200</th>" in page
 
 
 def test_the_claims_are_checked_on_the_method_named(tmp_path):

@@ -34,30 +34,34 @@ def read_stages(eval_dir: Path) -> dict[int, str]:
     return {int(row["seed"]): row[STAGE_COLUMN] for row in rows}
 
 
-def _row(cells: Sequence[object]) -> str:
-    return "| " + " | ".join(str(c) for c in cells) + " |"
+Table = tuple[list[str], list[list[str]]]
+"""A table's header and rows, as text (``markdown_table`` or ``rrlfd.eval.report.table`` renders it)."""
+StageMap = Mapping[int, str]
+"""Held-out seed -> the furthest stage its episode reached (``read_stages``)."""
 
 
-def count_table(order: Sequence[str], columns: Sequence[tuple[str, Sequence[str]]]) -> list[str]:
-    """Markdown: per stage (rows, in ``order``), the episodes of each column whose furthest stage it is.
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """The markdown lines of a table."""
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
+def count_table(order: Sequence[str], columns: Sequence[tuple[str, Sequence[str]]]) -> Table:
+    """Per stage (rows, in ``order``), the episodes of each column whose furthest stage it is.
 
     Args:
         order: the task's stages.
         columns: (label, the furthest stage of each of its episodes).
     """
-    lines = [_row(["furthest stage", *(label for label, _ in columns)]), "|---" * (1 + len(columns)) + "|"]
-    lines += [_row([stage, *(list(reached).count(stage) for _, reached in columns)]) for stage in order]
-    return lines + [_row(["episodes", *(len(reached) for _, reached in columns)])]
-
-
-StageMap = Mapping[int, str]
-"""Held-out seed -> the furthest stage its episode reached (``read_stages``)."""
+    rows = [[stage, *(str(list(reached).count(stage)) for _, reached in columns)] for stage in order]
+    rows.append(["episodes", *(str(len(reached)) for _, reached in columns)])
+    return ["furthest stage", *(label for label, _ in columns)], rows
 
 
 def move_table(
     order: Sequence[str], labels: tuple[str, str], pairs: Sequence[tuple[StageMap, StageMap]]
-) -> list[str]:
-    """Markdown: how many states went from each furthest stage of the first to each of the second.
+) -> tuple[Table, int]:
+    """How many states went from each furthest stage of the first to each of the second, and the states.
 
     Args:
         order: the task's stages.
@@ -66,10 +70,13 @@ def move_table(
             states are pooled.
     """
     moves = [(a[s], b[s]) for a, b in pairs for s in sorted(a.keys() & b.keys())]
-    first, second = labels
-    lines = [f"{len(moves)} states: rows {first}'s furthest stage, columns {second}'s.", ""]
-    lines += [_row([f"{first} \\ {second}", *order]), "|---" * (1 + len(order)) + "|"]
-    return lines + [_row([row, *(moves.count((row, col)) for col in order)]) for row in order]
+    header = [f"{labels[0]} \\ {labels[1]}", *order]
+    return (header, [[row, *(str(moves.count((row, col))) for col in order)] for row in order]), len(moves)
+
+
+def move_caption(labels: tuple[str, str], states: int) -> str:
+    """What a ``move_table`` shows."""
+    return f"{states} states: rows {labels[0]}'s furthest stage, columns {labels[1]}'s."
 
 
 def stages_markdown(task: str, evals: Sequence[tuple[str, Path]]) -> list[str]:
@@ -86,10 +93,11 @@ def stages_markdown(task: str, evals: Sequence[tuple[str, Path]]) -> list[str]:
     if not order:
         raise DataError(f"task {task!r} records no stages (only the UR5 tasks do).")
     stages = [(label, read_stages(path)) for label, path in evals]
-    lines = count_table(order, [(label, list(s.values())) for label, s in stages])
+    lines = markdown_table(*count_table(order, [(label, list(s.values())) for label, s in stages]))
     if len(stages) != 2:
         return lines
     (first, a), (second, b) = stages
     if not a.keys() & b.keys():
         raise DataError(f"{first!r} and {second!r} share no held-out state; evaluate both on the same seeds.")
-    return [*lines, "", *move_table(order, (first, second), [(a, b)])]
+    moves, states = move_table(order, (first, second), [(a, b)])
+    return [*lines, "", move_caption((first, second), states), "", *markdown_table(*moves)]

@@ -61,7 +61,9 @@ from rrlfd.experiments.paired import (
 )
 from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
 from rrlfd.experiments.spec import BASE_FLAG_PREFIX
-from rrlfd.experiments.stages import stages_markdown
+from rrlfd.experiments.stages import NOTE as STAGES_NOTE
+from rrlfd.experiments.stages import TITLE as STAGES_TITLE
+from rrlfd.experiments.stages import StageBlock, stage_blocks, stages_markdown
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_rows
 
 DEFAULT_REPS = 2000
@@ -454,8 +456,9 @@ def write_results(
     sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
-    stage_lines = stages_markdown(out_dir, results, paired, claims_on)
-    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stage_lines))
+    blocks = stage_blocks(out_dir, results, paired, claims_on)
+    sections += [_stages_section(blocks)] if blocks else []
+    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages_markdown(blocks)))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -483,6 +486,16 @@ def _paired_sections(results: Results, paired: Sequence[Paired], claims_on: str)
             )
         )
     return [*out, _paired_table(paired)]
+
+
+def _stages_section(blocks: Sequence[StageBlock]) -> str:
+    """The HTML of where the episodes stop: per block, its two tables."""
+    body = f"<p>{html.escape(STAGES_NOTE)}</p>"
+    for b in blocks:
+        counts, moves = ([[html.escape(cell) for cell in row] for row in t[1]] for t in (b.counts, b.moves))
+        body += f"<h3>{html.escape(b.title)}</h3>" + table(b.counts[0], counts)
+        body += f"<p>{html.escape(b.caption)}</p>" + table(b.moves[0], moves)
+    return section(STAGES_TITLE, body)
 
 
 def _paired_table(paired: Sequence[Paired], reference: str = "BC") -> str:

@@ -9,11 +9,20 @@ Evaluations written before the stage column existed are left out.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from rrlfd.envs import TASKS, stage_names
 from rrlfd.errors import DataError
-from rrlfd.eval.stages import StageMap, count_table, move_table, read_stages
+from rrlfd.eval.stages import (
+    StageMap,
+    Table,
+    count_table,
+    markdown_table,
+    move_caption,
+    move_table,
+    read_stages,
+)
 from rrlfd.experiments.aggregates import Results, Variant
 from rrlfd.experiments.claims import RESIDUAL, claim_pairs
 from rrlfd.experiments.paired import Paired, evaluation_dir
@@ -30,27 +39,49 @@ def _seed_stages(out_dir: Path, variant: Variant) -> dict[int, StageMap] | None:
         return None
 
 
-def stages_markdown(
+@dataclass(frozen=True)
+class StageBlock:
+    """One claims row's stages: BC's and the residual's episodes per furthest stage, and the moves."""
+
+    title: str
+    counts: Table
+    moves: Table
+    caption: str
+
+
+NOTE = (
+    "Each held-out episode's furthest stage (the UR5 tasks' `stages`), BC's and the residual's final "
+    "evaluation pooled over the seeds both have, then state by state."
+)
+TITLE = "Where the episodes stop"
+
+
+def stage_blocks(
     out_dir: Path, results: Results, paired: Sequence[Paired], method: str = RESIDUAL
-) -> list[str]:
-    """The markdown lines of the section ([] where no claims row has stages on both sides)."""
-    lines: list[str] = []
+) -> list[StageBlock]:
+    """A block per claims row (``claim_pairs``) on a task with stages whose evaluations recorded them."""
+    blocks = []
     for pair in claim_pairs(results, paired, method):
         order = stage_names(pair.task) if pair.task in TASKS else ()
         bc, residual = _seed_stages(out_dir, pair.bc), _seed_stages(out_dir, pair.residual)
         if not order or bc is None or residual is None:
             continue
         seeds = sorted(bc.keys() & residual.keys())
-        label = f"{method} at {pair.residual.final.frames:,}"
-        columns = [(name, [s for seed in seeds for s in by_seed[seed].values()]) for name, by_seed in
-                   (("BC", bc), (label, residual))]  # fmt: skip
-        lines += ["", f"#### {pair.name} (seeds {', '.join(map(str, seeds))})", ""]
-        moves = move_table(order, ("BC", label), [(bc[s], residual[s]) for s in seeds])
-        lines += [*count_table(order, columns), "", *moves]
-    if not lines:
+        labels = ("BC", f"{method} at {pair.residual.final.frames:,}")
+        columns = [(label, [s for seed in seeds for s in by_seed[seed].values()])
+                   for label, by_seed in zip(labels, (bc, residual), strict=True)]  # fmt: skip
+        moves, states = move_table(order, labels, [(bc[s], residual[s]) for s in seeds])
+        title = f"{pair.name} (seeds {', '.join(map(str, seeds))})"
+        blocks.append(StageBlock(title, count_table(order, columns), moves, move_caption(labels, states)))
+    return blocks
+
+
+def stages_markdown(blocks: Sequence[StageBlock]) -> list[str]:
+    """The markdown lines of the section ([] without a block)."""
+    if not blocks:
         return []
-    note = (
-        "Each held-out episode's furthest stage (the UR5 tasks' `stages`), BC's and the residual's final "
-        "evaluation pooled over the seeds both have, then state by state."
-    )
-    return ["", "### Where the episodes stop", "", note, *lines]
+    lines = ["", f"### {TITLE}", "", NOTE]
+    for b in blocks:
+        lines += ["", f"#### {b.title}", "", *markdown_table(*b.counts), "", b.caption, ""]
+        lines += markdown_table(*b.moves)
+    return lines
