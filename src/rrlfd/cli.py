@@ -39,6 +39,7 @@ COMMANDS: dict[str, str | dict[str, str]] = {
     "quickstart": "quickstart",
     "sweep": "sweep",
     "results": "results",
+    "archive": "archive",
 }
 
 _SUMMARIES = {
@@ -54,6 +55,7 @@ _SUMMARIES = {
     "quickstart": "run the whole pipeline (demos, BC, residual, report) at small scale",
     "sweep": "run a grid of tasks x methods x seeds from a spec file, resumably, into one results table",
     "results": "aggregate a results table over seeds (rliable) into results.md and an HTML page with plots",
+    "archive": "copy a sweep's records (tables, configs, evaluations; no weights) into an archive to commit",
 }
 
 

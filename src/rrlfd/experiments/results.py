@@ -289,6 +289,10 @@ def _default_base_flags(out_dir: Path, bases: Sequence[Variant]) -> dict[str, An
     return {flag: value} if value is not None else None
 
 
+def _has_weights(run_dir: Path) -> bool:
+    return (run_dir / runs.CHECKPOINT_DIR).is_dir()
+
+
 def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
     """Film BC and the task's best variant at a seed where BC fails a state the other solves, if any."""
     from rrlfd.bc import load_bc_policy
@@ -299,8 +303,8 @@ def _film_task(out_dir: Path, results: Results, task: str) -> Comparison | None:
         return None
     bc_rows = {r.seed: r for r in bc.final_rows}
     pairs = [(bc_rows[r.seed], r) for r in best.final_rows if r.seed in bc_rows]
-    # A table copied without its run directories can still be aggregated, just not filmed.
-    pairs = [(b, r) for b, r in pairs if (out_dir / b.run).is_dir() and (out_dir / r.run).is_dir()]
+    # A table copied without its runs' weights (an archive) can still be aggregated, just not filmed.
+    pairs = [(b, r) for b, r in pairs if _has_weights(out_dir / b.run) and _has_weights(out_dir / r.run)]
     if not pairs:
         return None
     successes = [(state_success(out_dir, b), state_success(out_dir, r)) for b, r in pairs]
