@@ -442,23 +442,43 @@ def test_select_of_several_specs_keeps_each_ones_share_and_refuses_a_value_none_
 
 
 @pytest.mark.slow
-def test_two_specs_sweep_into_one_directory_in_one_call(tmp_path, capsys):
+def test_two_specs_sweep_into_one_directory_in_one_call_archiving_each_cell(tmp_path, capsys):
     specs = []
     for name, grid in (("bases", {}), ("fewer", {"bc.data.max-episodes": [1]})):
         data = {**yaml.safe_load(TINY.read_text()), "name": name, "tasks": ["pick"], "seeds": [0]}
         specs.append(tmp_path / f"{name}.yaml")
         specs[-1].write_text(yaml.safe_dump({**data, "methods": {}, "bc_grid": grid}))
     out = tmp_path / "out"
-    main(["sweep", *map(str, specs), "--out", str(out), "--slots", "2", "--threads", "1"])
+    archive = tmp_path / "archive"
+    main(
+        [
+            "sweep",
+            *map(str, specs),
+            "--out",
+            str(out),
+            "--slots",
+            "2",
+            "--threads",
+            "1",
+            "--archive",
+            str(archive),
+        ]
+    )
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (summary["spec"], summary["cells"], summary["ran"]) == ("bases + fewer", 3, 3)
     assert summary["failed"] == 0
     runs = {row.run for row in read_rows(out / RESULTS_FILE)}
     assert runs == {"cells/pick/bc/default/seed0/run", "cells/pick/bc/bc.data.max-episodes=1/seed0/run"}
-    main(["sweep", str(specs[0]), "--out", str(out), "--threads", "1"])  # one of them alone: all done
+    assert read_rows(archive / RESULTS_FILE) == read_rows(out / RESULTS_FILE)
+    assert (archive / "cells/pick/bc/default/seed0" / CELL_FILE).is_file()
+    assert not list(archive.rglob("*.safetensors")) and not (archive / "data").exists()
+    # One of them alone: all done, and its cells are archived where they were not yet.
+    late = tmp_path / "late"
+    main(["sweep", str(specs[0]), "--out", str(out), "--threads", "1", "--archive", str(late)])
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (again["reused"], again["ran"]) == (2, 0)
     assert {row.run for row in read_rows(out / RESULTS_FILE)} == runs
+    assert [row.run for row in read_rows(late / RESULTS_FILE)] == ["cells/pick/bc/default/seed0/run"]
 
 
 @pytest.mark.slow

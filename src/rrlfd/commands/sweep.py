@@ -41,6 +41,9 @@ class Args:
     node must see `--out`)."""
     threads: int = 0
     """Cores per cell: torch threads and evaluation workers (0: this machine's cores / slots)."""
+    archive: Path | None = None
+    """Archive each finished cell's records (no weights; `rrlfd archive`) into this directory as it ends, e.g.
+    `results/` in the repository, so they outlive the sweep's disk."""
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
     status: bool = False
@@ -67,7 +70,10 @@ def run(args: Args) -> dict[str, Any]:
     elif args.status:
         summary = _print_status(specs, args.out)
     else:
-        summary = run_sweep(specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads)
+        summary = run_sweep(
+            specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads,
+            archive=args.archive,
+        )  # fmt: skip
     print_json_line(summary)
     return summary
 

@@ -17,13 +17,14 @@ from pathlib import Path
 
 from rrlfd import runs
 from rrlfd.errors import DataError
-from rrlfd.experiments.sweep import CELL_FILE
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
 
 KEPT_SUFFIXES = (".json", ".csv", ".yaml")
 """What a run's records are written as (configs, summaries, evaluations, episodes, metrics)."""
 SKIPPED_DIRS = (runs.CHECKPOINT_DIR, runs.TENSORBOARD_DIR)
 """Weights and TensorBoard events: resuming and filming need them, the tables do not."""
+CELL_FILE = "cell.json"
+"""A sweep cell's record (its commands, attempts, time, rows), beside the cell's run: archived with it."""
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from typing import Any
 from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, SUMMARY_FILE, default_eval_dir
+from rrlfd.experiments.archive import CELL_FILE, archive_sweep
 from rrlfd.experiments.spec import MethodSpec, SweepSpec
 from rrlfd.experiments.table import (
     RESULTS_FILE,
@@ -53,7 +54,6 @@ from rrlfd.experiments.table import (
 from rrlfd.rl.methods import METHODS
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
 
-CELL_FILE = "cell.json"
 LOG_FILE = "log.txt"
 SPEC_FILE = "spec.yaml"
 _LOCK_FILE = ".sweep.lock"
@@ -432,8 +432,10 @@ class SweepSummary:
 class _Sweep:
     """The state of one call: which cells are done, which run, and their records in ``cell.json``."""
 
-    def __init__(self, cells: list[Cell], out: Path, threads: int, say: Callable[[str], None]) -> None:
-        self.out, self.threads, self.say, self.cells = out, threads, say, cells
+    def __init__(
+        self, cells: list[Cell], out: Path, threads: int, say: Callable[[str], None], archive: Path | None
+    ) -> None:
+        self.out, self.threads, self.say, self.cells, self.archive = out, threads, say, cells, archive
         self.status: dict[str, str] = {}
         self.machine = machine_name()
         self.summary = SweepSummary(cells=len(self.cells))
@@ -481,12 +483,22 @@ class _Sweep:
             "rows": [row.__dict__ for row in rows],
         })  # fmt: skip
         append_rows(self.out / RESULTS_FILE, rows)
+        self.archive_rows(rows)
         self.status[cell.id] = status
         self.summary.ran += 1
         if status == "failed":
             self.summary.failed += 1
             self.summary.failures += ({"cell": cell.id, "error": error, "log": f"{cell.id}/{LOG_FILE}"},)
         self.say(f"{cell.id}: {status} in {outcome.seconds:.1f} s" + (f" ({error})" if error else ""))
+
+    def archive_rows(self, rows: Sequence[ResultRow]) -> None:
+        """Copy the runs of ``rows`` into the archive, if any; a failure is said, and the sweep goes on."""
+        if self.archive is None or not rows:
+            return
+        try:
+            archive_sweep(self.out, self.archive, rows)
+        except (OSError, DataError) as err:
+            self.say(f"{self.archive}: not updated ({err}); `rrlfd archive {self.out} --to DIR` later")
 
     def rows(self) -> Iterator[ResultRow]:
         """Every finished cell's rows, in the plan's order (what the table holds, whatever ran first)."""
@@ -550,6 +562,7 @@ def run_sweep(
     slots: int = 1,
     backend: str = "local",
     threads: int = 0,
+    archive: Path | None = None,
     say: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
 ) -> dict[str, Any]:
     """Run (or continue) every cell of ``spec`` into ``out``; returns the summary.
@@ -560,6 +573,7 @@ def run_sweep(
         slots: cells at once.
         backend: ``local`` (child processes here) or ``ray`` (Ray tasks, ``RAY_ADDRESS``'s cluster).
         threads: cores per cell (0: this machine's cores divided among the slots).
+        archive: a directory each finished cell's records are archived into (``archive_sweep``) as it ends.
         say: where each cell's one-line outcome goes.
 
     Returns:
@@ -577,13 +591,14 @@ def run_sweep(
     with _exclusive(out):
         written = [dataclasses.asdict(one) for one in specs]
         runs.write_yaml(out / SPEC_FILE, written[0] if len(written) == 1 else {"specs": written})
-        sweep = _Sweep(cells, out, threads, say)
+        sweep = _Sweep(cells, out, threads, say, archive)
         for cell in sweep.cells:
             if sweep.is_done(cell):
                 sweep.status[cell.id] = "done"
                 sweep.summary.reused += 1
         # A cell that finished just before an interruption may not have reached the table yet.
         append_rows(out / RESULTS_FILE, sweep.rows())
+        sweep.archive_rows(list(sweep.rows()))
         runner = BACKENDS[backend](slots)
         try:
             _schedule(sweep, runner, slots)
@@ -638,7 +653,7 @@ def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[
     results so far (``progress``: success at each budget) and its error.
     """
     out = out.resolve()
-    sweep = _Sweep(plan_union(_specs(spec), out), out, threads=1, say=lambda line: None)
+    sweep = _Sweep(plan_union(_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
     live = _sweep_running(out)
     states = []
     for cell in sweep.cells:
