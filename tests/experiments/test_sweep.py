@@ -404,8 +404,10 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
     ]  # fmt: skip
     for first, second in itertools.combinations(planned, 2):
         common = set(first) & set(second)
-        tasks = {cell.split("/")[1] for cell in first} & {cell.split("/")[1] for cell in second}
-        assert all(f"cells/{task}/bc/default/seed0" in common for task in tasks)
+        bases = [{cell for cell in plan if "/bc/default/" in cell} for plan in (first, second)]
+        tasks_and_seeds = [{(c.split("/")[1], c.split("/")[-1]) for c in cells} for cells in bases]
+        for task, seed in tasks_and_seeds[0] & tasks_and_seeds[1]:
+            assert f"cells/{task}/bc/default/{seed}" in common
         assert all(first[cell] == second[cell] for cell in common)
 
 
