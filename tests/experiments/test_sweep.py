@@ -471,7 +471,8 @@ def test_two_specs_sweep_into_one_directory_in_one_call_archiving_each_cell(tmp_
     assert summary["failed"] == 0
     runs = {row.run for row in read_rows(out / RESULTS_FILE)}
     assert runs == {"cells/pick/bc/default/seed0/run", "cells/pick/bc/bc.data.max-episodes=1/seed0/run"}
-    assert read_rows(archive / RESULTS_FILE) == read_rows(out / RESULTS_FILE)
+    archived, table = (sorted(read_rows(d / RESULTS_FILE), key=lambda r: r.key) for d in (archive, out))
+    assert archived == table  # the archive holds them in the order the cells finished
     assert (archive / "cells/pick/bc/default/seed0" / CELL_FILE).is_file()
     assert not list(archive.rglob("*.safetensors")) and not (archive / "data").exists()
     # One of them alone: all done, and its cells are archived where they were not yet.
