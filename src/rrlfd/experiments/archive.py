@@ -10,6 +10,8 @@ into the same archive: a run archived again replaces its earlier copy, every oth
 
 from __future__ import annotations
 
+import fcntl
+import os
 import shutil
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,7 +51,7 @@ def record_files(run_dir: Path) -> list[Path]:
 
 
 def _copy_run(src: Path, dest: Path) -> tuple[int, int]:
-    """Replace ``dest`` with ``src``'s records (written beside it first, so a crash leaves the old copy)."""
+    """Replace ``dest`` with ``src``'s records (staged beside it: a crash mid-copy leaves the old copy)."""
     staging = dest.with_name(dest.name + ".archiving")
     shutil.rmtree(staging, ignore_errors=True)
     files = record_files(src)
@@ -92,13 +94,23 @@ def archive_sweep(src: Path, dest: Path, rows: Sequence[ResultRow] | None = None
     if src == dest:
         raise DataError(f"{src} is the archive itself; archive a sweep directory into another one.")
     rows = read_rows(src / RESULTS_FILE) if rows is None else list(rows)
+    run_ids = _source_runs(src, rows)
+    dest.mkdir(parents=True, exist_ok=True)
+    lock = os.open(dest, os.O_RDONLY)  # on the directory: sweeps of other directories may archive here too
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return _merge(src, dest, rows, run_ids)
+    finally:
+        os.close(lock)
+
+
+def _merge(src: Path, dest: Path, rows: list[ResultRow], run_ids: list[str]) -> ArchiveSummary:
     held = read_rows(dest / RESULTS_FILE) if (dest / RESULTS_FILE).is_file() else []
-    runs = _source_runs(src, rows)
     files = size = 0
-    for run in runs:
+    for run in run_ids:
         copied, copied_bytes = _copy_run(src / run, dest / run)
         files, size = files + copied, size + copied_bytes
-    archived = set(runs)
+    archived = set(run_ids)
     merged = [row for row in held if row.run not in archived] + list(rows)
     write_rows(dest / RESULTS_FILE, merged)
-    return ArchiveSummary(runs=len(runs), rows=len(merged), files=files, bytes=size)
+    return ArchiveSummary(runs=len(run_ids), rows=len(merged), files=files, bytes=size)
