@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import dataclasses
 import itertools
 import json
@@ -20,6 +21,9 @@ from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.spec import SweepSpec, select
 from rrlfd.experiments.sweep import (
     CELL_FILE,
+    Outcome,
+    _schedule,
+    _Sweep,
     _canonical_table,
     flag_args,
     plan_cells,
@@ -320,6 +324,26 @@ def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
     assert status["cells/pick/residual/default/seed0"]["state"] == "changed"  # to run again, to 100 frames
     assert status["cells/pick/residual/default/seed0"]["progress"].startswith("100: ")
     assert status["cells/pick/bc/default/seed0"]["state"] == "done"
+
+
+def test_an_interrupted_cell_starts_before_new_cells_planned_ahead_of_it(tmp_path):
+    cells = plan_cells(SweepSpec.from_file(TINY), tmp_path)
+    rl = [cell for cell in cells if cell.kind == "rl"]
+    sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
+    sweep.status = {cell.id: "done" for cell in cells if cell.kind != "rl"}
+    (tmp_path / rl[-1].id).mkdir(parents=True)
+    sweep.start(rl[-1])  # the last sweep died with the last cell running
+    started: list[str] = []
+
+    class Backend:
+        def submit(self, cell, log, threads):
+            started.append(cell.id)
+            future = cf.Future()
+            future.set_result(Outcome(False, 0.0, "not run here"))
+            return future
+
+    _schedule(sweep, Backend(), slots=1)
+    assert started == [rl[-1].id] + [cell.id for cell in rl[:-1]]
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ child processes, so a cell that crashes takes nothing else down, and each writes
     cells/TASK/METHOD/VARIANT/seedS/log.txt     the commands' output
 
 A finished cell (``cell.json`` says done, with the same commands) is skipped; an interrupted one runs its
-commands again, and each resumes its run directory; a failed one is recorded with its error, the cells that
+commands again before new cells start, and each resumes its run directory; a failed one is recorded with its error, the cells that
 need it are skipped, and the rest go on. Cells run in ``slots`` at once, each child with ``cores / slots``
 threads, here or as Ray tasks on a cluster (``backend="ray"``, a disk every node sees).
 """
@@ -525,6 +525,8 @@ def _exclusive(out: Path) -> Iterator[None]:
 def _schedule(sweep: _Sweep, backend: Any, slots: int) -> None:
     """Start every cell whose needs are done, ``slots`` at a time, until none is left to start."""
     pending = [cell for cell in sweep.cells if sweep.status.get(cell.id) != "done"]
+    # Interrupted cells first: their runs resume with work done, which new cells would keep waiting.
+    pending.sort(key=lambda cell: sweep.read_record(cell).get("status") != "running")
     running: dict[cf.Future, Cell] = {}
     while pending or running:
         for cell in list(pending):
