@@ -22,9 +22,9 @@ from rrlfd.experiments.spec import SweepSpec, select
 from rrlfd.experiments.sweep import (
     CELL_FILE,
     Outcome,
+    _canonical_table,
     _schedule,
     _Sweep,
-    _canonical_table,
     flag_args,
     plan_cells,
     plan_union,

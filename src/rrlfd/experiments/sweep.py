@@ -13,9 +13,10 @@ child processes, so a cell that crashes takes nothing else down, and each writes
     cells/TASK/METHOD/VARIANT/seedS/log.txt     the commands' output
 
 A finished cell (``cell.json`` says done, with the same commands) is skipped; an interrupted one runs its
-commands again before new cells start, and each resumes its run directory; a failed one is recorded with its error, the cells that
-need it are skipped, and the rest go on. Cells run in ``slots`` at once, each child with ``cores / slots``
-threads, here or as Ray tasks on a cluster (``backend="ray"``, a disk every node sees).
+commands again before new cells start, and each resumes its run directory; a failed one is recorded with
+its error, the cells that need it are skipped, and the rest go on. Cells run in ``slots`` at once, each
+child with ``cores / slots`` threads, here or as Ray tasks on a cluster (``backend="ray"``, a disk every
+node sees).
 """
 
 from __future__ import annotations
