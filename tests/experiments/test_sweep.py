@@ -332,7 +332,15 @@ def test_an_interrupted_cell_starts_before_new_cells_planned_ahead_of_it(tmp_pat
     sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
     sweep.status = {cell.id: "done" for cell in cells if cell.kind != "rl"}
     (tmp_path / rl[-1].id).mkdir(parents=True)
-    sweep.start(rl[-1])  # the last sweep died with the last cell running
+    sweep.start(rl[-1])  # the last sweep died with the last cell running, ...
+    now = time.time()
+    record = json.loads(sweep.record_path(rl[-1]).read_text())
+    sweep.record_path(rl[-1]).write_text(json.dumps({**record, "started_at": now - 600}))
+    quiet_log, metrics = tmp_path / rl[-1].id / "log.txt", tmp_path / rl[-1].run / "metrics.csv"
+    metrics.parent.mkdir(parents=True)
+    for path, written in ((quiet_log, now - 590), (metrics, now - 100)):
+        path.write_text("x")
+        os.utime(path, (written, written))  # ... its log quiet since the start, its run writing till -100 s
     started: list[str] = []
 
     class Backend:
@@ -344,6 +352,7 @@ def test_an_interrupted_cell_starts_before_new_cells_planned_ahead_of_it(tmp_pat
 
     _schedule(sweep, Backend(), slots=1)
     assert started == [rl[-1].id] + [cell.id for cell in rl[:-1]]
+    assert json.loads(sweep.record_path(rl[-1]).read_text())["seconds"] == pytest.approx(500, abs=2)
 
 
 @pytest.mark.slow

@@ -460,10 +460,9 @@ class _Sweep:
     def start(self, cell: Cell) -> None:
         record = self.read_record(cell)
         seconds = record.get("seconds", 0.0)
-        log = self.out / cell.id / LOG_FILE
-        if record.get("status") == "running" and "started_at" in record and log.is_file():
-            # The last attempt died with its sweep: it ran until its log's last line.
-            seconds += max(0.0, log.stat().st_mtime - record["started_at"])
+        if record.get("status") == "running" and "started_at" in record:
+            # The last attempt died with its sweep: it ran until the last file it wrote (its log is buffered).
+            seconds += max(0.0, _last_write(self.out / cell.id) - record["started_at"])
         runs.write_json(self.record_path(cell), {
             **record, "status": "running", "attempts": record.get("attempts", 0) + 1,
             "commands": self.stored_commands(cell), "seconds": round(seconds, 1), "started_at": time.time(),
@@ -507,6 +506,12 @@ class _Sweep:
             record = self.read_record(cell)
             if record.get("status") == "done":
                 yield from (ResultRow(**row) for row in record.get("rows", []))
+
+
+def _last_write(folder: Path) -> float:
+    """When a cell's commands last wrote under ``folder`` (its record aside; 0 if nothing is there)."""
+    files = (path for path in folder.rglob("*") if path.is_file() and path.name != CELL_FILE)
+    return max((path.stat().st_mtime for path in files), default=0.0)
 
 
 @contextlib.contextmanager
