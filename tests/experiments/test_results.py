@@ -11,7 +11,14 @@ import pytest
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.results import ALL_TASKS, RESULTS_MD, aggregate, curve_file, write_results
+from rrlfd.experiments.results import (
+    ALL_TASKS,
+    RESULTS_MD,
+    TASKS_CURVES,
+    aggregate,
+    curve_file,
+    write_results,
+)
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 EPISODES = 20
@@ -152,6 +159,20 @@ def test_rrlfd_results_writes_both_files_and_prints_a_json_line(tmp_path, capsys
     assert printed["results_md"] == str(tmp_path / RESULTS_MD) and printed["rows"] == 24
     assert (tmp_path / RESULTS_MD).read_text().startswith("# Sweep\n")
     assert (tmp_path / "index.html").is_file()
+
+
+def test_tasks_with_curves_share_one_figure_of_panels_on_the_page_and_in_the_markdown(tmp_path):
+    rows = table(("pick", "push", "door")) + [row("bowl", "bc", s, 0, 0.2) for s in range(8)]
+    write_results(tmp_path, rows, videos=False, reps=REPS)
+    assert TASKS_CURVES in referenced_files((tmp_path / "index.html").read_text())
+    assert f"![every task's curves]({TASKS_CURVES})" in (tmp_path / RESULTS_MD).read_text()
+    from PIL import Image
+
+    with Image.open(tmp_path / TASKS_CURVES) as figure:  # three panels (Bowl has no curve) in one row
+        width, height = figure.size
+    assert width > 2 * height
+    write_results(tmp_path / "one", table(), videos=False, reps=REPS)
+    assert not (tmp_path / "one" / TASKS_CURVES).exists()  # one task: its own curve figure says it all
 
 
 def test_rrlfd_results_without_a_table_is_a_one_line_error(tmp_path, capsys):

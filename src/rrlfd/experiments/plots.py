@@ -1,4 +1,4 @@
-"""The figures of ``rrlfd results``: learning curves, final bars, grid heat maps and BC against a flag.
+"""The figures of ``rrlfd results``: learning curves (a task, all tasks), final bars, grid maps, BC by flag.
 
 Every figure shows success on the held-out states aggregated over seeds (``rrlfd.experiments.results``): the
 mean with its 95 % interval (a stratified bootstrap over seeds, or one run's Wilson interval), as PNGs
@@ -26,6 +26,7 @@ _DPI = 100
 _BAND_ALPHA = 0.2
 _BC_COLOR = "tab:gray"
 _X_MARGIN = 0.02  # of the largest frame count, left of frame 0
+_PANEL_COLUMNS = 4  # the tasks figure: up to four panels a row (seven tasks: 4 + 3)
 
 
 def _pyplot() -> Any:
@@ -73,7 +74,65 @@ def plot_curves(variants: Sequence[Variant], bases: Sequence[Variant], path: Pat
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
-    colors = _colors(variants)
+    _draw_curves(ax, variants, bases, _colors(variants))
+    ax.set_xlabel("training frames (env steps)")
+    ax.set_ylabel("success rate on held-out states")
+    # Below the axes: a sweep's many variants would hide the curves.
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize="small")
+    return _save(fig, ax, path, title)
+
+
+def plot_task_curves(
+    tasks: Sequence[tuple[str, Sequence[Variant], Sequence[Variant]]], path: Path, title: str = ""
+) -> Path:
+    """Each task's curves (``plot_curves``) in a panel of one figure, as the paper shows its tasks together.
+
+    Args:
+        tasks: per task its name, its non-BC variants and its BC variants, in the panels' order.
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written. A method has one colour in every panel; each panel's title gives its seeds.
+    """
+    plt = _pyplot()
+    cols = min(_PANEL_COLUMNS, len(tasks))
+    rows = -(-len(tasks) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), dpi=_DPI, squeeze=False)
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    labels = dict.fromkeys(v.final.label for _, variants, _ in tasks for v in variants)
+    color_of = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
+    legend: dict[str, Any] = {}
+    for i, (ax, (task, variants, bases)) in enumerate(zip(axes.flat, tasks, strict=False)):
+        _draw_curves(ax, variants, bases, [color_of[v.final.label] for v in variants])
+        seeds = max(v.final.n for v in [*variants, *bases])
+        ax.set_title(f"{task} ({seeds} seed{'s' if seeds > 1 else ''})", fontsize="medium")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+        if i % cols == 0:
+            ax.set_ylabel("success (held-out states)")
+        if i + cols >= len(tasks):  # the lowest panel of its column
+            ax.set_xlabel("training frames")
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(label.rsplit(" (n=", 1)[0], handle)
+    for ax in axes.flat[len(tasks) :]:
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.legend(legend.values(), legend.keys(), loc="upper center", bbox_to_anchor=(0.5, 0.0),
+               ncol=min(4, len(legend)), fontsize="small")  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _draw_curves(
+    ax: Axes, variants: Sequence[Variant], bases: Sequence[Variant], colors: Sequence[str]
+) -> None:
+    """The bases the variants stand on, then each variant's mean and band against frames, in ``colors``."""
     for base, color in _bases_drawn(variants, colors, bases):
         _draw_base(ax, base, color)
     for variant, color in zip(variants, colors, strict=True):
@@ -84,11 +143,6 @@ def plot_curves(variants: Sequence[Variant], bases: Sequence[Variant], path: Pat
         ax.fill_between(frames, *zip(*bounds, strict=True), color=color, alpha=_BAND_ALPHA, linewidth=0)
     last = max((a.frames for v in variants for a in v.curve), default=1)
     ax.set_xlim(left=-_X_MARGIN * last)
-    ax.set_xlabel("training frames (env steps)")
-    ax.set_ylabel("success rate on held-out states")
-    # Below the axes: a sweep's many variants would hide the curves.
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=2, fontsize="small")
-    return _save(fig, ax, path, title)
 
 
 def _bases_drawn(

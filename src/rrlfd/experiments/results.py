@@ -59,7 +59,7 @@ from rrlfd.experiments.paired import (
     paired_title,
     state_success,
 )
-from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid
+from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid, plot_task_curves
 from rrlfd.experiments.spec import BASE_FLAG_PREFIX
 from rrlfd.experiments.stages import NOTE as STAGES_NOTE
 from rrlfd.experiments.stages import TITLE as STAGES_TITLE
@@ -246,6 +246,10 @@ def curve_file(task: str) -> str:
     return f"{FIGURES_DIR}/{task}_curve.png"
 
 
+TASKS_CURVES = f"{FIGURES_DIR}/all_tasks_curves.png"
+"""Every task's learning curves in panels of one figure, relative to the results directory."""
+
+
 def video_file(task: str) -> str:
     """The side-by-side video (BC and the best variant) of a task, relative to the results directory."""
     return f"{FIGURES_DIR}/{task}_bc_vs_best.mp4"
@@ -267,6 +271,18 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
     figure = out_dir / FIGURES_DIR / f"{task}_bc_grid.png"
     path = plot_against_flag(bases, figure, f"{task}: BC", _default_base_flags(out_dir, bases))
     return paths + ([path] if path is not None else [])
+
+
+def write_tasks_figure(out_dir: Path, results: Results) -> Path | None:
+    """Every task that has a learning curve, in one figure of panels (None with fewer than two such tasks)."""
+    panels = []
+    for task in results.tasks:
+        others = [v for v in results.of_task(task) if not v.is_bc]
+        if others:
+            panels.append((task, others, [v for v in results.of_task(task) if v.is_bc]))
+    if len(panels) < 2:
+        return None
+    return plot_task_curves(panels, out_dir / TASKS_CURVES, "success against frames")
 
 
 def _default_base_flags(out_dir: Path, bases: Sequence[Variant]) -> dict[str, Any] | None:
@@ -382,13 +398,14 @@ def markdown(
     head_to_head: Mapping[str, Sequence[Paired]] | None = None,
     claims_on: str = RESIDUAL,
     stage_lines: Sequence[str] = (),
+    figure_lines: Sequence[str] = (),
 ) -> str:
     """The tables of ``results.md``: per task, all tasks, claims, ``stage_lines``, against BC, then others.
 
     ``stage_lines``: where the episodes stop (``rrlfd.experiments.stages``); the others: against each
-    method asked for.
+    method asked for; ``figure_lines``: images shown after the method's note.
     """
-    lines = [f"# {title}", "", _method_note(results, reps)]
+    lines = [f"# {title}", "", _method_note(results, reps), *(["", *figure_lines] if figure_lines else [])]
     groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
         lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
@@ -454,15 +471,19 @@ def write_results(
     out_dir.mkdir(parents=True, exist_ok=True)
     films = film_videos(out_dir, results) if videos is True else dict(videos or {})
     sections = [_task_section(out_dir, results, task, films.get(task)) for task in results.tasks]
-    if results.overall:
-        sections.append(section(ALL_TASKS, table(_HEADER, [_cells(a, markup=True) for a in results.overall])))
+    tasks_figure = write_tasks_figure(out_dir, results)
+    overall = [table(_HEADER, [_cells(a, markup=True) for a in results.overall])] if results.overall else []
+    overall += [image(tasks_figure, out_dir, "every task's curves")] if tasks_figure else []
+    sections += [section(ALL_TASKS, "".join(overall))] if overall else []
     paired = pair_with_bc(out_dir, rows) if against_bc else []
     sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
     blocks = stage_blocks(out_dir, results, paired, claims_on)
     sections += [_stages_section(blocks)] if blocks else []
-    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages_markdown(blocks)))
+    figure = [f"![every task's curves]({TASKS_CURVES})"] if tasks_figure else []
+    stages = stages_markdown(blocks)
+    md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages, figure))
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
