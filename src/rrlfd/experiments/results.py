@@ -258,8 +258,7 @@ def video_file(task: str) -> str:
 def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
     """Plot a task's learning curves, final bars, each 2-parameter grid and BC's one-flag grid."""
     variants = results.of_task(task)
-    others = [v for v in variants if not v.is_bc]
-    bases = [v for v in variants if v.is_bc]
+    others, bases = _learners_and_bases(results, task)
     paths = [
         plot_curves(others, bases, out_dir / curve_file(task), f"{task}: success against frames"),
         plot_final(variants, out_dir / FIGURES_DIR / f"{task}_final.png", f"{task}: final success"),
@@ -273,13 +272,16 @@ def write_figures(out_dir: Path, results: Results, task: str) -> list[Path]:
     return paths + ([path] if path is not None else [])
 
 
+def _learners_and_bases(results: Results, task: str) -> tuple[list[Variant], list[Variant]]:
+    """A task's non-BC variants and its BC variants."""
+    variants = results.of_task(task)
+    return [v for v in variants if not v.is_bc], [v for v in variants if v.is_bc]
+
+
 def write_tasks_figure(out_dir: Path, results: Results) -> Path | None:
     """Every task that has a learning curve, in one figure of panels (None with fewer than two such tasks)."""
-    panels = []
-    for task in results.tasks:
-        others = [v for v in results.of_task(task) if not v.is_bc]
-        if others:
-            panels.append((task, others, [v for v in results.of_task(task) if v.is_bc]))
+    panels = [(task, *_learners_and_bases(results, task)) for task in results.tasks]
+    panels = [panel for panel in panels if panel[1]]
     if len(panels) < 2:
         return None
     return plot_task_curves(panels, out_dir / TASKS_CURVES, "success against frames")
