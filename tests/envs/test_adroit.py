@@ -307,6 +307,16 @@ def test_backend_is_chosen_at_import_and_respects_the_user():
     assert _run_python(code, MUJOCO_GL="egl").stdout.split() == ["egl", "egl"]
 
 
+def test_a_script_that_never_closes_its_env_exits_quietly():
+    # mujoco.egl terminates its display at exit; the renderers must be freed before that, not after.
+    code = (
+        "from rrlfd.envs.registry import make_env\nenv = make_env('door', image_size=16)\nenv.reset(seed=0)\n"
+    )
+    result = _run_python(code, MUJOCO_GL="egl")
+    assert result.returncode == 0, result.stderr
+    assert "Exception ignored" not in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
 def test_unusable_backend_gives_a_one_line_error():
     import ctypes.util
 

@@ -263,10 +263,12 @@ def _shared_gl_context(size: int) -> Any:
     key = (os.getpid(), threading.get_ident())
     if key not in _GL_CONTEXTS:
         _GL_CONTEXTS[key] = mujoco.GLContext(size, size)
+        # After mujoco.egl registers its display teardown, so this exit hook runs before that one.
+        atexit.unregister(_release_gl_contexts)
+        atexit.register(_release_gl_contexts)
     return _GL_CONTEXTS[key]
 
 
-@atexit.register
 def _release_gl_contexts() -> None:
     """Free the renderers, then the contexts, before interpreter teardown (OSMesa complains otherwise)."""
     for renderer in list(_LIVE_RENDERERS):
