@@ -53,11 +53,10 @@ def _episode(env, policy, seed: int) -> dict[str, float]:
     }
 
 
-def measure(policy_arg: str, episodes: int) -> dict[str, object]:
+def measure(policy_arg: str, episodes: int, expert: Path = _EXPERT) -> dict[str, object]:
     """Mean geometry of ``episodes`` held-out episodes of ``policy_arg`` (``expert`` or a run directory)."""
-    task, factory, env_kwargs = resolve_policy(
-        policy_arg, "hammer", _EXPERT if policy_arg == "expert" else None
-    )
+    expert_file = expert if policy_arg == "expert" else None
+    task, factory, env_kwargs = resolve_policy(policy_arg, "hammer", expert_file)
     env, policy = make_env(task, **env_kwargs), factory()
     try:
         per_episode = [_episode(env, policy, 5000 + i) for i in range(episodes)]
@@ -72,10 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("policies", nargs="+", help="`expert` or a Hammer BC / residual run directory")
     parser.add_argument("--episodes", type=int, default=20, help="held-out states, seeds 5000 on")
+    parser.add_argument("--expert", type=Path, default=_EXPERT, help="hand_dapg's hammer-v0.pickle")
     args = parser.parse_args(argv)
     try:
         for policy_arg in args.policies:
-            print(json.dumps(measure(policy_arg, args.episodes)), flush=True)
+            print(json.dumps(measure(policy_arg, args.episodes, args.expert)), flush=True)
     except RrlfdError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

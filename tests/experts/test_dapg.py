@@ -1,10 +1,12 @@
 """The DAPG/mjrl policy loader: the shared hand_dapg experts, a synthetic pickle, and refused pickles."""
 
+import importlib.util
 import os
 import pickle
 import sys
 import types
 from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +20,8 @@ from rrlfd.experts.dapg import load_dapg_policy, read_dapg_network
 
 # Episodes per task in the suite (benchmarks/adroit_env_speed.md has 100 per task). The pen expert solves
 # about 3 in 4 pen episodes on the v1 env with MuJoCo 4 (7 of seeds 0-9), the others every episode tried.
+_BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+
 _EPISODES = {"door": 3, "hammer": 3, "relocate": 3, "pen": 10}
 _MIN_SUCCESSES = {"door": 3, "hammer": 3, "relocate": 3, "pen": 6}
 
@@ -173,3 +177,13 @@ def test_files_that_are_not_policies(tmp_path):
     (tmp_path / "junk.pickle").write_bytes(b"not a pickle at all")
     with pytest.raises(DataError, match="is not a readable DAPG policy pickle"):
         read_dapg_network(tmp_path / "junk.pickle")
+
+
+def test_hammer_strikes_reads_the_experts_grip_and_nail(shared_adroit):
+    spec = importlib.util.spec_from_file_location("hammer_strikes", _BENCHMARKS / "hammer_strikes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = module.measure("expert", 1, shared_adroit / "hammer-v0.pickle")
+    assert result["success"] == 1.0 and result["nail_moved"] == 1
+    assert result["nail_to_goal_min"] < 0.01 < result["nail_to_goal_start"]  # driven from its start
+    assert result["grip_held"] < 0.05 and result["hammer_height_max"] > result["head_to_nail_min"]
