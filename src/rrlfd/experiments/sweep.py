@@ -191,7 +191,9 @@ def _data_cell(spec: SweepSpec, task: str, seed: int | None, out: Path) -> Cell 
         ingester, source, flags = ingest
         command = ("ingest", ingester, source, "--task", task, "--out", demos, "--resume", "--no-progress")
         command += tuple(flag_args(flags))
-    return Cell(id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data")
+    return Cell(
+        id=run, kind="data", commands=(command,), needs=(), run=run, task=task, method="data", seed=seed
+    )
 
 
 def _bc_cell(
@@ -531,8 +533,10 @@ def _exclusive(out: Path) -> Iterator[None]:
 def _schedule(sweep: _Sweep, backend: Any, slots: int) -> None:
     """Start every cell whose needs are done, ``slots`` at a time, until none is left to start."""
     pending = [cell for cell in sweep.cells if sweep.status.get(cell.id) != "done"]
-    # Interrupted cells first: their runs resume with work done, which new cells would keep waiting.
-    pending.sort(key=lambda cell: sweep.read_record(cell).get("status") != "running")
+    seed_rank = {seed: i for i, seed in enumerate(dict.fromkeys(cell.seed for cell in sweep.cells))}
+    # Interrupted cells first (their runs resume with work done), then seed by seed in the spec's order, so a
+    # sweep stopped early leaves every task at its first seeds rather than some tasks at every seed.
+    pending.sort(key=lambda cell: (sweep.read_record(cell).get("status") != "running", seed_rank[cell.seed]))
     running: dict[cf.Future, Cell] = {}
     while pending or running:
         for cell in list(pending):
