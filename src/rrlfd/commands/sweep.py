@@ -15,8 +15,9 @@ from rrlfd.utils import print_json_line
 class Args:
     """Run every cell of a sweep spec (demos, BC bases, RL methods on them) as ordinary runs under `--out`.
 
-    Finished cells are skipped, interrupted ones resume, a failed cell is recorded with its error and the
-    rest go on; every evaluation becomes a row of OUT/results.csv, which `rrlfd results OUT` aggregates.
+    Finished cells are skipped, interrupted ones resume first, the rest start seed by seed (every task's
+    first seed before any task's second), a failed cell is recorded with its error and the rest go on;
+    every evaluation becomes a row of OUT/results.csv, which `rrlfd results OUT` aggregates.
     The spec format: sweeps/tiny.yaml.
     """
 
