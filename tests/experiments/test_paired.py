@@ -69,6 +69,12 @@ def test_pooled_counts_per_seed_counts_and_length_ratio_match_the_rows():
     assert scratch.length_ratio is None and (scratch.pooled.gained, scratch.pooled.lost) == (0, 3)
 
 
+def test_pairs_come_task_by_task_in_the_papers_order():
+    table = [replace(r, task=task) for task in ("relocate", "door", "pick") for r in rows()]
+    order = dict.fromkeys(p.task for p in pair_with_bc(None, table, successes))
+    assert list(order) == ["pick", "door", "relocate"]
+
+
 def residual(pairs):
     return [p for p in pairs if p.method == "residual"]
 

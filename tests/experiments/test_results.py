@@ -237,3 +237,9 @@ def test_the_curves_draw_the_bases_the_variants_stand_on_in_their_colours():
     both, colors = drawn(bc + on_default + on_few)
     assert both == [("{}", _BC_COLOR), (few, colors[few])]  # the default first
     assert drawn(table()[:8])[0] == [("{}", _BC_COLOR)]  # BC alone: the default base
+
+
+def test_tasks_come_in_the_papers_order_and_unknown_tasks_after():
+    results = aggregate(table(("relocate", "zeta", "push", "door", "pick")), reps=10)
+    assert results.tasks == ["pick", "push", "door", "relocate", "zeta"]
+    assert [v.final.task for v in results.variants][::2] == ["pick", "push", "door", "relocate", "zeta"]

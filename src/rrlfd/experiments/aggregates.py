@@ -9,11 +9,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from rrlfd.envs.registry import TASKS
 from rrlfd.experiments.table import ResultRow, reference_base
 
 BC_METHOD = "bc"
 ALL_TASKS = "all tasks"
 """The task name of the aggregates over every task."""
+
+
+def task_rank(task: str) -> tuple[int, str]:
+    """Sort key of tasks: the registry's order (the paper's: the UR5 tasks, then Adroit's), others after."""
+    known = list(TASKS)
+    return (known.index(task) if task in known else len(known), task)
 
 
 @dataclass(frozen=True)
@@ -82,8 +89,8 @@ class Results:
 
     @property
     def tasks(self) -> list[str]:
-        """The tasks, sorted."""
-        return sorted({v.final.task for v in self.variants})
+        """The tasks, in the paper's order (``task_rank``)."""
+        return sorted({v.final.task for v in self.variants}, key=task_rank)
 
     def of_task(self, task: str) -> list[Variant]:
         """The variants of a task: BC first, then by method and grid point."""

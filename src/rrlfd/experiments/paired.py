@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from rrlfd import runs
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
-from rrlfd.experiments.aggregates import BC_METHOD
+from rrlfd.experiments.aggregates import BC_METHOD, task_rank
 from rrlfd.experiments.table import ResultRow, base_options, group_rows, reference_base
 
 ALPHA = 0.05
@@ -53,6 +54,12 @@ class Paired:
     def significant(self) -> bool:
         """Whether the pooled sign test rejects equal success at ``ALPHA``."""
         return self.pooled.p_value < ALPHA
+
+
+def _in_task_order(item: tuple[tuple[str, str, str], Any]) -> tuple[Any, ...]:
+    """Sort key of a (task, method, options) group: tasks in the paper's order, then method and options."""
+    (task, method, options), _ = item
+    return (task_rank(task), method, options)
 
 
 def _length_ratio(pairs: Sequence[tuple[ResultRow, ResultRow]]) -> float | None:
@@ -142,7 +149,7 @@ def pair_with_bc(
     """
     groups = group_rows(rows)
     out = []
-    for (task, method, options), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
+    for (task, method, options), by_frames in sorted(groups.items(), key=_in_task_order):
         if method == "bc":
             continue
         chosen = reference_base([k[2] for k in sorted(groups) if k[:2] == (task, "bc")], options)
@@ -184,7 +191,7 @@ def pair_with_method(
     check_rl_method(rows, reference, "--against")
     groups = group_rows(rows)
     out = []
-    for (task, method, options), by_frames in sorted(groups.items(), key=lambda kv: kv[0]):
+    for (task, method, options), by_frames in sorted(groups.items(), key=_in_task_order):
         ref = groups.get((task, reference, base_options(options)))
         if method in (BC_METHOD, reference) or ref is None:
             continue

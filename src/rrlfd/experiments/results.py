@@ -44,6 +44,7 @@ from rrlfd.experiments.aggregates import (
     Results,
     Variant,
     reference_variant,
+    task_rank,
 )
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
 from rrlfd.experiments.claims import RESIDUAL, claim_rows, claims_markdown
@@ -228,7 +229,7 @@ def aggregate(
     boot = _Bootstrap(reps, rng, every_frame)
     groups = group_rows(rows)
     # Per task: BC first (the others are compared with it), then by method and grid point.
-    keys = sorted(groups, key=lambda k: (k[0], k[1] != BC_METHOD, k[1], k[2]))
+    keys = sorted(groups, key=lambda k: (task_rank(k[0]), k[1] != BC_METHOD, k[1], k[2]))
     built: dict[tuple[str, str, str], Variant] = {}
     with _lent_global_rng(rng):
         for key in (k for k in keys if k[1] == BC_METHOD):
