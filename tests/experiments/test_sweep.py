@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from rrlfd import runs
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.spec import SweepSpec, select
@@ -429,6 +430,39 @@ def test_a_second_sweep_into_the_same_directory_is_refused(tmp_path):
         assert (data["cell"], data["state"]) == ("data/pick", "running") and 65 <= data["seconds"] < 120
     (data, bc, *_) = sweep_status(_spec(), tmp_path)  # the sweep holding the lock is gone
     assert (data["state"], data["seconds"], bc["state"]) == ("interrupted", 5.0, "pending")
+
+
+def test_status_expects_each_cell_to_take_as_long_as_the_done_cells_like_it(tmp_path, capsys):
+    spec_file = tmp_path / "spec.yaml"
+    spec_file.write_text(yaml.safe_dump({**yaml.safe_load(TINY.read_text()), "seeds": [0, 1, 2]}))
+    spec, tmp_path = SweepSpec.from_file(spec_file), tmp_path / "out"
+    sweep = _Sweep(plan_cells(spec, tmp_path), tmp_path, 1, lambda line: None, None)
+
+    def record(cell_id, **fields):
+        cell = next(c for c in sweep.cells if c.id == cell_id)
+        sweep.record_path(cell).parent.mkdir(parents=True, exist_ok=True)
+        runs.write_json(sweep.record_path(cell), {"commands": sweep.stored_commands(cell), **fields})
+
+    record("data/pick", status="done", seconds=30.0)
+    for seed, seconds in ((0, 100.0), (1, 300.0)):
+        record(f"cells/pick/residual/default/seed{seed}", status="done", seconds=seconds)
+    record("cells/push/residual/default/seed0", status="failed", seconds=50.0, error="x")
+    left = {s["cell"]: s["left_s"] for s in sweep_status(spec, tmp_path)}
+    assert left["data/pick"] == 0.0 and left["cells/pick/residual/default/seed2"] == 200.0  # the median
+    assert left["cells/push/residual/default/seed0"] is None  # no push residual is done: no estimate
+    assert left["data/push"] is None and left["cells/pick/bc/default/seed0"] is None
+    record("cells/push/residual/default/seed1", status="done", seconds=120.0)
+    left = {s["cell"]: s["left_s"] for s in sweep_status(spec, tmp_path)}
+    assert left["cells/push/residual/default/seed0"] == 70.0  # 120 s less the 50 s its failed attempt took
+    assert main(["sweep", str(spec_file), "--out", str(tmp_path), "--status", "--slots", "2"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    summary = json.loads(printed[-1])
+    known = 200.0 + 70.0 + 120.0  # pick residual seeds 2 (200 left), push seeds 0 (70) and 2 (120)
+    assert summary["left_s"] == known and summary["left_wall_s"] == known / 2
+    assert summary["cells_without_estimate"] == sum(v is None for v in left.values())
+    assert any(
+        line.startswith("cells/pick/residual/default/seed2") and "~3.3 min to go" in line for line in printed
+    )
 
 
 @pytest.mark.slow

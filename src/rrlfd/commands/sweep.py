@@ -48,7 +48,8 @@ class Args:
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
     status: bool = False
-    """Print each cell's state (done, running, interrupted, failed, pending) and its results; run nothing."""
+    """Print each cell's state (done, running, interrupted, failed, pending), its results and its expected
+    time to go (the median of the done cells like it), and the total at `--slots`; run nothing."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -69,7 +70,7 @@ def run(args: Args) -> dict[str, Any]:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         summary: dict[str, Any] = {"spec": specs_name(specs), "cells": len(cells), "dry_run": True}
     elif args.status:
-        summary = _print_status(specs, args.out)
+        summary = _print_status(specs, args.out, args.slots)
     else:
         summary = run_sweep(
             specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads,
@@ -79,7 +80,7 @@ def run(args: Args) -> dict[str, Any]:
     return summary
 
 
-def _print_status(specs: Any, out: Path) -> dict[str, Any]:
+def _print_status(specs: Any, out: Path, slots: int) -> dict[str, Any]:
     from collections import Counter
 
     from rrlfd.eval.report import fmt_seconds
@@ -89,5 +90,13 @@ def _print_status(specs: Any, out: Path) -> dict[str, Any]:
     width = max((len(s["cell"]) for s in states), default=4)
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
-        print(f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {s['progress']}  {s['error']}".rstrip())
-    return {"spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states)}
+        left = f"~{fmt_seconds(s['left_s'])} to go" if s["left_s"] else ""
+        line = f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {left:>16}  {s['progress']}  {s['error']}"
+        print(line.rstrip())
+    left = [s["left_s"] for s in states if s["state"] != "done"]
+    known = sum(x for x in left if x is not None)
+    return {
+        "spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states),
+        "left_s": round(known, 1), "left_wall_s": round(known / slots, 1),
+        "cells_without_estimate": sum(x is None for x in left),
+    }  # fmt: skip

@@ -29,6 +29,7 @@ import fcntl
 import functools
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -657,12 +658,43 @@ def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
                      for frames, success in rows)  # fmt: skip
 
 
+def _peer_keys(cell: Cell) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+    """The cells whose times predict this one's: like it, at its grid point first, then at any.
+
+    Like it: the same kind, task, method and budgets (a BC base from 5 demos trains far faster than one
+    from 100, so the grid point comes first).
+    """
+    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes)
+    return (*like, cell.options), like
+
+
+def _seconds_left(cells: Sequence[Cell], states: Sequence[dict[str, Any]]) -> list[float | None]:
+    """Each cell's expected seconds to go (``None`` where no cell like it is done yet).
+
+    0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far.
+    """
+    done: dict[tuple[Any, ...], list[float]] = {}
+    for cell, state in zip(cells, states, strict=True):
+        if state["state"] == "done":
+            for key in _peer_keys(cell):
+                done.setdefault(key, []).append(state["seconds"])
+    left: list[float | None] = []
+    for cell, state in zip(cells, states, strict=True):
+        times = next((done[key] for key in _peer_keys(cell) if key in done), None)
+        if state["state"] == "done":
+            left.append(0.0)
+        else:
+            left.append(None if times is None else max(0.0, statistics.median(times) - state["seconds"]))
+    return left
+
+
 def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[str, Any]]:
     """Every cell of ``spec`` (or specs) in ``out`` as it stands, in the plan's order (reads, never writes).
 
     Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
-    ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``attempts``, its
-    results so far (``progress``: success at each budget) and its error.
+    ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``left_s`` (expected
+    seconds to go, from the done cells like it; ``None`` where none is done), ``attempts``, its results so
+    far (``progress``: success at each budget) and its error.
     """
     out = out.resolve()
     sweep = _Sweep(plan_union(_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
@@ -678,6 +710,8 @@ def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[
             "attempts": record.get("attempts", 0), "progress": _progress(out, cell, record),
             "error": record.get("error", ""),
         })  # fmt: skip
+    for state, left in zip(states, _seconds_left(sweep.cells, states), strict=True):
+        state["left_s"] = None if left is None else round(left, 1)
     return states
 
 
