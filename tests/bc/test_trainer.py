@@ -192,6 +192,10 @@ def test_config_rejects_bad_values() -> None:
         BCConfig(image_size="big")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="`l2_weight` must be in"):
         BCConfig(l2_weight=1.5)
+    with pytest.raises(ConfigError, match="`select_by` must be one of"):
+        BCConfig(select_by="reward")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="`select_episodes` must be at least 1; got 0"):
+        BCConfig(select_by="success", select_episodes=0)
     assert BC_PRESETS["paper"].expected_image_size("ur5") == 240
     assert BC_PRESETS["paper"].expected_image_size("adroit") == 128
     assert BC_PRESETS["cpu"].expected_image_size("ur5") is None
@@ -211,3 +215,34 @@ def test_metrics_logger_adds_columns_and_resumes(tmp_path: Path) -> None:
     assert [row["train/loss"] for row in logger.rows] == ["", "1.5", "0.25"]
     with pytest.raises(DataError, match="no `step` column"):
         MetricsLogger(path, None, resume_after=0)
+
+
+def test_select_by_success_keeps_the_epoch_of_most_successes(
+    pick_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scored = iter([0.5, 0.0, 0.5])  # epochs 1, 2, 3: 1 and 3 tie, the lower validation loss wins
+    monkeypatch.setattr("rrlfd.bc.trainer._Rollouts.success", lambda self: next(scored))
+    summary = train_bc(tiny(epochs=3, select_by="success"), pick_data, tmp_path / "run", progress=False)
+    rows = read_metrics(tmp_path / "run")
+    assert [row["select/success"] for row in rows] == ["", "0.5", "0.0", "0.5"]  # epoch 0 is not rolled out
+    val = {int(row["epoch"]): float(row["val/loss"]) for row in rows}
+    expected = 1 if val[1] <= val[3] else 3
+    assert (summary["best_epoch"], summary["best_success"]) == (expected, 0.5)
+    assert summary["select_by"] == "success"
+    assert summary["best_val_loss"] == pytest.approx(val[expected], rel=1e-6)
+    assert read_json(tmp_path / "run" / "checkpoints" / "best.json")["epoch"] == expected
+    by_loss = train_bc(tiny(epochs=3), pick_data, tmp_path / "by_loss", progress=False)
+    assert by_loss["best_success"] is None and by_loss["best_epoch"] == min(val, key=val.get)
+
+
+def test_select_by_success_rolls_out_the_last_checkpoint_and_resumes(pick_data: Path, tmp_path: Path) -> None:
+    cfg = tiny(epochs=2, select_by="success", select_episodes=2)
+    full = train_bc(cfg, pick_data, tmp_path / "full", progress=False)
+    train_bc(cfg, pick_data, tmp_path / "part", progress=False, max_epochs_this_call=1)
+    resumed = train_bc(cfg, pick_data, tmp_path / "part", progress=False)
+    successes = [row["select/success"] for row in read_metrics(tmp_path / "full")]
+    assert successes[0] == "" and all(0.0 <= float(s) <= 1.0 for s in successes[1:])
+    assert successes == [row["select/success"] for row in read_metrics(tmp_path / "part")]
+    for key in ("best_epoch", "best_success", "best_val_loss"):
+        assert full[key] == resumed[key], key
+    assert read_yaml(tmp_path / "full" / "config.yaml")["config"]["select_episodes"] == 2

@@ -53,6 +53,7 @@ DEFAULT_STD_FLOOR = 1e-6
 
 _ENCODERS = ("resnet18_narrow", "handvil")
 _HEADS = ("linear", "handvil")
+_SELECT_BY = ("val_loss", "success")
 _NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 _CPUINFO = Path("/proc/cpuinfo")
 
@@ -80,7 +81,8 @@ class BCConfig:
     """How to train the BC base policy of RRLfD (Alakuijala et al. 2021); defaults are the ``paper`` preset.
 
     Validation runs once before training and after every epoch; the checkpoint of the lowest validation
-    loss is kept as ``best`` (the original's ``ckpt``) and the last one as ``last``.
+    loss is kept as ``best`` (the original's ``ckpt``; ``select_by`` chooses by rollouts instead) and the
+    last one as ``last``.
     """
 
     # Data.
@@ -120,6 +122,16 @@ class BCConfig:
     channels_last: bool = False
     """Keep the network and its images in channels_last memory format (faster convolutions on CPU)."""
 
+    # Checkpoint selection.
+    select_by: Literal["val_loss", "success"] = "val_loss"
+    """What makes the `best` checkpoint: the lowest validation loss (the original), or the most successes
+    in `select_episodes` rollouts after each epoch (robomimic keeps its best-success checkpoint so), ties
+    going to the lower validation loss. A low validation loss need not mean a policy that succeeds."""
+    select_episodes: int = 20
+    """Rollouts per epoch with `select_by success`, from reset seed `select_seed` on."""
+    select_seed: int = 9000
+    """The rollouts' first seed: apart from the held-out evaluation's (5000 on) and from the demos'."""
+
     # Reproducibility.
     seed: int = 0
     """Seed of the network initialization, the sample order and the augmentations."""
@@ -148,6 +160,10 @@ class BCConfig:
             raise ConfigError(
                 "`bf16` and `bf16_simulated` exclude each other; pass `--no-bf16` with `--bf16-simulated`."
             )
+        if self.select_by not in _SELECT_BY:
+            raise ConfigError(f"`select_by` must be one of {_SELECT_BY}; got {self.select_by!r}.")
+        if self.select_episodes < 1:
+            raise ConfigError(f"`select_episodes` must be at least 1; got {self.select_episodes}.")
         if self.max_batches_per_epoch is not None and self.max_batches_per_epoch < 1:
             raise ConfigError(
                 f"`max_batches_per_epoch` must be at least 1; got {self.max_batches_per_epoch}."

@@ -10,9 +10,10 @@ docs/original.md §4.6.
    needs) and ``split.json`` (the train/validation split; the residual stage recomputes the same statistics
    from it, ``rebuild_norm_stats``);
 3. validates once before training (epoch 0, as the original), then trains epoch by epoch, validating after
-   each, keeping ``checkpoints/best`` (lowest validation loss, the original's ``ckpt``) and
-   ``checkpoints/last``, logging ``metrics.csv`` + TensorBoard, and saving ``train_state.pt`` (network,
-   optimizer, sampler epochs, RNG states, best so far, counters) after every epoch;
+   each, keeping ``checkpoints/best`` (lowest validation loss, the original's ``ckpt``; with ``select_by
+   success``, the most successes in rollouts after each epoch) and ``checkpoints/last``, logging
+   ``metrics.csv`` + TensorBoard, and saving ``train_state.pt`` (network, optimizer, sampler epochs, RNG
+   states, best so far, counters) after every epoch;
 4. writes ``summary.json`` when the last epoch is done.
 
 A resumed run continues from its last finished epoch and ends with the same weights as an uninterrupted one:
@@ -24,6 +25,7 @@ Shapes: B batch, K target offsets, Dc continuous action dims, C/H/W image, P pro
 
 from __future__ import annotations
 
+import functools
 import random
 import shutil
 import time
@@ -45,7 +47,7 @@ from rrlfd.bc.bf16_simulation import SimulatedBf16
 from rrlfd.bc.config import DEFAULT_INPUTS, BCConfig, bc_input_keys, cpu_has_native_bf16
 from rrlfd.bc.loss import bc_loss
 from rrlfd.bc.network import BCNetwork
-from rrlfd.bc.policy import ActionSpec, ObservationSpec, save_bc_checkpoint
+from rrlfd.bc.policy import ActionSpec, ObservationSpec, load_bc_policy, save_bc_checkpoint
 from rrlfd.checkpoint import load_state, save_state
 from rrlfd.data import (
     BCDataConfig,
@@ -61,6 +63,7 @@ from rrlfd.data import (
 )
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, MissingFileError
+from rrlfd.eval.protocol import EvalConfig, evaluate_policy
 from rrlfd.metrics import MetricsLogger
 from rrlfd.runs import RunDir, check_same_run, read_json, read_yaml, write_json, write_run_info, write_yaml
 from rrlfd.utils import seed_everything
@@ -71,7 +74,10 @@ LAST = "last"
 _POSTFIX_EVERY = 10
 """Update the progress bar's loss every this many batches (the only `.item()` inside an epoch)."""
 _TERMS = ("loss", "l2", "ce", "grip_accuracy")
-_IDENTITY_DEFAULTS = {"config": {"data": {"inputs": DEFAULT_INPUTS}}}
+_SELECTION = ("select_by", "select_episodes", "select_seed")
+_IDENTITY_DEFAULTS = {
+    "config": {"data": {"inputs": DEFAULT_INPUTS}, **{key: getattr(BCConfig(), key) for key in _SELECTION}}
+}
 """Identity values of options added after runs were written: a run that lacks one did this
 (``check_same_run``)."""
 
@@ -112,6 +118,7 @@ class BCTrainer:
         self.elapsed_s = 0.0
         self.best_epoch: int | None = None
         self.best_val_loss = float("inf")
+        self.best_success: float | None = None
         self.last_metrics: dict[str, float | None] = {}
         self._warn_if_emulated_bf16()
 
@@ -218,6 +225,7 @@ class BCTrainer:
             "elapsed_s": self.elapsed_s,
             "best_epoch": self.best_epoch,
             "best_val_loss": self.best_val_loss,
+            "best_success": self.best_success,
             "last_metrics": dict(self.last_metrics),
             "network": self.network.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -234,6 +242,7 @@ class BCTrainer:
         """Restore ``state_dict``'s output."""
         self.epoch, self.samples, self.elapsed_s = state["epoch"], state["samples"], state["elapsed_s"]
         self.best_epoch, self.best_val_loss = state["best_epoch"], state["best_val_loss"]
+        self.best_success = state.get("best_success")  # states saved before `select_by` have none
         self.last_metrics = dict(state["last_metrics"])
         self.network.load_state_dict(state["network"])
         self.optimizer.load_state_dict(state["optimizer"])
@@ -349,6 +358,33 @@ class _Checkpointer:
         save_bc_checkpoint(self.run.checkpoint(name), trainer.network, **self.policy, extra=extra)
 
 
+@dataclass(frozen=True)
+class _Rollouts:
+    """Scores a run's ``last`` checkpoint by its success in the ``select_by success`` rollouts."""
+
+    run: RunDir
+    task: str
+    env_kwargs: dict[str, Any]
+    cfg: EvalConfig
+
+    def success(self) -> float:
+        """The fraction of the rollouts the ``last`` checkpoint succeeds in (the BC policy, batched envs)."""
+        factory = functools.partial(load_bc_policy, self.run.path, checkpoint=LAST)
+        return evaluate_policy(self.task, self.env_kwargs, factory, self.cfg).success_rate
+
+
+def _rollouts(cfg: BCConfig, run: RunDir, task: str, env_kwargs: dict[str, Any]) -> _Rollouts | None:
+    if cfg.select_by != "success":
+        return None
+    evaluation = EvalConfig(episodes=cfg.select_episodes, seed=cfg.select_seed, workers=1)
+    return _Rollouts(run, task, env_kwargs, evaluation)
+
+
+def _score(val_loss: float | None, success: float | None) -> tuple[float, float]:
+    """An epoch's rank for ``best``, higher is better: its rollouts' success, then its validation loss."""
+    return (-1.0 if success is None else success, float("-inf") if val_loss is None else -val_loss)
+
+
 def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished: bool) -> dict[str, Any]:
     last = trainer.last_metrics
     return {
@@ -358,6 +394,8 @@ def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished
         "epochs": trainer.epoch,
         "best_epoch": trainer.best_epoch,
         "best_val_loss": trainer.best_val_loss,
+        "select_by": cfg.select_by,
+        "best_success": trainer.best_success,
         "final_train_loss": last.get("train/loss"),
         "final_val_loss": last.get("val/loss"),
         "train_seconds": round(trainer.elapsed_s, 2),
@@ -413,7 +451,8 @@ def train_bc(
         return {**opened.finished_summary, "existing": True}
     run_data = _write_run_files(opened, data, run, preset, workers)
     trainer, checkpointer = _build_or_resume(opened, run_data, data, run, device, progress)
-    _train_epochs(trainer, checkpointer, run, opened.resuming, max_epochs_this_call)
+    rollouts = _rollouts(opened.cfg, run, opened.spec.name, run_data.env_kwargs)
+    _train_epochs(trainer, checkpointer, run, rollouts, opened.resuming, max_epochs_this_call)
     return _finish(trainer, run, opened.spec.name, opened.resuming)
 
 
@@ -509,6 +548,7 @@ def _train_epochs(
     trainer: BCTrainer,
     checkpointer: _Checkpointer,
     run: RunDir,
+    rollouts: _Rollouts | None,
     resuming: bool,
     max_epochs_this_call: int | None,
 ) -> None:
@@ -519,7 +559,7 @@ def _train_epochs(
             start = time.perf_counter()
             metrics = trainer.validate()
             trainer.elapsed_s += time.perf_counter() - start
-            _end_of_epoch(trainer, metrics, logger, checkpointer, run)
+            _end_of_epoch(trainer, metrics, logger, checkpointer, run, rollouts)
         done_this_call = 0
         while trainer.epoch < trainer.cfg.epochs and (
             max_epochs_this_call is None or done_this_call < max_epochs_this_call
@@ -528,7 +568,7 @@ def _train_epochs(
             metrics = trainer.train_epoch()
             metrics |= trainer.validate()
             trainer.elapsed_s += time.perf_counter() - start
-            _end_of_epoch(trainer, metrics, logger, checkpointer, run)
+            _end_of_epoch(trainer, metrics, logger, checkpointer, run, rollouts)
             done_this_call += 1
 
 
@@ -538,17 +578,25 @@ def _end_of_epoch(
     logger: MetricsLogger,
     checkpointer: _Checkpointer,
     run: RunDir,
+    rollouts: _Rollouts | None,
 ) -> None:
-    """Log the epoch, save ``last`` (and ``best`` if the validation loss improved), then the train state."""
-    trainer.last_metrics = dict(metrics)
+    """Save ``last``, score it, log the epoch, save ``best`` if it ranks first so far, then the train state.
+
+    The score (``_score``): the rollouts' success after a training epoch with ``select_by success``, then
+    the validation loss.
+    """
     val_loss = metrics["val/loss"]
+    checkpointer.save(trainer, LAST, val_loss)
+    success = rollouts.success() if rollouts is not None and trainer.epoch > 0 else None
+    metrics = {**metrics, **({"select/success": success} if rollouts is not None else {})}
+    trainer.last_metrics = dict(metrics)
     logger.write(
         trainer.epoch,
         {**metrics, "charts/samples": float(trainer.samples), "charts/elapsed_s": trainer.elapsed_s},
     )
-    checkpointer.save(trainer, LAST, val_loss)
-    if val_loss is not None and val_loss < trainer.best_val_loss:
-        trainer.best_val_loss, trainer.best_epoch = val_loss, trainer.epoch
+    improved = _score(val_loss, success) > _score(trainer.best_val_loss, trainer.best_success)
+    if (val_loss is not None or success is not None) and improved:
+        trainer.best_val_loss, trainer.best_success, trainer.best_epoch = val_loss, success, trainer.epoch
         checkpointer.save(trainer, BEST, val_loss)
     save_state(run.train_state, trainer.state_dict())
 
