@@ -436,8 +436,9 @@ def train_bc(
         max_epochs_this_call: stop after this many epochs in this call (the run stays resumable).
 
     Returns:
-        The summary (``best_epoch``, ``best_val_loss``, ``epochs``, ``train_seconds``, ``samples``,
-        ``run_dir``, ...); ``finished`` says whether the run is complete, ``existing`` that it already was.
+        The summary (``best_epoch``, its ``best_val_loss`` and ``best_success``: its rollouts' success with
+        ``select_by success``, else None; ``epochs``, ``train_seconds``, ``samples``, ``run_dir``, ...);
+        ``finished`` says whether the run is complete, ``existing`` that it already was.
 
     Raises:
         MissingFileError: if ``data`` does not exist.
