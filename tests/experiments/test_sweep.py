@@ -499,7 +499,7 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
         for name in (
             "quickstart", "learners", "paper_grid", "baselines", "ablations",  # runs/pick
             "seven_tasks", "door", "bc_demos", "strengths", "bc_inputs", "learners_push_door",  # runs/seven
-            "full_state_residual", "push_levers",
+            "full_state_residual", "push_levers", "bc_select",
         )
     ]  # fmt: skip
     for first, second in itertools.combinations(planned, 2):
