@@ -223,6 +223,12 @@ CASES = [
         "DMPO",
     ),
     ("unknown BC inputs", "train-bc --data {ws}/pick.h5 --out {new}/b --bc.data.inputs objects", "objects"),
+    ("results of seeds the table lacks", "results {ws}/table --seeds 7", "has no row of seeds [7]"),
+    (
+        "unknown BC checkpoint selection",
+        "train-bc --data {ws}/pick.h5 --out {new}/b --bc.select-by reward",
+        "'reward'",
+    ),
 ]
 
 

@@ -626,6 +626,14 @@ def test_results_of_one_spec_keep_its_rows_where_specs_share_a_directory(tmp_pat
     assert main(["results", str(tmp_path), "--spec", str(TINY), "--no-videos", "--reps", "20"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["rows"] == len(ours) and "td3-fast" not in (tmp_path / "results.md").read_text()
+    assert (
+        main(["results", str(tmp_path), "--spec", str(TINY), "--seeds", "1", "--no-videos", "--reps", "20"])
+        == 0
+    )
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["rows"] == 2 and set(summary["final"]) == {"pick", "push"}  # the BC rows of seed 1
+    assert main(["results", str(tmp_path), "--seeds", "7", "--no-videos"]) == 2
+    assert "has no row of seeds [7]; leave out `--seeds`" in capsys.readouterr().err
 
 
 def test_the_table_drops_rows_of_the_specs_runs_that_are_gone_and_keeps_other_specs_rows(tmp_path):

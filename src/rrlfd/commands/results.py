@@ -36,10 +36,13 @@ class Args:
     """Keep only this spec's rows (its BC bases and methods), where several specs share DIR."""
     claims_on: str = "residual"
     """The method whose rows the paper's claims are checked on, task by task (a spec's name: `td3-fast`)."""
+    seeds: tuple[int, ...] = ()
+    """Keep only these seeds' rows (a sweep under way: the seeds every task has finished)."""
 
 
 def run(args: Args) -> dict[str, Any]:
     """Write the tables, figures and page, and print the summary line."""
+    from rrlfd.errors import DataError
     from rrlfd.experiments.results import write_results
     from rrlfd.experiments.spec import SweepSpec
     from rrlfd.experiments.sweep import spec_rows
@@ -48,6 +51,16 @@ def run(args: Args) -> dict[str, Any]:
     rows = None
     if args.spec is not None:
         rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, read_rows(args.dir / RESULTS_FILE))
+    if args.seeds:
+        rows = [
+            row
+            for row in (read_rows(args.dir / RESULTS_FILE) if rows is None else rows)
+            if row.seed in args.seeds
+        ]
+        if not rows:
+            raise DataError(
+                f"{args.dir / RESULTS_FILE} has no row of seeds {list(args.seeds)}; leave out `--seeds`."
+            )
     summary = write_results(
         args.dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
         claims_on=args.claims_on,
