@@ -342,21 +342,12 @@ def test_an_interrupted_cell_starts_before_new_cells_planned_ahead_of_it(tmp_pat
     for path, written in ((quiet_log, now - 590), (metrics, now - 100)):
         path.write_text("x")
         os.utime(path, (written, written))  # ... its log quiet since the start, its run writing till -100 s
-    started: list[str] = []
-
-    class Backend:
-        def submit(self, cell, log, threads):
-            started.append(cell.id)
-            future = cf.Future()
-            future.set_result(Outcome(False, 0.0, "not run here"))
-            return future
-
-    _schedule(sweep, Backend(), slots=1)
+    started = _started_order(sweep)
     assert started == [rl[-1].id] + [cell.id for cell in sorted(rl[:-1], key=lambda cell: cell.seed)]
     assert json.loads(sweep.record_path(rl[-1]).read_text())["seconds"] == pytest.approx(500, abs=2)
 
 
-def _started_order(cells, tmp_path, done=()):
+def _started_order(sweep):
     """The cells `_schedule` starts, in order, with every start failing (so dependents are skipped)."""
     started: list[str] = []
 
@@ -367,21 +358,25 @@ def _started_order(cells, tmp_path, done=()):
             future.set_result(Outcome(False, 0.0, "not run here"))
             return future
 
-    sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
-    sweep.status = dict.fromkeys(done, "done")
     _schedule(sweep, Backend(), slots=1)
     return started
+
+
+def _sweep_of(cells, tmp_path, done=()):
+    sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
+    sweep.status = dict.fromkeys(done, "done")
+    return sweep
 
 
 def test_cells_start_seed_by_seed_across_tasks_in_the_specs_seed_order(tmp_path):
     cells = plan_cells(_spec(seeds=[1, 0]), tmp_path)  # planned task by task: pick s1, pick s0, push s1, ...
     shared = [cell.id for cell in cells if cell.kind == "data"]
-    assert _started_order(cells, tmp_path / "a", done=shared) == [
+    assert _started_order(_sweep_of(cells, tmp_path / "a", done=shared)) == [
         "cells/pick/bc/default/seed1", "cells/push/bc/default/seed1",
         "cells/pick/bc/default/seed0", "cells/push/bc/default/seed0",
     ]  # fmt: skip
     per_seed = plan_cells(_spec(seeds=[1, 0], demos_per_seed=True), tmp_path)
-    assert _started_order(per_seed, tmp_path / "b") == [
+    assert _started_order(_sweep_of(per_seed, tmp_path / "b")) == [
         "data/pick/seed1",
         "data/push/seed1",
         "data/pick/seed0",
