@@ -48,15 +48,11 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.sweep import spec_rows
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
-    rows = None
+    rows = read_rows(args.dir / RESULTS_FILE)
     if args.spec is not None:
-        rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, read_rows(args.dir / RESULTS_FILE))
+        rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, rows)
     if args.seeds:
-        rows = [
-            row
-            for row in (read_rows(args.dir / RESULTS_FILE) if rows is None else rows)
-            if row.seed in args.seeds
-        ]
+        rows = [row for row in rows if row.seed in args.seeds]
         if not rows:
             raise DataError(
                 f"{args.dir / RESULTS_FILE} has no row of seeds {list(args.seeds)}; leave out `--seeds`."
