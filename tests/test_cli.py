@@ -38,3 +38,15 @@ def test_rollout_bad_input_is_one_line(capsys):
     assert main(["rollout", "--task", "door"]) == 2  # Adroit expert needs --expert
     err = capsys.readouterr().err.strip()
     assert "--expert" in err and "\n" not in err
+
+
+def test_a_scripts_errors_are_one_line_as_the_clis(capsys):
+    from rrlfd.errors import DataError, report_errors
+
+    def fail() -> None:
+        raise DataError("no such\n  file; pass another.")
+
+    assert report_errors(lambda: print("ok")) == 0
+    assert report_errors(fail) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "ok\n" and captured.err == "error: no such file; pass another.\n"

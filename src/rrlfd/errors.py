@@ -1,6 +1,8 @@
 """Exceptions a user can cause. The CLI prints them as one line on stderr and exits with code 2."""
 
 import re
+import sys
+from collections.abc import Callable
 
 
 class RrlfdError(Exception):
@@ -31,6 +33,16 @@ def require(ok: bool, message: str) -> None:
     """Raise ``ConfigError(message)`` unless ``ok`` (the configs' field checks)."""
     if not ok:
         raise ConfigError(message)
+
+
+def report_errors(action: Callable[[], object]) -> int:
+    """Run a script's ``action``: 0, or 2 with an ``RrlfdError`` as one line on stderr (as the CLI does)."""
+    try:
+        action()
+    except RrlfdError as err:
+        print("error: " + " ".join(str(err).split()), file=sys.stderr)
+        return 2
+    return 0
 
 
 _BOX = "│╭╮╰╯─"

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from rrlfd.cli import main
+from rrlfd.envs.registry import TASKS
 from rrlfd.eval.protocol import EvalConfig, evaluate_policy, read_per_seed_success
 from rrlfd.experts import make_expert
 
@@ -64,3 +65,14 @@ def test_eval_command_errors_are_one_line(tmp_path, capsys):
     assert err.startswith("error: no training run at") and "\n" not in err
     assert main(["eval", "--policy", "expert", "--task", "lift"]) == 2
     assert "unknown task 'lift'" in capsys.readouterr().err
+
+
+def test_adroit_episodes_end_where_their_success_is_decided(shared_adroit):
+    factory = functools.partial(make_expert, "door", shared_adroit / "door-v0.pickle")
+    cfg = EvalConfig(episodes=2, seed=5000, workers=1)
+    ended = evaluate_policy("door", STATE_ONLY, factory, cfg).episodes
+    whole = evaluate_policy("door", {**STATE_ONLY, "end_on_success": False}, factory, cfg).episodes
+    horizon = TASKS["door"].max_episode_steps
+    assert [e.success for e in ended] == [e.success for e in whole] == [True, True]
+    assert all(e.terminated and 25 < e.length < horizon for e in ended)
+    assert all(not e.terminated and e.length == horizon for e in whole)

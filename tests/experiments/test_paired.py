@@ -217,11 +217,12 @@ def test_the_claims_have_a_row_for_each_base_the_residual_ran_on():
     ]
 
 
-def test_the_length_claim_is_left_unmarked_where_every_success_runs_the_whole_horizon():
+def test_the_length_claim_is_left_unmarked_where_successes_were_evaluated_to_the_whole_horizon():
     door = [replace(r, task="door") for r in (row("bc", 0, 0, {0}), row("residual", 0, 100, {0, 1}))]
     horizon = TASKS["door"].max_episode_steps
     for lengths, mark in (
-        ((horizon, horizon), "– (every success runs the whole horizon)"),
+        ((horizon, horizon), "– (successes evaluated to the whole horizon)"),
+        ((horizon, 120), "– (successes evaluated to the whole horizon)"),  # not 0.60: BC's ran to the end
         ((150, 120), "✓ 0.80"),
     ):
         table = [replace(r, success_length=float(n)) for r, n in zip(door, lengths, strict=True)]

@@ -1,12 +1,15 @@
 """The evaluation protocol of BC and residual runs: fixed held-out initial states, deterministic policies.
 
 Episode ``e`` is reset with seed ``seed + e`` (5000–5099 by default, the original's held-out set), so every
-evaluation of every policy sees the same 100 configurations. Episodes run in worker processes when more than
-one core is available, each process taking the next unstarted seed when it has an env free. A process runs
-its episodes one at a time (``num_envs`` = 1, ``rrlfd.envs.run_episode``) or as a batch of envs with one
-batched policy call per step (``rrlfd.eval.batch``). Each episode is a function of its seed, the policy and
-``num_envs``, not of the number of workers; ``num_envs`` matters only through the float rounding of batched
-network calls (see ``EvalConfig``).
+evaluation of every policy sees the same 100 configurations. An episode ends where its success is decided:
+UR5 envs end at success by default, and Adroit envs are built with ``end_on_success`` (DAPG's success, once
+it holds, holds to the horizon; the original's ``eval_loop.py`` ends the episode there too), so the outcome
+is the one of the whole horizon and the length is the step where the task was solved. Episodes run in
+worker processes when more than one core is available, each process taking the next unstarted seed when it
+has an env free. A process runs its episodes one at a time (``num_envs`` = 1, ``rrlfd.envs.run_episode``)
+or as a batch of envs with one batched policy call per step (``rrlfd.eval.batch``). Each episode is a
+function of its seed, the policy and ``num_envs``, not of the number of workers; ``num_envs`` matters only
+through the float rounding of batched network calls (see ``EvalConfig``).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 
 from rrlfd import keys as rk
 from rrlfd.envs import EpisodeResult, Policy, make_env, run_episode, stage_names
+from rrlfd.envs.registry import get_task
 from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.envs.vector import single_threaded_children
 from rrlfd.eval.batch import PolicyBatch, SeedSource, resolve_num_envs, run_batched_episodes
@@ -221,6 +225,17 @@ class _WorkerSpec:
     video_seeds: frozenset[int]
 
 
+def eval_env_kwargs(task: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env settings an evaluation builds ``task``'s envs with: ``env_kwargs``, Adroit's ending at success.
+
+    An ``end_on_success`` given in ``env_kwargs`` stays (``False``: every episode runs the whole horizon).
+    """
+    kwargs = dict(env_kwargs)
+    if get_task(task).suite == "adroit":
+        kwargs.setdefault("end_on_success", True)
+    return kwargs
+
+
 def _finish(result: EpisodeResult, spec: _WorkerSpec) -> tuple[EpisodeResult, Path | None]:
     """Write the episode's video if it was filmed, and drop its frames (not shipped through a pipe)."""
     video = None
@@ -341,8 +356,9 @@ def iter_episodes(
     video_seeds = frozenset(seeds[: cfg.num_videos]) if cfg.video_dir is not None else frozenset()
     workers = _num_workers(cfg.workers, cfg.episodes)
     max_envs = -(-cfg.episodes // workers)  # no process builds more envs than its share of the episodes
+    kwargs = eval_env_kwargs(task, env_kwargs)
     spec = _WorkerSpec(
-        task, dict(env_kwargs), policy_factory, seeds, cfg.num_envs, max_envs, cfg.video_dir, video_seeds
+        task, kwargs, policy_factory, seeds, cfg.num_envs, max_envs, cfg.video_dir, video_seeds
     )
     if workers == 1:
         yield from _episodes(spec, functools.partial(next, iter(seeds), None))

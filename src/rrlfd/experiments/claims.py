@@ -18,7 +18,6 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from rrlfd.envs import TASKS
 from rrlfd.eval.report import fmt_interval, fmt_seconds
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
@@ -39,6 +38,10 @@ HEADER = (
 )
 
 
+WHOLE_HORIZON = "successes evaluated to the whole horizon"
+"""Why a length claim is unmarked where an evaluation ran every success to the horizon."""
+
+
 def _mark(holds: bool, why: str) -> str:
     return ("✓ " if holds else "✗ ") + why
 
@@ -46,17 +49,17 @@ def _mark(holds: bool, why: str) -> str:
 def paper_claims(curve: Sequence[Paired], full_horizon: bool = False) -> dict[str, str]:
     """Claim -> ✓ or ✗ with the numbers behind it, from one variant's comparisons in increasing frames.
 
-    ``full_horizon``: every success ran the task's whole horizon (Adroit's success is a goal held to the
-    end), so the lengths cannot tell the two apart and the length claim gets no mark.
+    ``full_horizon``: an evaluation ran every success to the task's horizon (Adroit's, before episodes
+    ended where their success is decided), so where no seed's lengths tell, the length claim gets no mark.
     """
     first, last = curve[0], curve[-1]
     beats = last.significant and last.pooled.gained > last.pooled.lost
     drop = first.significant and first.pooled.lost > first.pooled.gained
     ratio = last.length_ratio
-    if full_horizon:
-        shorter = "– (every success runs the whole horizon)"
+    if ratio is not None:
+        shorter = _mark(ratio < 1, f"{ratio:.2f} × BC's length")
     else:
-        shorter = "–" if ratio is None else _mark(ratio < 1, f"{ratio:.2f} × BC's length")
+        shorter = f"– ({WHOLE_HORIZON})" if full_horizon else "–"
     return {
         "beats BC": _mark(beats, f"p = {last.pooled.p_value:.2g}"),
         "little or no initial drop": _mark(not drop, f"{counts(first)} at {first.frames:,} frames"),
@@ -64,11 +67,9 @@ def paper_claims(curve: Sequence[Paired], full_horizon: bool = False) -> dict[st
     }
 
 
-def _runs_full_horizon(task: str, variants: Sequence[Variant]) -> bool:
-    """Whether the final successes of ``variants`` all ran ``task``'s horizon (an unknown task: no)."""
-    spec = TASKS.get(task)
-    lengths = [r.success_length for v in variants for r in v.final_rows if r.success_length is not None]
-    return spec is not None and bool(lengths) and all(n == spec.max_episode_steps for n in lengths)
+def _runs_full_horizon(variants: Sequence[Variant]) -> bool:
+    """Whether a final evaluation of ``variants`` ran every success to the task's horizon."""
+    return any(r.whole_horizon for v in variants for r in v.final_rows)
 
 
 def _interval(agg: Aggregate, markup: bool) -> str:
@@ -129,7 +130,7 @@ def claim_rows(
     """
     rows = []
     for pair in claim_pairs(results, paired, method):
-        claims = paper_claims(pair.curve, _runs_full_horizon(pair.task, (pair.bc, pair.residual)))
+        claims = paper_claims(pair.curve, _runs_full_horizon((pair.bc, pair.residual)))
         rows.append(_claim_row(pair.name, pair.bc, pair.residual, pair.curve, claims, markup))
     return rows
 

@@ -46,7 +46,8 @@ class Paired:
     per_seed: tuple[tuple[int, PairedComparison], ...]
     pooled: PairedComparison
     length_ratio: float | None
-    """Mean over seeds of (mean success length) / (BC's); ``None`` where no seed has successes in both."""
+    """Mean over seeds of (mean success length) / (BC's); ``None`` where no seed has successes in both
+    whose lengths tell when the task was solved (``ResultRow.whole_horizon``)."""
     reference: str = "BC"
     """What it is compared with: ``BC`` or the reference method's label."""
 
@@ -66,7 +67,9 @@ def _length_ratio(pairs: Sequence[tuple[ResultRow, ResultRow]]) -> float | None:
     ratios = [
         row.success_length / bc.success_length
         for bc, row in pairs
-        if row.success_length is not None and bc.success_length  # neither None nor 0
+        if row.success_length is not None
+        and bc.success_length  # neither None nor 0
+        and not (row.whole_horizon or bc.whole_horizon)
     ]
     return float(np.mean(ratios)) if ratios else None
 

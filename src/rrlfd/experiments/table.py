@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from rrlfd.envs import TASKS
 from rrlfd.errors import DataError
 from rrlfd.utils import atomic_write
 
@@ -52,6 +53,15 @@ class ResultRow:
     def key(self) -> tuple[str, int]:
         """What identifies the row: its run and frame count."""
         return self.run, self.frames
+
+    @property
+    def whole_horizon(self) -> bool:
+        """Every success ran the task's whole horizon: ``success_length`` does not say when it was solved.
+
+        Adroit's evaluations ran every episode to the horizon before they ended where success is decided.
+        """
+        spec = TASKS.get(self.task)
+        return spec is not None and self.success_length == spec.max_episode_steps
 
     @property
     def option_values(self) -> dict[str, Any]:
