@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rrlfd.errors import RrlfdError
+from rrlfd.errors import report_errors
 from rrlfd.eval.stages import stages_markdown
 
 
@@ -31,12 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--task", required=True, help="the UR5 task the evaluations ran (pick, bowl, push)")
     parser.add_argument("evals", nargs="+", type=_labelled, help="LABEL=EVAL_DIR, one per evaluation")
     args = parser.parse_args(argv)
-    try:
-        print("\n".join(stages_markdown(args.task, args.evals)))
-    except RrlfdError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    return report_errors(lambda: print("\n".join(stages_markdown(args.task, args.evals))))
 
 
 if __name__ == "__main__":

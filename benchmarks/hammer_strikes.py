@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rrlfd.envs.registry import make_env
-from rrlfd.errors import RrlfdError
+from rrlfd.errors import report_errors
 from rrlfd.policies import resolve_policy
 
 _EXPERT = Path(__file__).resolve().parents[2] / "shared" / "data" / "adroit" / "hammer-v0.pickle"
@@ -73,13 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=20, help="held-out states, seeds 5000 on")
     parser.add_argument("--expert", type=Path, default=_EXPERT, help="hand_dapg's hammer-v0.pickle")
     args = parser.parse_args(argv)
-    try:
+
+    def report() -> None:
         for policy_arg in args.policies:
             print(json.dumps(measure(policy_arg, args.episodes, args.expert)), flush=True)
-    except RrlfdError as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    return 0
+
+    return report_errors(report)
 
 
 if __name__ == "__main__":
