@@ -18,8 +18,9 @@ import sys
 import time
 from pathlib import Path
 
+from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import CELL_FILE, run_sweep
+from rrlfd.experiments.sweep import run_sweep
 from rrlfd.experiments.table import machine_name
 
 

@@ -19,20 +19,11 @@ import yaml
 from rrlfd import runs
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
+from rrlfd.experiments.archive import CELL_FILE
+from rrlfd.experiments.cells import flag_args, plan_cells, plan_union, spec_rows
 from rrlfd.experiments.spec import SweepSpec, select
-from rrlfd.experiments.sweep import (
-    CELL_FILE,
-    Outcome,
-    _canonical_table,
-    _schedule,
-    _Sweep,
-    flag_args,
-    plan_cells,
-    plan_union,
-    run_sweep,
-    spec_rows,
-    sweep_status,
-)
+from rrlfd.experiments.sweep import Outcome, SweepState, _canonical_table, _schedule, run_sweep
+from rrlfd.experiments.sweep_status import sweep_status
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
 
 TINY = Path(__file__).resolve().parents[2] / "sweeps" / "tiny.yaml"
@@ -330,7 +321,7 @@ def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
 def test_an_interrupted_cell_starts_before_new_cells_planned_ahead_of_it(tmp_path):
     cells = plan_cells(SweepSpec.from_file(TINY), tmp_path)
     rl = [cell for cell in cells if cell.kind == "rl"]
-    sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
+    sweep = SweepState(cells, tmp_path, 1, lambda line: None, None)
     sweep.status = {cell.id: "done" for cell in cells if cell.kind != "rl"}
     (tmp_path / rl[-1].id).mkdir(parents=True)
     sweep.start(rl[-1])  # the last sweep died with the last cell running, ...
@@ -363,7 +354,7 @@ def _started_order(sweep):
 
 
 def _sweep_of(cells, tmp_path, done=()):
-    sweep = _Sweep(cells, tmp_path, 1, lambda line: None, None)
+    sweep = SweepState(cells, tmp_path, 1, lambda line: None, None)
     sweep.status = dict.fromkeys(done, "done")
     return sweep
 
@@ -431,7 +422,7 @@ def test_status_expects_each_cell_to_take_as_long_as_the_done_cells_like_it(tmp_
     spec_file = tmp_path / "spec.yaml"
     spec_file.write_text(yaml.safe_dump({**yaml.safe_load(TINY.read_text()), "seeds": [0, 1, 2]}))
     spec, tmp_path = SweepSpec.from_file(spec_file), tmp_path / "out"
-    sweep = _Sweep(plan_cells(spec, tmp_path), tmp_path, 1, lambda line: None, None)
+    sweep = SweepState(plan_cells(spec, tmp_path), tmp_path, 1, lambda line: None, None)
 
     def record(cell_id, **fields):
         cell = next(c for c in sweep.cells if c.id == cell_id)

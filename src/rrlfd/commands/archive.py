@@ -35,8 +35,8 @@ def run(args: Args) -> dict[str, Any]:
     from dataclasses import asdict
 
     from rrlfd.experiments.archive import archive_sweep
+    from rrlfd.experiments.cells import spec_rows
     from rrlfd.experiments.spec import SweepSpec
-    from rrlfd.experiments.sweep import spec_rows
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     rows = None

@@ -43,9 +43,9 @@ class Args:
 def run(args: Args) -> dict[str, Any]:
     """Write the tables, figures and page, and print the summary line."""
     from rrlfd.errors import DataError
+    from rrlfd.experiments.cells import spec_rows
     from rrlfd.experiments.results import write_results
     from rrlfd.experiments.spec import SweepSpec
-    from rrlfd.experiments.sweep import spec_rows
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     rows = read_rows(args.dir / RESULTS_FILE)

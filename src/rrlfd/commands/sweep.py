@@ -55,8 +55,9 @@ class Args:
 def run(args: Args) -> dict[str, Any]:
     """Run (or continue) the sweep and print the summary line."""
     from rrlfd.errors import ConfigError
+    from rrlfd.experiments.cells import THREADS, plan_union, specs_name
     from rrlfd.experiments.spec import SweepSpec, select
-    from rrlfd.experiments.sweep import THREADS, cell_threads, plan_union, run_sweep, specs_name
+    from rrlfd.experiments.sweep import cell_threads, run_sweep
 
     if not args.spec:
         raise ConfigError("name a sweep spec: `rrlfd sweep SPEC.yaml --out DIR` (format: sweeps/tiny.yaml).")
@@ -84,7 +85,8 @@ def _print_status(specs: Any, out: Path, slots: int) -> dict[str, Any]:
     from collections import Counter
 
     from rrlfd.eval.report import fmt_seconds
-    from rrlfd.experiments.sweep import specs_name, sweep_status
+    from rrlfd.experiments.cells import specs_name
+    from rrlfd.experiments.sweep_status import sweep_status
 
     states = sweep_status(specs, out)
     width = max((len(s["cell"]) for s in states), default=4)

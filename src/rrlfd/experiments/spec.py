@@ -57,7 +57,7 @@ class MethodSpec:
 
     Args:
         name: its name in the results (``residual``, ``residual-td3``).
-        method: what it runs (``residual``; ``rrlfd.experiments.sweep`` knows each one's command).
+        method: what it runs (``residual``; ``rrlfd.experiments.cells`` knows each one's command).
         budgets: RL frame counts it is evaluated at (it trains to the largest).
         preset: the command's ``--preset``.
         options: flags of the command for every variant (``{residual.visible-state: full}``).

@@ -1,0 +1,109 @@
+"""Where a sweep's cells stand (``rrlfd sweep --status``): their state, results so far and time to go.
+
+Reads the cells' records and run directories; never writes.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import statistics
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from rrlfd import runs
+from rrlfd.experiments.cells import Cell, as_specs, plan_union
+from rrlfd.experiments.spec import SweepSpec
+from rrlfd.experiments.sweep import LOCK_FILE, SweepState
+from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
+
+
+def _sweep_running(out: Path) -> bool:
+    """Whether a sweep holds ``OUT``'s lock now."""
+    lock = out / LOCK_FILE
+    if not lock.is_file():
+        return False
+    with lock.open("a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return False
+
+
+def _cell_state(sweep: SweepState, cell: Cell, record: Mapping[str, Any], live: bool) -> str:
+    status = record.get("status")
+    if status == "done" and not sweep.is_done(cell):
+        return "changed"  # done with other commands: the next sweep runs it again (a run resumes)
+    if status == "running":
+        return "running" if live else "interrupted"
+    return status or "pending"
+
+
+def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
+    """The cell's latest results: its rows, else (an RL cell under way) its evaluations so far."""
+    rows = [(row["frames"], row["success"]) for row in record.get("rows", [])]
+    history = out / cell.run / EVAL_HISTORY_FILE
+    if not rows and cell.kind == "rl" and history.is_file():
+        rows = [(e["frames"], e["success_rate"]) for e in runs.read_json(history)["evaluations"]]
+    return ", ".join(f"{frames:,}: {100 * success:.1f} %" if frames else f"{100 * success:.1f} %"
+                     for frames, success in rows)  # fmt: skip
+
+
+def _peer_keys(cell: Cell) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+    """The cells whose times predict this one's: like it, at its grid point first, then at any.
+
+    Like it: the same kind, task, method and budgets (a BC base from 5 demos trains far faster than one
+    from 100, so the grid point comes first).
+    """
+    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes)
+    return (*like, cell.options), like
+
+
+def _seconds_left(cells: Sequence[Cell], states: Sequence[dict[str, Any]]) -> list[float | None]:
+    """Each cell's expected seconds to go (``None`` where no cell like it is done yet).
+
+    0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far.
+    """
+    done: dict[tuple[Any, ...], list[float]] = {}
+    for cell, state in zip(cells, states, strict=True):
+        if state["state"] == "done":
+            for key in _peer_keys(cell):
+                done.setdefault(key, []).append(state["seconds"])
+    left: list[float | None] = []
+    for cell, state in zip(cells, states, strict=True):
+        times = next((done[key] for key in _peer_keys(cell) if key in done), None)
+        if state["state"] == "done":
+            left.append(0.0)
+        else:
+            left.append(None if times is None else max(0.0, statistics.median(times) - state["seconds"]))
+    return left
+
+
+def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[str, Any]]:
+    """Every cell of ``spec`` (or specs) in ``out`` as it stands, in the plan's order (reads, never writes).
+
+    Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
+    ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``left_s`` (expected
+    seconds to go, from the done cells like it; ``None`` where none is done), ``attempts``, its results so
+    far (``progress``: success at each budget) and its error.
+    """
+    out = out.resolve()
+    sweep = SweepState(plan_union(as_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
+    live = _sweep_running(out)
+    states = []
+    for cell in sweep.cells:
+        record = sweep.read_record(cell)
+        state, seconds = _cell_state(sweep, cell, record, live), record.get("seconds", 0.0)
+        if state == "running" and "started_at" in record:
+            seconds += max(0.0, time.time() - record["started_at"])
+        states.append({
+            "cell": cell.id, "state": state, "seconds": round(seconds, 1),
+            "attempts": record.get("attempts", 0), "progress": _progress(out, cell, record),
+            "error": record.get("error", ""),
+        })  # fmt: skip
+    for state, left in zip(states, _seconds_left(sweep.cells, states), strict=True):
+        state["left_s"] = None if left is None else round(left, 1)
+    return states
