@@ -12,7 +12,7 @@ from rrlfd.envs import TASKS
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.claims import claim_rows, paper_claims
+from rrlfd.experiments.claims import claim_rows, claims_summary, paper_claims
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
 from rrlfd.experiments.results import RESULTS_MD, aggregate, write_results
 from rrlfd.experiments.table import ResultRow, options_json
@@ -285,3 +285,22 @@ def test_results_against_a_method_write_its_table_and_summary(tmp_path):
         "| pick | td3 | 100 | 1 | 20.0 % | 50.0 % | 3 / 0, p = 0.25 |" in (tmp_path / RESULTS_MD).read_text()
     )
     assert "Against dmpo, state by state" in (tmp_path / "index.html").read_text()
+
+
+def test_the_claims_summary_counts_the_rows_beaten_and_averages_the_length_ratios():
+    door = [replace(r, task="door") for r in (row("bc", 0, 0, {0}), row("residual", 0, 100, {0, 1}))]
+    horizon = float(TASKS["door"].max_episode_steps)
+    table = [
+        row("bc", 0, 0, set(), length=0.0),
+        row("residual", 0, 100, set(range(STATES)), length=30.0),  # beats BC: 10 / 0
+        row("bc", 0, 0, {0, 1, 2}, length=50.0, **{"bc.data.max-episodes": 5}),
+        row("residual", 0, 100, {0, 1, 2}, length=40.0, **{"bc.data.max-episodes": 5}),  # 0 / 0
+        replace(door[0], success_length=horizon),  # BC ran to the horizon: Door has no ratio
+        replace(door[1], success_length=80.0),
+    ]
+    got = claims_summary(aggregate(table, reps=20), pair_with_bc(None, table, successes))
+    assert got == (
+        "Over the 3 rows: the residual beats BC on 1 (the paper: on every task); its successes take 0.80 × "
+        "BC's length on average over 1 row with lengths (the paper: 0.79, 21 % shorter)."
+    )
+    assert claims_summary(aggregate(table[:1], reps=20), []) == ""

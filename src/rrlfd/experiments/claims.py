@@ -156,11 +156,34 @@ def note(method: str = RESIDUAL) -> str:
     )
 
 
+def claims_summary(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> str:
+    """The claims over all rows in a sentence: on how many the residual beats BC, the mean length ratio.
+
+    '' without a row. The mean is over the rows whose final comparison has a length ratio (the paper's 21 %
+    is such a mean over its tasks).
+    """
+    finals = [pair.curve[-1] for pair in claim_pairs(results, paired, method)]
+    if not finals:
+        return ""
+    beats = sum(p.significant and p.pooled.gained > p.pooled.lost for p in finals)
+    text = f"Over the {len(finals)} rows: the residual beats BC on {beats} (the paper: on every task)"
+    ratios = [p.length_ratio for p in finals if p.length_ratio is not None]
+    if ratios:
+        mean = sum(ratios) / len(ratios)
+        rows = f"{len(ratios)} row" + ("s" if len(ratios) > 1 else "")
+        text += (
+            f"; its successes take {mean:.2f} × BC's length on average over {rows} with lengths (the paper: "
+            "0.79, 21 % shorter)"
+        )
+    return text + "."
+
+
 def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
-    """The markdown lines of the per-task claims table on ``method`` ([] without a task to show)."""
+    """The markdown lines of the per-task claims table on ``method`` and its summary ([] without a row)."""
     rows = claim_rows(results, paired, markup=False, method=method)
     if not rows:
         return []
     lines = ["", "### The paper's claim, task by task", "", note(method), ""]
     lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return [*lines, "", claims_summary(results, paired, method)]
