@@ -221,7 +221,7 @@ def test_select_by_success_keeps_the_epoch_of_most_successes(
     pick_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     scored = iter([0.5, 0.0, 0.5])  # epochs 1, 2, 3: 1 and 3 tie, the lower validation loss wins
-    monkeypatch.setattr("rrlfd.bc.trainer._Rollouts.success", lambda self: next(scored))
+    monkeypatch.setattr("rrlfd.bc.selection.Rollouts.success", lambda self: next(scored))
     summary = train_bc(tiny(epochs=3, select_by="success"), pick_data, tmp_path / "run", progress=False)
     rows = read_metrics(tmp_path / "run")
     assert [row["select/success"] for row in rows] == ["", "0.5", "0.0", "0.5"]  # epoch 0 is not rolled out

@@ -25,7 +25,6 @@ Shapes: B batch, K target offsets, Dc continuous action dims, C/H/W image, P pro
 
 from __future__ import annotations
 
-import functools
 import random
 import shutil
 import time
@@ -47,7 +46,8 @@ from rrlfd.bc.bf16_simulation import SimulatedBf16
 from rrlfd.bc.config import DEFAULT_INPUTS, BCConfig, bc_input_keys, cpu_has_native_bf16
 from rrlfd.bc.loss import bc_loss
 from rrlfd.bc.network import BCNetwork
-from rrlfd.bc.policy import ActionSpec, ObservationSpec, load_bc_policy, save_bc_checkpoint
+from rrlfd.bc.policy import ActionSpec, ObservationSpec
+from rrlfd.bc.selection import BEST, LAST, Checkpointer, Rollouts, make_rollouts, rank
 from rrlfd.checkpoint import load_state, save_state
 from rrlfd.data import (
     BCDataConfig,
@@ -63,14 +63,11 @@ from rrlfd.data import (
 )
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, MissingFileError
-from rrlfd.eval.protocol import EvalConfig, evaluate_policy
 from rrlfd.metrics import MetricsLogger
 from rrlfd.runs import RunDir, check_same_run, read_json, read_yaml, write_json, write_run_info, write_yaml
 from rrlfd.utils import seed_everything
 
 RUN_KIND = "bc"
-BEST = "best"
-LAST = "last"
 _POSTFIX_EVERY = 10
 """Update the progress bar's loss every this many batches (the only `.item()` inside an epoch)."""
 _TERMS = ("loss", "l2", "ce", "grip_accuracy")
@@ -336,55 +333,6 @@ class _RunData(NamedTuple):
     env_kwargs: dict[str, Any]
 
 
-@dataclass(frozen=True)
-class _Checkpointer:
-    """Writes ``checkpoints/NAME`` of a run: the network and everything ``load_bc_policy`` needs with it."""
-
-    run: RunDir
-    cfg: BCConfig
-    data_facts: dict[str, Any]
-    """The dataset's path, creation time and episode count."""
-    policy: dict[str, Any]
-    """``save_bc_checkpoint``'s description of the policy: ``task``, ``network_kwargs``, ``observation``,
-    ``action``, ``stats`` and ``env``."""
-
-    def save(self, trainer: BCTrainer, name: str, val_loss: float | None) -> None:
-        extra = {
-            "config": self.cfg.to_dict(),
-            "epoch": trainer.epoch,
-            "val_loss": val_loss,
-            "data": self.data_facts,
-        }
-        save_bc_checkpoint(self.run.checkpoint(name), trainer.network, **self.policy, extra=extra)
-
-
-@dataclass(frozen=True)
-class _Rollouts:
-    """Scores a run's ``last`` checkpoint by its success in the ``select_by success`` rollouts."""
-
-    run: RunDir
-    task: str
-    env_kwargs: dict[str, Any]
-    cfg: EvalConfig
-
-    def success(self) -> float:
-        """The fraction of the rollouts the ``last`` checkpoint succeeds in (the BC policy, batched envs)."""
-        factory = functools.partial(load_bc_policy, self.run.path, checkpoint=LAST)
-        return evaluate_policy(self.task, self.env_kwargs, factory, self.cfg).success_rate
-
-
-def _rollouts(cfg: BCConfig, run: RunDir, task: str, env_kwargs: dict[str, Any]) -> _Rollouts | None:
-    if cfg.select_by != "success":
-        return None
-    evaluation = EvalConfig(episodes=cfg.select_episodes, seed=cfg.select_seed, workers=1)
-    return _Rollouts(run, task, env_kwargs, evaluation)
-
-
-def _score(val_loss: float | None, success: float | None) -> tuple[float, float]:
-    """An epoch's rank for ``best``, higher is better: its rollouts' success, then its validation loss."""
-    return (-1.0 if success is None else success, float("-inf") if val_loss is None else -val_loss)
-
-
 def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished: bool) -> dict[str, Any]:
     last = trainer.last_metrics
     return {
@@ -452,7 +400,7 @@ def train_bc(
         return {**opened.finished_summary, "existing": True}
     run_data = _write_run_files(opened, data, run, preset, workers)
     trainer, checkpointer = _build_or_resume(opened, run_data, data, run, device, progress)
-    rollouts = _rollouts(opened.cfg, run, opened.spec.name, run_data.env_kwargs)
+    rollouts = make_rollouts(opened.cfg, run, opened.spec.name, run_data.env_kwargs)
     _train_epochs(trainer, checkpointer, run, rollouts, opened.resuming, max_epochs_this_call)
     return _finish(trainer, run, opened.spec.name, opened.resuming)
 
@@ -508,7 +456,7 @@ def _write_run_files(
 
 def _build_or_resume(
     opened: _OpenedRun, run_data: _RunData, data: Path, run: RunDir, device: str, progress: bool
-) -> tuple[BCTrainer, _Checkpointer]:
+) -> tuple[BCTrainer, Checkpointer]:
     """Step 3: seed, build the network and the trainer, then load the saved train state when resuming."""
     cfg, info, spec, stats = opened.cfg, opened.info, opened.spec, run_data.stats
     margin = crop_margin(info.image_size, cfg.data.crop_margin)
@@ -537,7 +485,7 @@ def _build_or_resume(
         "created": info.created,
         "episodes": len(run_data.data_split.episode_lengths),
     }
-    checkpointer = _Checkpointer(run, cfg, data_facts, policy)
+    checkpointer = Checkpointer(run, cfg, data_facts, policy)
     if opened.resuming:
         trainer.load_state_dict(load_state(run.train_state))
     elif run.tensorboard.is_dir():  # an earlier attempt of this run stopped before its first saved state
@@ -547,9 +495,9 @@ def _build_or_resume(
 
 def _train_epochs(
     trainer: BCTrainer,
-    checkpointer: _Checkpointer,
+    checkpointer: Checkpointer,
     run: RunDir,
-    rollouts: _Rollouts | None,
+    rollouts: Rollouts | None,
     resuming: bool,
     max_epochs_this_call: int | None,
 ) -> None:
@@ -577,14 +525,14 @@ def _end_of_epoch(
     trainer: BCTrainer,
     metrics: dict[str, float | None],
     logger: MetricsLogger,
-    checkpointer: _Checkpointer,
+    checkpointer: Checkpointer,
     run: RunDir,
-    rollouts: _Rollouts | None,
+    rollouts: Rollouts | None,
 ) -> None:
     """Save ``last``, score it, log the epoch, save ``best`` if it ranks first so far, then the train state.
 
-    The score (``_score``): the rollouts' success after a training epoch with ``select_by success``, then
-    the validation loss.
+    The rank (``rrlfd.bc.selection.rank``): the rollouts' success after a training epoch with ``select_by
+    success``, then the validation loss.
     """
     val_loss = metrics["val/loss"]
     checkpointer.save(trainer, LAST, val_loss)
@@ -595,7 +543,7 @@ def _end_of_epoch(
         trainer.epoch,
         {**metrics, "charts/samples": float(trainer.samples), "charts/elapsed_s": trainer.elapsed_s},
     )
-    improved = _score(val_loss, success) > _score(trainer.best_val_loss, trainer.best_success)
+    improved = rank(val_loss, success) > rank(trainer.best_val_loss, trainer.best_success)
     if (val_loss is not None or success is not None) and improved:
         trainer.best_val_loss, trainer.best_success, trainer.best_epoch = val_loss, success, trainer.epoch
         checkpointer.save(trainer, BEST, val_loss)
