@@ -1,30 +1,38 @@
 # Two commands for a newcomer:  `make quickstart`  and  `make test`.
-# Both create .venv/ with everything the project needs (CPU torch first, so pip never pulls a CUDA build).
+# Both create .venv/ with what they need (CPU torch first, so pip never pulls a CUDA build).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.rrlfd-installed
+DEV_STAMP := $(VENV)/.rrlfd-dev-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install quickstart test lint bench clean
+.PHONY: install install-dev quickstart test lint clean
 
+# What the quickstart needs: CPU torch, then the package. The test tools and Ray come on top for `make test`.
 $(STAMP): pyproject.toml requirements/torch-cpu.txt
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -r requirements/torch-cpu.txt
-	$(BIN)/python -m pip install -q -e ".[dev,ray]"
+	$(BIN)/python -m pip install -q -e .
 	touch $(STAMP)
 
+$(DEV_STAMP): $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[dev,ray]"
+	touch $(DEV_STAMP)
+
 install: $(STAMP)
+
+install-dev: $(DEV_STAMP)
 
 quickstart: $(STAMP)
 	$(BIN)/rrlfd quickstart
 
-test: $(STAMP)
+test: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q -n 2
 
-lint: $(STAMP)
+lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU path end to end, where a GPU exists (a few minutes): the CUDA tests, DMPO updates on the GPU, and a
 # short residual run with the learner and the batched BC inference on the GPU against the same run on the CPU.
-# Usage: benchmarks/gpu_check.sh [OUT_DIR]   (from the repository root, after `make install`)
+# Usage: benchmarks/gpu_check.sh [OUT_DIR]   (from the repository root, after `make install-dev`: it runs pytest)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
