@@ -438,12 +438,17 @@ def test_status_expects_each_cell_to_take_as_long_as_the_done_cells_like_it(tmp_
     assert left["cells/push/residual/default/seed0"] is None  # no push residual is done: no estimate
     assert left["data/push"] is None and left["cells/pick/bc/default/seed0"] is None
     record("cells/push/residual/default/seed1", status="done", seconds=120.0)
+    record("cells/push/residual/default/seed2", status="failed", seconds=500.0, error="x")
     left = {s["cell"]: s["left_s"] for s in sweep_status(spec, tmp_path)}
     assert left["cells/push/residual/default/seed0"] == 70.0  # 120 s less the 50 s its failed attempt took
+    assert left["cells/push/residual/default/seed2"] == 0.0  # longer than the one done already
     assert main(["sweep", str(spec_file), "--out", str(tmp_path), "--status", "--slots", "2"]) == 0
     printed = capsys.readouterr().out.strip().splitlines()
     summary = json.loads(printed[-1])
-    known = 200.0 + 70.0 + 120.0  # pick residual seeds 2 (200 left), push seeds 0 (70) and 2 (120)
+    known = 200.0 + 70.0  # pick residual seed 2 (200 left), push seed 0 (70); push seed 2 is past it
+    assert any(
+        line.startswith("cells/push/residual/default/seed2") and "past estimate" in line for line in printed
+    )
     assert summary["left_s"] == known and summary["left_wall_s"] == known / 2
     assert summary["cells_without_estimate"] == sum(v is None for v in left.values())
     assert any(

@@ -93,6 +93,8 @@ def _print_status(specs: Any, out: Path, slots: int) -> dict[str, Any]:
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
         left = f"~{fmt_seconds(s['left_s'])} to go" if s["left_s"] else ""
+        if s["left_s"] == 0 and s["state"] != "done":  # it has taken longer than the cells like it
+            left = "past estimate"
         line = f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {left:>16}  {s['progress']}  {s['error']}"
         print(line.rstrip())
     left = [s["left_s"] for s in states if s["state"] != "done"]
