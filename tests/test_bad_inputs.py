@@ -229,6 +229,11 @@ CASES = [
         "train-bc --data {ws}/pick.h5 --out {new}/b --bc.select-by reward",
         "'reward'",
     ),
+    (
+        "results of a machine the table lacks",
+        "results {ws}/table --machine z80",
+        "measured on 'z80'; its machines: cpu",
+    ),
 ]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 
@@ -159,6 +160,15 @@ def test_rrlfd_results_writes_both_files_and_prints_a_json_line(tmp_path, capsys
     assert printed["results_md"] == str(tmp_path / RESULTS_MD) and printed["rows"] == 24
     assert (tmp_path / RESULTS_MD).read_text().startswith("# Sweep\n")
     assert (tmp_path / "index.html").is_file()
+
+
+def test_rrlfd_results_keeps_the_rows_of_one_machine_when_asked(tmp_path, capsys):
+    other = [dataclasses.replace(r, seed=r.seed + 10, machine="Xeon, 2 cores, AMX") for r in table()]
+    write_rows(tmp_path / RESULTS_FILE, table() + other)
+    assert main(["results", str(tmp_path), "--reps", "50", "--no-videos", "--machine", "cpu"]) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert printed["rows"] == 24  # the other machine's 24 rows left out
+    assert "Xeon" not in (tmp_path / RESULTS_MD).read_text()
 
 
 def test_tasks_with_curves_share_one_figure_of_panels_on_the_page_and_in_the_markdown(tmp_path):

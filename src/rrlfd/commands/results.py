@@ -38,6 +38,9 @@ class Args:
     """The method whose rows the paper's claims are checked on, task by task (a spec's name: `td3-fast`)."""
     seeds: tuple[int, ...] = ()
     """Keep only these seeds' rows (a sweep under way: the seeds every task has finished)."""
+    machine: str | None = None
+    """Keep only the rows measured on this machine (their `machine`, `AMD EPYC, 2 cores, AVX-512 BF16`), where
+    sessions on other CPUs wrote rows into one table."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -56,6 +59,14 @@ def run(args: Args) -> dict[str, Any]:
         if not rows:
             raise DataError(
                 f"{args.dir / RESULTS_FILE} has no row of seeds {list(args.seeds)}; leave out `--seeds`."
+            )
+    if args.machine is not None:
+        machines = sorted({row.machine for row in rows})
+        rows = [row for row in rows if row.machine == args.machine]
+        if not rows:
+            raise DataError(
+                f"{args.dir / RESULTS_FILE} has no row measured on {args.machine!r}; its machines: "
+                f"{'; '.join(machines)}."
             )
     summary = write_results(
         args.dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
