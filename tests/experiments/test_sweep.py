@@ -635,3 +635,17 @@ def test_the_table_drops_rows_of_the_specs_runs_that_are_gone_and_keeps_other_sp
     write_rows(tmp_path / RESULTS_FILE, [gone, foreign, kept])
     _canonical_table(tmp_path / RESULTS_FILE, [kept], {kept.run, gone.run})
     assert read_rows(tmp_path / RESULTS_FILE) == [kept, foreign]
+
+
+def test_a_sweep_says_when_its_done_cells_ran_on_another_machine(tmp_path):
+    spec = _spec()
+    said = []
+    sweep = SweepState(plan_cells(spec, tmp_path), tmp_path, 1, said.append, None)
+    data, bc = sweep.cells[0], sweep.cells[1]
+    for cell, machine in ((data, sweep.machine), (bc, "Xeon, 2 cores, AMX")):
+        sweep.record_path(cell).parent.mkdir(parents=True, exist_ok=True)
+        record = {"status": "done", "commands": sweep.stored_commands(cell), "machine": machine}
+        runs.write_json(sweep.record_path(cell), record)
+    assert sweep.other_machines() == []  # nothing counted done yet
+    sweep.status = {data.id: "done", bc.id: "done"}
+    assert sweep.other_machines() == ["Xeon, 2 cores, AMX"]

@@ -237,6 +237,11 @@ class SweepState:
         except (OSError, DataError) as err:
             self.say(f"{self.archive}: not updated ({err}); `rrlfd archive {self.out} --to DIR` later")
 
+    def other_machines(self) -> list[str]:
+        """The machines other than this one that the done cells ran on."""
+        ran = {self.read_record(c).get("machine") for c in self.cells if self.status.get(c.id) == "done"}
+        return sorted(m for m in ran if m is not None and m != self.machine)
+
     def rows(self) -> Iterator[ResultRow]:
         """Every finished cell's rows, in the plan's order (what the table holds, whatever ran first)."""
         for cell in self.cells:
@@ -343,6 +348,11 @@ def run_sweep(
             if sweep.is_done(cell):
                 sweep.status[cell.id] = "done"
                 sweep.summary.reused += 1
+        if others := sweep.other_machines():
+            say(
+                f"{out}: its done cells ran on {'; '.join(others)}; this machine is {sweep.machine}, so the "
+                "bases and times of the cells run now differ (`rrlfd results --machine` keeps one machine's)"
+            )
         # A cell that finished just before an interruption may not have reached the table yet.
         append_rows(out / RESULTS_FILE, sweep.rows())
         sweep.archive_rows(list(sweep.rows()))
