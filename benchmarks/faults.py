@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import ModuleType
 
-from rrlfd.experiments.table import machine_name
+from rrlfd.machine import machine_name
 
 
 def _load_sibling(name: str) -> ModuleType:

@@ -21,7 +21,7 @@ from pathlib import Path
 from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.sweep import run_sweep
-from rrlfd.experiments.table import machine_name
+from rrlfd.machine import machine_name
 
 
 def process_start(command: str, repeats: int = 3) -> float:

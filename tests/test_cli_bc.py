@@ -11,6 +11,7 @@ import pytest
 from rrlfd.bc import BCConfig
 from rrlfd.cli import main
 from rrlfd.commands.train_bc import Args
+from rrlfd.machine import machine_name
 from rrlfd.runs import read_yaml
 from tests.bc.test_trainer import collect_pick
 
@@ -27,6 +28,7 @@ def test_train_bc_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert main([*argv, "--epochs", "1", "--bf16"]) == 0
     line = last_json_line(capsys)
     assert line["finished"] and line["epochs"] == 1 and line["bf16"] and line["run_dir"] == str(run)
+    assert line["machine"] == machine_name()  # where it trained: its precision and speed are this CPU's
     assert json.loads((run / "summary.json").read_text()) == line
     config = read_yaml(run / "config.yaml")
     assert config["preset"] == "tiny" and config["config"]["epochs"] == 1  # the flag overrides the preset

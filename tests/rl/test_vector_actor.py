@@ -11,6 +11,7 @@ from rrlfd.base_policy import BaseOutput
 from rrlfd.envs import make_env
 from rrlfd.envs.vector import EnvPool
 from rrlfd.experiments.pipeline import make_evaluator
+from rrlfd.machine import machine_name
 from rrlfd.rl.adders import NStepTransitionAdder
 from rrlfd.rl.dmpo.networks import GaussianPolicy
 from rrlfd.rl.residual import RESIDUAL_PRESETS, ResidualActionMap, ResidualTrainer, ScriptedBase
@@ -171,6 +172,7 @@ def test_a_run_with_the_learner_beside_the_actors_keeps_the_schedule(tmp_path):
     trainer = _trainer(tmp_path / "run", num_envs=2, learner_thread=True, rate_error_steps=2)
     summary = trainer.train(progress=False)
     assert summary["learner_thread"] and summary["train_frames_per_s"] > 0
+    assert summary["machine"] == machine_name()
     assert trainer.learner_steps == trainer.stack.schedule.total_learner_steps(240)
 
 

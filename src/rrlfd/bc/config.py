@@ -20,9 +20,7 @@ by ``bc_input_keys``.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Literal
 
 from rrlfd.bc.loss import DEFAULT_L2_WEIGHT
@@ -30,6 +28,7 @@ from rrlfd.bc.network import EncoderName, HeadName
 from rrlfd.data import BCDataConfig
 from rrlfd.data.bc_dataset import BC_INPUTS, DEFAULT_INPUTS, BCInputs, bc_input_keys
 from rrlfd.errors import ConfigError
+from rrlfd.machine import cpu_has_native_bf16
 
 PresetName = Literal["paper", "cpu", "tiny"]
 __all__ = [  # the input settings are defined with the data pipeline, which loads their keys
@@ -54,26 +53,6 @@ DEFAULT_STD_FLOOR = 1e-6
 _ENCODERS = ("resnet18_narrow", "handvil")
 _HEADS = ("linear", "handvil")
 _SELECT_BY = ("val_loss", "success")
-_NATIVE_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
-_CPUINFO = Path("/proc/cpuinfo")
-
-
-@functools.cache
-def cpu_has_native_bf16() -> bool:
-    """Whether this CPU computes bf16 natively (AMX or AVX512-BF16; Linux ``/proc/cpuinfo`` flags).
-
-    Without them ``torch.autocast("cpu", dtype=torch.bfloat16)`` emulates bf16 and runs several times slower
-    than fp32, so the ``cpu`` preset turns bf16 on only where this returns True.
-    """
-    if not _CPUINFO.is_file():
-        return False
-    flags = {
-        flag
-        for line in _CPUINFO.read_text().splitlines()
-        if line.startswith("flags")
-        for flag in line.split()
-    }
-    return any(flag in flags for flag in _NATIVE_BF16_FLAGS)
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ from rrlfd.data import (
 )
 from rrlfd.envs import TaskSpec, get_task, make_env
 from rrlfd.errors import ConfigError, MissingFileError
+from rrlfd.machine import machine_name
 from rrlfd.metrics import MetricsLogger
 from rrlfd.runs import RunDir, check_same_run, read_json, read_yaml, write_json, write_run_info, write_yaml
 from rrlfd.utils import seed_everything
@@ -351,6 +352,7 @@ def _summary(trainer: BCTrainer, run: RunDir, cfg: BCConfig, task: str, finished
         "samples_per_s": round(trainer.samples / trainer.elapsed_s, 1) if trainer.elapsed_s > 0 else None,
         "image_size": cfg.image_size,
         "bf16": cfg.bf16,
+        "machine": machine_name(),  # of the last call (a resumed run may have trained elsewhere before)
         "bf16_simulated": cfg.bf16_simulated,
         "checkpoint": str(run.checkpoint(BEST).with_suffix(".safetensors")),
     }

@@ -33,7 +33,8 @@ from rrlfd.eval.stats import PairedComparison, paired_sign_test
 from rrlfd.experiments.paired import evaluation_dir
 from rrlfd.experiments.pipeline import train_residual
 from rrlfd.experiments.results import RESULTS_MD, aggregate, film_videos, write_results
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, machine_name, row_from_evaluation, write_rows
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, row_from_evaluation, write_rows
+from rrlfd.machine import machine_name
 from rrlfd.policies import read_run_info
 from rrlfd.rl.residual import EVAL_HISTORY_FILE, RESIDUAL_PRESETS, describe_inputs
 from rrlfd.rl.td3 import TD3Config

@@ -42,7 +42,8 @@ from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.archive import CELL_FILE, archive_sweep
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, machine_name, read_rows, write_rows
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
+from rrlfd.machine import machine_name
 
 LOG_FILE = "log.txt"
 SPEC_FILE = "spec.yaml"

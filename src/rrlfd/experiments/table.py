@@ -11,7 +11,6 @@ import csv
 import fcntl
 import json
 import os
-import platform
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -126,38 +125,6 @@ def reference_base(bc_options: Sequence[str], options: str) -> str | None:
 def options_json(values: Mapping[str, Any]) -> str:
     """The canonical ``options`` string of a grid point."""
     return json.dumps(dict(sorted(values.items())), separators=(",", ":"))
-
-
-_VECTOR_UNITS = (
-    ("amx_bf16", "AMX"),
-    ("avx512_bf16", "AVX-512 BF16"),
-    ("avx512f", "AVX-512"),
-    ("avx2", "AVX2"),
-)
-"""A CPU flag of ``/proc/cpuinfo`` and its name, the widest first: it decides BC's precision (native bf16 or
-not, ``rrlfd.bc.config.cpu_has_native_bf16``) and speed, and two CPUs of one model name can differ in it."""
-
-
-def machine_name() -> str:
-    """The CPU model, the cores and the widest vector unit (``AMD EPYC, 2 cores, AVX-512 BF16``)."""
-    try:
-        cpuinfo = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        cpuinfo = ""
-    return describe_cpu(cpuinfo, platform.processor() or platform.machine(), os.cpu_count() or 1)
-
-
-def describe_cpu(cpuinfo: str, fallback_model: str, cores: int) -> str:
-    """``machine_name`` from the text of ``/proc/cpuinfo`` (its first CPU's model and flags)."""
-    model, flags = fallback_model, set()
-    for line in cpuinfo.splitlines():
-        if line.startswith("model name"):
-            model = line.split(":", 1)[1].strip()
-        elif line.startswith("flags"):
-            flags = set(line.split(":", 1)[1].split())
-            break
-    unit = next((name for flag, name in _VECTOR_UNITS if flag in flags), None)
-    return f"{model}, {cores} cores" + (f", {unit}" if unit else "")
 
 
 def _parse(record: Mapping[str, str], path: Path, line: int) -> ResultRow:

@@ -33,6 +33,7 @@ from rrlfd.base_policy import BasePolicy
 from rrlfd.envs import Policy, get_task
 from rrlfd.envs.vector import EnvPool
 from rrlfd.errors import ConfigError, DataError, RrlfdError
+from rrlfd.machine import machine_name
 from rrlfd.metrics import MetricsLogger
 from rrlfd.rl.adders import TransitionBuffer
 from rrlfd.rl.encoders import ObservationNet, PixelLayout, make_encoder
@@ -434,6 +435,7 @@ class ResidualTrainer:
         summary["seconds_this_call"] = round(time.perf_counter() - start, 1)
         summary["frames_this_call"] = self.frames - start_frames
         summary["train_frames_per_s"] = round(summary["frames_this_call"] / max(self.train_seconds, 1e-9), 1)
+        summary["machine"] = machine_name()  # of this call: its frames per second are this machine's
         return summary
 
     def _run_frames(self, bar: Any, stop: StopRequest) -> None:

@@ -1,6 +1,6 @@
-"""The results table's helpers: how a row names the machine it was measured on."""
+"""The machine a figure is measured on: its model, cores and widest vector unit."""
 
-from rrlfd.experiments.table import describe_cpu, machine_name
+from rrlfd.machine import describe_cpu, machine_name
 
 
 def test_the_machine_is_named_with_its_widest_vector_unit():
