@@ -304,3 +304,14 @@ def test_the_claims_summary_counts_the_rows_beaten_and_averages_the_length_ratio
         "BC's length on average over 1 row with lengths (the paper: 0.79, 21 % shorter)."
     )
     assert claims_summary(aggregate(table[:1], reps=20), []) == ""
+
+
+def test_the_claims_give_bc_on_the_residuals_seeds_while_a_sweep_is_under_way():
+    table = [
+        row("bc", 0, 0, {0, 1}),  # 20 %
+        row("bc", 1, 0, set(range(8))),  # 80 %: seed 1's residual has not run yet
+        row("residual", 0, 100, {0, 1, 2, 3}),
+    ]
+    (got,) = claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), markup=False)
+    low, high = wilson_interval(2, STATES)
+    assert got[1:4] == ["1", f"20 % [{100 * low:.0f}, {100 * high:.0f}]", "40 % [17, 69]"], got
