@@ -265,18 +265,22 @@ def test_sigterm_stops_at_the_episode_end_with_the_state_saved_and_the_run_resum
     # there to the weights of an uninterrupted run, though no checkpoint was scheduled before the end.
     import os
     import signal
-    import threading
 
     settings = dict(eval_at_start=False, checkpoint_every=10_000, eval_every=10_000)
     straight = _trainer(tmp_path / "a", 800, **settings)
     straight.train(progress=False)
     trainer = _trainer(tmp_path / "b", 800, **settings)
-    timer = threading.Timer(2.0, os.kill, (os.getpid(), signal.SIGTERM))
-    timer.start()
+    act_and_learn = trainer._act_and_learn
+
+    def signalled_at_frame_300():  # mid-episode, whatever the machine's speed (a timer raced a fast run)
+        if trainer.frames == 300:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return act_and_learn()
+
+    trainer._act_and_learn = signalled_at_frame_300
     with pytest.raises(KeyboardInterrupt):
         trainer.train(progress=False)
-    timer.cancel()
-    assert trainer.frames in (200, 400, 600)
+    assert trainer.frames == 400  # the end of the episode the signal arrived in
     resumed = _trainer(tmp_path / "b", 800, **settings)
     assert resumed.frames == trainer.frames
     resumed.train(progress=False)
