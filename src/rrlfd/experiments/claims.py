@@ -42,6 +42,11 @@ WHOLE_HORIZON = "successes evaluated to the whole horizon"
 """Why a length claim is unmarked where an evaluation ran every success to the horizon."""
 
 
+def _beats(pair: Paired) -> bool:
+    """The paper's first claim on one comparison: significantly more states gained than lost."""
+    return pair.significant and pair.pooled.gained > pair.pooled.lost
+
+
 def _mark(holds: bool, why: str) -> str:
     return ("✓ " if holds else "✗ ") + why
 
@@ -53,7 +58,7 @@ def paper_claims(curve: Sequence[Paired], full_horizon: bool = False) -> dict[st
     ended where their success is decided), so where no seed's lengths tell, the length claim gets no mark.
     """
     first, last = curve[0], curve[-1]
-    beats = last.significant and last.pooled.gained > last.pooled.lost
+    beats = _beats(last)
     drop = first.significant and first.pooled.lost > first.pooled.gained
     ratio = last.length_ratio
     if ratio is not None:
@@ -178,7 +183,7 @@ def claims_summary(results: Results, paired: Sequence[Paired], method: str = RES
     finals = [pair.curve[-1] for pair in claim_pairs(results, paired, method)]
     if not finals:
         return ""
-    beats = sum(p.significant and p.pooled.gained > p.pooled.lost for p in finals)
+    beats = sum(_beats(p) for p in finals)
     text = f"Over the {len(finals)} rows: the residual beats BC on {beats} (the paper: on every task)"
     ratios = [p.length_ratio for p in finals if p.length_ratio is not None]
     if ratios:
