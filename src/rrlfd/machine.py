@@ -48,6 +48,11 @@ def describe_cpu(cpuinfo: str, fallback_model: str, cores: int) -> str:
     return f"{model or fallback_model}, {cores} cores" + (f", {unit}" if unit else "")
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity where the OS has one, else the machine's count)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 @functools.cache
 def machine_name() -> str:
     """The CPU model, the cores and the widest vector unit (``AMD EPYC, 2 cores, AVX-512 BF16``)."""

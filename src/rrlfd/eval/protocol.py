@@ -17,7 +17,6 @@ from __future__ import annotations
 import csv
 import functools
 import multiprocessing as mp
-import os
 import pickle
 import queue
 import time
@@ -36,6 +35,7 @@ from rrlfd.envs.rollout import HELD_OUT_EPISODES, HELD_OUT_SEED
 from rrlfd.envs.vector import single_threaded_children
 from rrlfd.eval.batch import PolicyBatch, SeedSource, resolve_num_envs, run_batched_episodes
 from rrlfd.eval.stats import wilson_interval
+from rrlfd.machine import usable_cores
 from rrlfd.runs import write_json
 
 DEFAULT_EVAL_SEED = HELD_OUT_SEED
@@ -341,8 +341,7 @@ def _run_workers(spec: _WorkerSpec, workers: int) -> Iterator[tuple[EpisodeResul
 def _num_workers(requested: int, episodes: int) -> int:
     if requested > 0:
         return min(requested, episodes)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cores, episodes))
+    return max(1, min(usable_cores(), episodes))
 
 
 def iter_episodes(

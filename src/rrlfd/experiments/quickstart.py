@@ -34,7 +34,7 @@ from rrlfd.experiments.paired import evaluation_dir
 from rrlfd.experiments.pipeline import train_residual
 from rrlfd.experiments.results import RESULTS_MD, aggregate, film_videos, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, row_from_evaluation, write_rows
-from rrlfd.machine import machine_name
+from rrlfd.machine import machine_name, usable_cores
 from rrlfd.policies import read_run_info
 from rrlfd.rl.residual import EVAL_HISTORY_FILE, RESIDUAL_PRESETS, describe_inputs
 from rrlfd.rl.td3 import TD3Config
@@ -94,7 +94,7 @@ class QuickstartPlan:
         sizes: the preset with the flags applied.
         expert: the expert policy file (Adroit).
         seed: seed of the demo seeds, BC and the residual.
-        workers: evaluation worker processes (0: one per core).
+        workers: worker processes of the demo collection and the evaluations (0: one per core).
         progress: show progress bars.
     """
 
@@ -151,6 +151,7 @@ def collect_stage(plan: QuickstartPlan) -> tuple[Path, bool]:
                 seed=None if have else plan.seed * 100_000,
                 expert=plan.expert,
                 append=have > 0,
+                workers=plan.workers or usable_cores(),  # the kept episodes do not depend on it
             ),
             progress=plan.progress,
         )

@@ -43,7 +43,7 @@ from rrlfd.experiments.archive import CELL_FILE, archive_sweep
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
-from rrlfd.machine import machine_name
+from rrlfd.machine import machine_name, usable_cores
 
 LOG_FILE = "log.txt"
 SPEC_FILE = "spec.yaml"
@@ -305,7 +305,7 @@ def _schedule(sweep: SweepState, backend: Any, slots: int) -> None:
 
 def cell_threads(threads: int, slots: int) -> int:
     """The cores each cell gets: ``threads``, or this machine's divided among the slots (0)."""
-    return threads or max(1, len(os.sched_getaffinity(0)) // slots)
+    return threads or max(1, usable_cores() // slots)
 
 
 def run_sweep(
