@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The GPU path end to end, where a GPU exists (a few minutes): the CUDA tests, DMPO updates on the GPU, and a
-# short residual run with the learner and the batched BC inference on the GPU against the same run on the CPU.
+# The GPU path end to end, where a GPU exists (a few minutes): the CUDA tests, DMPO updates on the GPU, and
+# short residual runs (DMPO and TD3) with the learner (bf16) and the BC inference on the GPU against the CPU's.
 # Usage: benchmarks/gpu_check.sh [OUT_DIR]   (from the repository root, after `make install-dev`: it runs pytest)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -26,10 +26,13 @@ echo "== a small BC base (Pick, 64 px) and a residual run on it, CPU learner vs 
 mkdir -p "$OUT"
 [ -f "$OUT/demos.h5" ] || $RRLFD collect --task pick --episodes 4 --out "$OUT/demos.h5" --image-size 64 --camera workspace
 [ -d "$OUT/bc" ] || $RRLFD train-bc --data "$OUT/demos.h5" --out "$OUT/bc" --preset tiny --no-progress
-for device in cpu cuda; do
-  rm -rf "$OUT/residual_$device"
-  $RRLFD train-residual --bc "$OUT/bc" --out "$OUT/residual_$device" --preset fast --frames 4000 \
-    --num-envs 8 --device "$device" --residual.eval-every 1000000 --residual.eval-episodes 8 \
-    --residual.no-eval-at-start --no-progress $([ "$device" = cuda ] && echo --dmpo.use-bf16) \
-    | $PY -c "import json, sys; s = json.loads(sys.stdin.read().splitlines()[-1]); print('$device', {k: s[k] for k in ('train_frames_per_s', 'learner_steps', 'final_success', 'num_envs')})"
+for learner in dmpo td3; do
+  for device in cpu cuda; do
+    run="$OUT/residual_${learner}_$device"
+    rm -rf "$run"
+    $RRLFD train-residual --bc "$OUT/bc" --out "$run" --preset fast --learner "$learner" --frames 4000 \
+      --num-envs 8 --device "$device" --residual.eval-every 1000000 --residual.eval-episodes 8 \
+      --residual.no-eval-at-start --no-progress $([ "$device" = cuda ] && echo "--$learner.use-bf16") \
+      | $PY -c "import json, sys; s = json.loads(sys.stdin.read().splitlines()[-1]); print('$learner $device', {k: s[k] for k in ('train_frames_per_s', 'learner_steps', 'final_success', 'num_envs')})"
+  done
 done

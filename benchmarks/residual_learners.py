@@ -3,14 +3,15 @@
 ``cost``: milliseconds per learner update at batch 256 on the UR5 residual's shapes (268-d observation = base
 action 4 + BC features 256 + robot state 8, 4-d residual) for the learner settings of the residual presets:
 DMPO ``fast`` and ``paper`` and TD3 ``fast`` and ``td3``, and what that costs per env frame at each one's
-update ratio. All start from the same seed and see the same batch; their timed repeats are interleaved so a
+update ratio; ``--bf16`` adds each one with ``use_bf16`` (bfloat16 autocast: for CPUs with AVX512-BF16 or
+AMX). All start from the same seed and see the same batch; their timed repeats are interleaved so a
 disturbance on a shared machine hits them alike.
 
 ``table``: reads the runs ``benchmarks/residual_learners.sh`` wrote (ROOT/<base>/<learner>/) and prints, per
 base and learner, the success on the held-out states at each evaluation, the paired test against the base
 (frame 0) and against DMPO ``fast`` at the same frames, and the training wall time.
 
-    python benchmarks/residual_learners.py cost [--updates 20] [--repeats 7] [--threads 2]
+    python benchmarks/residual_learners.py cost [--updates 20] [--repeats 7] [--threads 2] [--bf16]
     python benchmarks/residual_learners.py table ROOT
 """
 
@@ -18,8 +19,8 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
-import platform
 import statistics
 import sys
 import time
@@ -30,6 +31,7 @@ import torch
 import yaml
 
 from rrlfd.eval.stats import paired_sign_test
+from rrlfd.machine import machine_name
 from rrlfd.rl.learners import build_learner
 from rrlfd.rl.replay import Transition
 from rrlfd.rl.residual import RESIDUAL_PRESETS
@@ -58,8 +60,12 @@ def _batch() -> Transition:
 def cost(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
     batch = _batch()
+    configs = dict(LEARNERS)
+    if args.bf16:
+        bf16 = {f"{name}, bf16": dataclasses.replace(cfg, use_bf16=True) for name, cfg in LEARNERS.items()}
+        configs.update(bf16)
     learners = {}
-    for name, cfg in LEARNERS.items():
+    for name, cfg in configs.items():
         torch.manual_seed(0)
         learners[name] = build_learner(
             cfg, OBS_DIM, ACTION_DIM, device="cpu", seed=0, action_low=-2, action_high=2
@@ -74,14 +80,11 @@ def cost(args: argparse.Namespace) -> None:
             for _ in range(args.updates):
                 learners[name].update(batch)
             times[name].append((time.perf_counter() - start) / args.updates * 1e3)
-    cpu = platform.processor() or platform.machine()
-    model = next(
-        (line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if "model name" in line), cpu
-    )
-    print(f"{model}, {args.threads} threads, batch {BATCH}, {OBS_DIM}x{ACTION_DIM}, median of {args.repeats}")
+    shapes = f"batch {BATCH}, {OBS_DIM}x{ACTION_DIM}, median of {args.repeats}"
+    print(f"{machine_name()}, {args.threads} threads, {shapes}")
     print("| learner | ms / update | updates / env frame | ms / env frame |")
     print("|---|---|---|---|")
-    for name, cfg in LEARNERS.items():
+    for name, cfg in configs.items():
         ms = statistics.median(times[name])
         per_frame = 1.0 / cfg.observations_per_step
         print(f"| {name} | {ms:.1f} | {per_frame:g} | {ms * per_frame:.1f} |")
@@ -148,6 +151,7 @@ def main(argv: list[str]) -> None:
     c.add_argument("--updates", type=int, default=20)
     c.add_argument("--repeats", type=int, default=7)
     c.add_argument("--threads", type=int, default=2)
+    c.add_argument("--bf16", action="store_true", help="add each learner with bfloat16 autocast")
     t = sub.add_parser("table")
     t.add_argument("root")
     args = parser.parse_args(argv)

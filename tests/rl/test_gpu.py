@@ -7,8 +7,7 @@ import pytest
 import torch
 
 from rrlfd.experiments.pipeline import make_evaluator
-from rrlfd.rl.dmpo import make_dmpo_networks
-from rrlfd.rl.dmpo.learner import DMPOLearner
+from rrlfd.rl.learners import build_learner
 from rrlfd.rl.replay import Transition
 from rrlfd.rl.residual import RESIDUAL_PRESETS, ResidualTrainer, ScriptedBase
 
@@ -16,9 +15,10 @@ pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a C
 
 
 @pytest.mark.parametrize("bf16", [False, True])
-def test_learner_updates_on_the_gpu(bf16):
-    cfg = replace(RESIDUAL_PRESETS["fast"].dmpo, use_bf16=bf16)
-    learner = DMPOLearner(cfg, make_dmpo_networks(268, 4, cfg), device="cuda")
+@pytest.mark.parametrize("name", ["dmpo", "td3"])
+def test_learner_updates_on_the_gpu(name, bf16):
+    cfg = replace(getattr(RESIDUAL_PRESETS["fast"], name), use_bf16=bf16)
+    learner = build_learner(cfg, 268, 4, device="cuda", seed=0, action_low=-2, action_high=2)
     gen = torch.Generator().manual_seed(0)
     batch = Transition(
         torch.randn(256, 268, generator=gen), torch.randn(256, 4, generator=gen),

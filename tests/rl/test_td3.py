@@ -13,6 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from rrlfd.errors import ConfigError, DataError
+from rrlfd.machine import cpu_has_native_bf16
 from rrlfd.rl.dmpo import DMPO_PRESETS, DMPOLearner, GaussianPolicy
 from rrlfd.rl.learners import build_learner, learner_name, policy_from_spec, policy_spec, sample_actions
 from rrlfd.rl.loop import run_greedy_episodes, train_dmpo
@@ -278,6 +279,21 @@ def test_update_checks_the_batch_shapes():
         learner.update(batch._replace(a_tm1=batch.a_tm1.expand(6, 2)))
 
 
+def test_bf16_update_runs_and_stays_close_to_float32():
+    cfg = dataclasses.replace(TD3_PRESETS["fast"], policy_delay=1)  # the policy step runs too
+    fp32 = make_learner(cfg, obs_dim=268, action_dim=4)
+    bf16 = make_learner(dataclasses.replace(cfg, use_bf16=True), obs_dim=268, action_dim=4)
+    batch = make_batch(0, batch_size=256, obs_dim=268, action_dim=4)
+    expected, metrics = fp32.update(batch), bf16.update(batch)
+    for name, value in metrics.items():
+        assert value.dtype == torch.float32 and math.isfinite(value.item()), name
+    for name in ("loss/critic", "q/target_tm1", "loss/policy"):
+        assert metrics[name].item() == pytest.approx(expected[name].item(), rel=0.05, abs=1e-3), name
+    assert all(p.dtype == torch.float32 for p in bf16.critic.parameters())  # the weights stay float32
+    assert not torch.equal(flat_params(bf16.critic), flat_params(fp32.critic))  # it really ran in bf16
+    assert not torch.equal(flat_params(bf16.policy), flat_params(fp32.policy))
+
+
 # --------------------------------------------------------------------------------------------- networks
 
 
@@ -539,11 +555,16 @@ def test_train_dmpo_with_td3_is_deterministic_under_a_seed_and_stores_clipped_ac
     assert np.abs(actions).max() <= 0.5 and (np.abs(actions) == 0.5).mean() > 0.5  # σ = 1 clipped at 0.5
 
 
-def test_td3_learns_the_sparse_point_mass_task_that_random_actions_fail():
+NATIVE_BF16 = pytest.mark.skipif(not cpu_has_native_bf16(), reason="this CPU emulates bf16 (slow)")
+
+
+@pytest.mark.parametrize("bf16", [False, pytest.param(True, marks=NATIVE_BF16)])
+def test_td3_learns_the_sparse_point_mass_task_that_random_actions_fail(bf16):
     env = PointMassEnv()
     assert random_success_rate(env, EVAL_SEEDS) < 0.2  # uniform random actions: about 5%
 
-    result = train_dmpo(PointMassEnv, POINT_MASS_CFG, POINT_MASS_STEPS, seed=0)
+    cfg = dataclasses.replace(POINT_MASS_CFG, use_bf16=bf16)
+    result = train_dmpo(PointMassEnv, cfg, POINT_MASS_STEPS, seed=0)
     assert result.num_learner_steps == (POINT_MASS_STEPS - POINT_MASS_CFG.min_replay_size) // 2 + 1
     episodes = run_greedy_episodes(env, result.actor, EVAL_SEEDS)
     success_rate = np.mean([e.success for e in episodes])

@@ -1,7 +1,8 @@
-"""What the learners share: fast Adam, clipping without host syncs, skipped non-finite steps, CPU weights."""
+"""What the learners share: fast Adam, clipping without host syncs, skipped bad steps, CPU weights, bf16."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -18,6 +19,13 @@ def adam(parameters: Iterable[nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(parameters, lr=lr, fused=True)
     except RuntimeError:
         return torch.optim.Adam(parameters, lr=lr, foreach=True)
+
+
+def bf16_autocast(device: torch.device, enabled: bool) -> contextlib.AbstractContextManager[Any]:
+    """bfloat16 autocast on ``device`` where ``enabled`` (a learner's ``use_bf16``), else nothing."""
+    if not enabled:
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
 def clip_gradients(parameters: Iterable[nn.Parameter], max_norm: float | None) -> Tensor:

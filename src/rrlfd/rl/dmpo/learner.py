@@ -21,6 +21,7 @@ from rrlfd.rl.encoders import split_observation
 from rrlfd.rl.optim import (
     NonfiniteGuard,
     adam,
+    bf16_autocast,
     clip_gradients,
     cpu_state,
     learner_state,
@@ -262,9 +263,7 @@ class DMPOLearner:
         return checked_batch(batch, self.device, self.policy.obs_dim, self.policy.action_dim)
 
     def _autocast(self) -> contextlib.AbstractContextManager[Any]:
-        if not self.cfg.use_bf16:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16)
+        return bf16_autocast(self.device, self.cfg.use_bf16)
 
     def _clip_gradients(self, parameters: Iterable[nn.Parameter]) -> Tensor:
         return clip_gradients(parameters, self.cfg.max_grad_norm)

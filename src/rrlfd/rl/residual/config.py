@@ -139,7 +139,8 @@ class ResidualConfig:
     seed: int = 0
     """Seed of the networks, the learner's and actor's samplers and the replay."""
     device: str = "cpu"
-    """Where the learner runs (`cpu` or `cuda`); acting stays on the CPU."""
+    """Where the learner and the BC base's batched inference run (`cpu` or `cuda`); the envs and the
+    residual's actor stay on the CPU."""
 
     def __post_init__(self) -> None:
         """Check every field; raises ``ConfigError`` naming the field and the value."""

@@ -62,6 +62,9 @@ class TD3Config(ReplaySettings):
     """Update the policy and the targets every this many critic updates (TD3: 2)."""
     tau: float = 0.005
     """Polyak step of the targets: θ′ ← (1 − τ)θ′ + τθ at each policy update."""
+    use_bf16: bool = False
+    """Run the network passes of an update under bfloat16 autocast (losses and targets stay float32).
+    Only for a GPU or a CPU with AVX512-BF16/AMX: other CPUs emulate bf16, several times slower."""
 
     # Update schedule (the replay fields: ``ReplaySettings``).
     updates_per_step: float = 1.0

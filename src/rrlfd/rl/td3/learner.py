@@ -5,6 +5,7 @@ Shapes: B batch, D action dims, E critics, F observation features.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from typing import Any
 
@@ -15,6 +16,7 @@ from rrlfd.errors import DataError
 from rrlfd.rl.optim import (
     NonfiniteGuard,
     adam,
+    bf16_autocast,
     clip_gradients,
     cpu_state,
     learner_state,
@@ -93,19 +95,22 @@ class TD3Learner:
     def _target(self, r_t: Tensor, discount_t: Tensor, o_t: Tensor) -> Tensor:
         """Step 1: [B] the TD target."""
         cfg, bound = self.cfg, self.cfg.action_bound
-        action = self.target_policy.action(o_t)  # [B, D]
+        with self._autocast():
+            action = self.target_policy.action(o_t).float()  # [B, D]
         if cfg.target_noise > 0:
             noise = torch.randn(action.shape, generator=self.generator, device=self.device)
             clip = cfg.target_noise_clip * bound
             action = (action + (noise * cfg.target_noise * bound).clamp(-clip, clip)).clamp(-bound, bound)
-        q_next = self.target_critic(o_t, action)  # [E, B]
+        with self._autocast():
+            q_next = self.target_critic(o_t, action).float()  # [E, B]
         members = torch.randperm(cfg.num_critics, generator=self.generator, device=self.device)
         q_min = q_next[members[: cfg.critic_min_over]].min(dim=0).values  # [B]
         return r_t + discount_t * q_min
 
     def _critic_step(self, o_tm1: Tensor, a_tm1: Tensor, target: Tensor) -> dict[str, Tensor]:
         """Step 2: the ensemble's squared TD error, one Adam step (if finite)."""
-        q = self.critic(o_tm1, a_tm1)  # [E, B]
+        with self._autocast():
+            q = self.critic(o_tm1, a_tm1).float()  # [E, B]
         loss = (q - target).square().mean(dim=1).sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -124,8 +129,10 @@ class TD3Learner:
         """Step 3: ascend the critics' mean value of μ(o_tm1), the critics held; one Adam step (if finite)."""
         self.critic.requires_grad_(False)  # no critic weight gradients to compute
         try:
-            action = self.policy.action(o_tm1)  # [B, D]
-            q = self.critic(o_tm1, action).mean(dim=0)  # [B]
+            with self._autocast():
+                action = self.policy.action(o_tm1)  # [B, D]
+                q = self.critic(o_tm1, action).float().mean(dim=0)  # [B]
+            action = action.float()
             loss = -q.mean()
             if self.cfg.bc_alpha is not None:  # TD3+BC with the base as behaviour: a residual of 0
                 loss = self.cfg.bc_alpha / q.detach().abs().mean() * loss + action.square().mean()
@@ -154,6 +161,9 @@ class TD3Learner:
 
     def _check_batch(self, batch: Transition) -> Transition:
         return checked_batch(batch, self.device, self.policy.obs_dim, self.policy.action_dim)
+
+    def _autocast(self) -> contextlib.AbstractContextManager[Any]:
+        return bf16_autocast(self.device, self.cfg.use_bf16)
 
     # ------------------------------------------------------------------------------------------ state
 
