@@ -260,6 +260,24 @@ def test_without_smoothing_the_target_critic_sees_the_target_policy_action():
     torch.testing.assert_close(action, mean, rtol=0, atol=0)
 
 
+def test_value_bounds_clip_the_td_target_that_the_critic_fits():
+    vmin, vmax = 0.3, 0.8
+    batch = make_batch(6, batch_size=32)
+    unbounded = make_learner(dataclasses.replace(HAND_CFG, batch_size=32), seed=1)
+    y = unbounded._target(batch.r_t, batch.discount_t, batch.o_t)  # the same draws as the bounded learner's
+    assert (y < vmin).any() and (y > vmax).any()  # both bounds act on this batch
+    cfg = dataclasses.replace(HAND_CFG, batch_size=32, vmin=vmin, vmax=vmax)
+    learner = make_learner(cfg, seed=1)
+    critic_0 = params_of(learner.critic)
+    metrics = learner.update(batch)
+    clipped = y.clamp(vmin, vmax)
+    torch.testing.assert_close(metrics["q/target_tm1"], clipped.mean())
+    q = hand_q(critic_0, batch.o_tm1, batch.a_tm1, cfg)
+    torch.testing.assert_close(metrics["loss/critic"], (q - clipped).square().mean(dim=1).sum())
+    lower_only = make_learner(dataclasses.replace(cfg, vmax=None), seed=1)
+    torch.testing.assert_close(lower_only._target(batch.r_t, batch.discount_t, batch.o_t), y.clamp(min=vmin))
+
+
 def test_gradient_clipping_logs_the_raw_norms_and_bounds_the_steps():
     cfg = dataclasses.replace(HAND_CFG, max_grad_norm=1e-4, policy_delay=1)
     learner = make_learner(cfg)
@@ -380,6 +398,7 @@ def test_ensemble_linear_and_layer_norm_apply_each_members_own_parameters():
         ({"critic_hidden_sizes": ()}, "`critic_hidden_sizes` must be a non-empty list"),
         ({"action_bound": 0.0}, "`action_bound` must be > 0"),
         ({"max_grad_norm": 0.0}, "`max_grad_norm` must be > 0 or None"),
+        ({"vmin": 1.0, "vmax": 1.0}, "`vmin` must be below `vmax`, got vmin=1.0 and vmax=1.0"),
         ({"batch_size": 64, "max_replay_size": 32}, "`max_replay_size` must be >= `batch_size` \\(64\\)"),
     ],
 )

@@ -46,6 +46,11 @@ class TD3Config(ReplaySettings):
     """σ of the target-policy smoothing noise (0: off, DDPG's target)."""
     target_noise_clip: float = 0.5
     """The smoothing noise is clipped to ±this."""
+    vmin: float | None = None
+    """Clip the TD target to at least this (None: unbounded). DMPO's categorical critic holds values in
+    [vmin, vmax] by its support; the sparse success reward's returns lie in [0, 1] (HER clips so)."""
+    vmax: float | None = None
+    """Clip the TD target to at most this (None: unbounded)."""
 
     # Optimization.
     policy_lr: float = 3e-4
@@ -87,6 +92,10 @@ class TD3Config(ReplaySettings):
         require(
             self.critic_min_over <= self.num_critics,
             f"`critic_min_over` ({self.critic_min_over}) must be at most `num_critics` ({self.num_critics}).",
+        )
+        require(
+            self.vmin is None or self.vmax is None or self.vmin < self.vmax,
+            f"`vmin` must be below `vmax`, got vmin={self.vmin} and vmax={self.vmax}.",
         )
         require(self.tau <= 1, f"`tau` must be in (0, 1], got {self.tau}.")
         bc_alpha = self.bc_alpha

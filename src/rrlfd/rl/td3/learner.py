@@ -39,7 +39,8 @@ class TD3Learner:
 
     1. the target, under ``no_grad``: a′ = clip(μ′(o_t) + clip(ε, −c, c), ±bound) with ε ~ N(0, σ_t²)
        (target-policy smoothing), y = r_t + discount_t · min over ``critic_min_over`` critics drawn at
-       random of Q′_e(o_t, a′) (``discount_t`` is the replay's full bootstrap discount γ^m·Π d);
+       random of Q′_e(o_t, a′) (``discount_t`` is the replay's full bootstrap discount γ^m·Π d), clipped to
+       [``vmin``, ``vmax``] where they are set;
     2. the critic step: Σ_e mean_B (Q_e(o_tm1, a_tm1) − y)², one Adam step of all E critics;
     3. every ``policy_delay``-th update (the 2nd, 4th, ...): the policy step, −mean_{e,B} Q_e(o_tm1, μ(o_tm1))
        with the critics held (with ``bc_alpha``: −α/mean_B|Q̄|·mean_B Q̄ + mean_{B,D} μ², TD3+BC's loss with
@@ -105,7 +106,10 @@ class TD3Learner:
             q_next = self.target_critic(o_t, action).float()  # [E, B]
         members = torch.randperm(cfg.num_critics, generator=self.generator, device=self.device)
         q_min = q_next[members[: cfg.critic_min_over]].min(dim=0).values  # [B]
-        return r_t + discount_t * q_min
+        target = r_t + discount_t * q_min
+        if cfg.vmin is not None or cfg.vmax is not None:
+            target = target.clamp(min=cfg.vmin, max=cfg.vmax)
+        return target
 
     def _critic_step(self, o_tm1: Tensor, a_tm1: Tensor, target: Tensor) -> dict[str, Tensor]:
         """Step 2: the ensemble's squared TD error, one Adam step (if finite)."""
