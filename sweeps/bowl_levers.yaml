@@ -12,6 +12,11 @@ demos_per_seed: true
 collect: {episodes: 100, image-size: 84, viewpoints: 5, camera: workspace}
 bc: {preset: cpu, bc.epochs: 12, bc.data.max-episodes: 100}
 methods:
+  td3-fast-bounded:
+    method: residual
+    preset: fast
+    budgets: [25000]
+    options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8, td3.vmin: 0.0, td3.vmax: 1.0}
   td3-fast-c:
     method: residual
     preset: fast
@@ -26,8 +31,3 @@ methods:
     options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8}
     grid:
       td3.exploration-std: [0.03]
-  td3-fast-bounded:
-    method: residual
-    preset: fast
-    budgets: [25000]
-    options: {learner: td3, residual.visible-state: robot, residual.base-features: true, num-envs: 8, td3.vmin: 0.0, td3.vmax: 1.0}
