@@ -3,10 +3,10 @@
 # td3-fast (c = 1, exploration σ = 0.1): the paper's two, a smaller residual scale c and less exploration
 # noise, on the same Bowl bases (`--out` the same directory, so the bases are shared). The third lever, the
 # critic's fit (its mean Q fell below 0 on 0/1 rewards), is sweeps/value_bounds.yaml's td3-fast-bounded.
-#   rrlfd sweep sweeps/bowl_levers.yaml --out runs/seven --seeds 2 && rrlfd results runs/seven --spec sweeps/bowl_levers.yaml
+#   rrlfd sweep sweeps/bowl_levers.yaml --out runs/seven && rrlfd results runs/seven --spec sweeps/bowl_levers.yaml
 name: bowl-levers
 tasks: [bowl]
-seeds: [0, 1, 2]
+seeds: [2]  # the seed it lost on
 eval_episodes: 200
 demos_per_seed: true
 collect: {episodes: 100, image-size: 84, viewpoints: 5, camera: workspace}
