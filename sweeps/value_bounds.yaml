@@ -4,7 +4,7 @@
 # shared). On Bowl seed 2 td3-fast's mean Q fell below 0 and it lost to its base; clipped, it did not
 # (sweeps/bowl_levers.yaml, docs/results.md). Head to head, state by state:
 #   rrlfd sweep sweeps/value_bounds.yaml --out runs/seven --max-frames 50000
-#   rrlfd results runs/seven --against td3-fast
+#   rrlfd results runs/seven --spec sweeps/seven_tasks.yaml sweeps/value_bounds.yaml --against td3-fast
 name: value-bounds
 tasks: [pick, bowl, push]
 seeds: [0, 1, 2]

@@ -613,10 +613,21 @@ def test_results_of_one_spec_keep_its_rows_where_specs_share_a_directory(tmp_pat
     assert spec_rows(SweepSpec.from_file(TINY), tmp_path, [*theirs, *ours]) == ours
     with pytest.raises(DataError, match="has no row of the cells of spec 'tiny'"):
         spec_rows(SweepSpec.from_file(TINY), tmp_path, theirs)
+    other = tmp_path / "other.yaml"  # a second spec on the same BC bases, with the other method
+    other.write_text(
+        TINY.read_text().replace("name: tiny", "name: other").replace("  residual:", "  td3-fast:", 1)
+    )
+    both = spec_rows([SweepSpec.from_file(TINY), SweepSpec.from_file(other)], tmp_path, [*theirs, *ours])
+    assert set(both) == {*theirs, *ours} and len(both) == len(theirs) + len(ours)
     write_rows(tmp_path / RESULTS_FILE, [*ours, *theirs])
     assert main(["results", str(tmp_path), "--spec", str(TINY), "--no-videos", "--reps", "20"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["rows"] == len(ours) and "td3-fast" not in (tmp_path / "results.md").read_text()
+    assert (
+        main(["results", str(tmp_path), "--spec", str(TINY), str(other), "--no-videos", "--reps", "20"]) == 0
+    )
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["rows"] == len(ours) + len(theirs) and "td3-fast" in (tmp_path / "results.md").read_text()
     assert (
         main(["results", str(tmp_path), "--spec", str(TINY), "--seeds", "1", "--no-videos", "--reps", "20"])
         == 0

@@ -26,8 +26,8 @@ class Args:
     """The sweep directory (holds `results.csv`)."""
     to: Path
     """The archive (created if absent), e.g. `results/` in the repository."""
-    spec: Path | None = None
-    """Archive only this spec's rows and runs, where several specs share DIR."""
+    spec: tuple[Path, ...] = ()
+    """Archive only these specs' rows and runs, where several specs share DIR."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -40,8 +40,9 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     rows = None
-    if args.spec is not None:
-        rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, read_rows(args.dir / RESULTS_FILE))
+    if args.spec:
+        specs = [SweepSpec.from_file(path) for path in args.spec]
+        rows = spec_rows(specs, args.dir, read_rows(args.dir / RESULTS_FILE))
     summary = {"dir": str(args.dir), "to": str(args.to), **asdict(archive_sweep(args.dir, args.to, rows))}
     print_json_line(summary)
     return summary

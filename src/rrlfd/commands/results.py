@@ -32,8 +32,8 @@ class Args:
     against: tuple[str, ...] = ()
     """Methods of the table (`dmpo-fast`) to meet every other RL method on the same base and frames, state by
     state (two learners head to head)."""
-    spec: Path | None = None
-    """Keep only this spec's rows (its BC bases and methods), where several specs share DIR."""
+    spec: tuple[Path, ...] = ()
+    """Keep only these specs' rows (their BC bases and methods), where several specs share DIR."""
     claims_on: str = "residual"
     """The method whose rows the paper's claims are checked on, task by task (a spec's name: `td3-fast`)."""
     seeds: tuple[int, ...] = ()
@@ -52,8 +52,8 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     rows = read_rows(args.dir / RESULTS_FILE)
-    if args.spec is not None:
-        rows = spec_rows(SweepSpec.from_file(args.spec), args.dir, rows)
+    if args.spec:
+        rows = spec_rows([SweepSpec.from_file(path) for path in args.spec], args.dir, rows)
     if args.seeds:
         rows = [row for row in rows if row.seed in args.seeds]
         if not rows:

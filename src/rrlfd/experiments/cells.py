@@ -263,17 +263,20 @@ def cell_rows(cell: Cell, out: Path, wall_s: float, machine: str) -> list[Result
     ]
 
 
-def spec_rows(spec: SweepSpec, out: Path, rows: Sequence[ResultRow]) -> list[ResultRow]:
-    """The rows of ``spec``'s cells (its BC bases and methods) among those of a directory specs share.
+def spec_rows(spec: SweepSpec | Sequence[SweepSpec], out: Path, rows: Sequence[ResultRow]) -> list[ResultRow]:
+    """The rows of ``spec``'s cells, or several specs' (their BC bases and methods), among a directory's.
 
     Raises:
-        DataError: no row is one of the spec's cells.
+        DataError: no row is one of the specs' cells.
+        ConfigError: two of the specs plan one cell with different commands.
     """
-    planned = {cell.run for cell in plan_cells(spec, out) if cell.kind != "data"}
+    specs = as_specs(spec)
+    planned = {cell.run for cell in plan_union(specs, out) if cell.kind != "data"}
     kept = [row for row in rows if row.run in planned]
     if not kept:
+        names = " + ".join(repr(s.name) for s in specs)
         raise DataError(
-            f"{out / RESULTS_FILE} has no row of the cells of spec {spec.name!r}; run `rrlfd sweep SPEC "
+            f"{out / RESULTS_FILE} has no row of the cells of spec {names}; run `rrlfd sweep SPEC "
             f"--out {out}` first, or leave out `--spec`."
         )
     return kept
