@@ -18,7 +18,7 @@ residual:
   demos: null
   demo_fraction: 0.5
   demo_episodes: null
-  frames: 25000
+  frames: 50000
   train_seed: 1000000
   reward: sparse
   end_on_success: true
@@ -33,7 +33,9 @@ residual:
   actors: 1
   eval_every: 10000
   eval_frames:
+  - 10000
   - 25000
+  - 50000
   eval_at_start: false
   eval_episodes: 200
   eval_seed: 5000
