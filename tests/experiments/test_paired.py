@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 
+from rrlfd.cli import main
 from rrlfd.envs import TASKS
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
@@ -15,7 +16,7 @@ from rrlfd.eval.stats import wilson_interval
 from rrlfd.experiments.claims import claim_rows, claims_summary, paper_claims
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
 from rrlfd.experiments.results import RESULTS_MD, aggregate, write_results
-from rrlfd.experiments.table import ResultRow, options_json
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 STATES = 10
 
@@ -149,6 +150,17 @@ def test_a_budgets_row_reads_the_first_evaluation_at_or_after_it_and_the_page_sh
     assert "| pick | residual | 100 | 1 | 10.0 % | 30.0 % | 2 / 0, p = 0.5 |" in md
     assert CLAIM in md, md
     assert "The paper&#x27;s claim, task by task" in (tmp_path / "index.html").read_text()
+
+
+def test_rrlfd_results_out_writes_the_report_elsewhere_and_reads_the_runs_where_they_are(tmp_path, capsys):
+    sweep, report = tmp_path / "sweep", tmp_path / "report"
+    write_rows(sweep / RESULTS_FILE, _budget_runs(sweep))
+    assert main(["results", str(sweep), "--out", str(report), "--no-videos", "--reps", "20"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["results_md"] == str(report / RESULTS_MD)
+    assert summary["against_bc"]["pick"]["residual"]["gained"] == 3  # the episodes read from sweep/'s runs
+    assert CLAIM in (report / RESULTS_MD).read_text()
+    assert (report / "index.html").is_file() and not (sweep / RESULTS_MD).exists()
 
 
 def test_where_the_episodes_stop_is_shown_once_both_evaluations_recorded_stages(tmp_path):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -41,6 +42,9 @@ class Args:
     machine: str | None = None
     """Keep only the rows measured on this machine (their `machine`, `AMD EPYC, 2 cores, AVX-512 BF16`), where
     sessions on other CPUs wrote rows into one table."""
+    out: Path | None = None
+    """Write `results.md`, `index.html` and `figures/` here instead of into DIR (another report from the same
+    table, e.g. a comparison, leaving DIR's own as it is)."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -68,8 +72,12 @@ def run(args: Args) -> dict[str, Any]:
                 f"{args.dir / RESULTS_FILE} has no row measured on {args.machine!r}; its machines: "
                 f"{'; '.join(machines)}."
             )
+    out_dir = args.dir
+    if args.out is not None:  # the rows' runs stay where they are: their paths become absolute
+        out_dir = args.out
+        rows = [dataclasses.replace(row, run=str((args.dir / row.run).resolve())) for row in rows]
     summary = write_results(
-        args.dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
+        out_dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
         claims_on=args.claims_on,
     )  # fmt: skip
     print_json_line(summary)
