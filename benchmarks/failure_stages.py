@@ -20,10 +20,13 @@ from rrlfd.eval.stages import stages_markdown
 
 
 def _labelled(text: str) -> tuple[str, Path]:
-    label, sep, path = text.partition("=")
-    if not sep or not label or not path:
+    """LABEL=EVAL_DIR, split at the first ``=`` after which an existing directory is named (a grid cell's
+    path has ``=`` in it, and so may a label: ``c=0.1=cells/bowl/td3-fast-c/c=0.1/seed2/run/eval/...``)."""
+    splits = [i for i, char in enumerate(text) if char == "="]
+    i = next((i for i in splits if Path(text[i + 1 :]).is_dir()), splits[0] if splits else -1)
+    if i <= 0 or i == len(text) - 1:
         raise argparse.ArgumentTypeError(f"expected LABEL=EVAL_DIR, got {text!r}")
-    return label, Path(path)
+    return text[:i], Path(text[i + 1 :])
 
 
 def main(argv: list[str] | None = None) -> int:
