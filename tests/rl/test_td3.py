@@ -399,6 +399,7 @@ def test_ensemble_linear_and_layer_norm_apply_each_members_own_parameters():
         ({"action_bound": 0.0}, "`action_bound` must be > 0"),
         ({"max_grad_norm": 0.0}, "`max_grad_norm` must be > 0 or None"),
         ({"vmin": 1.0, "vmax": 1.0}, "`vmin` must be below `vmax`, got vmin=1.0 and vmax=1.0"),
+        ({"bc_q_floor": -0.1}, "`bc_q_floor` must be >= 0"),
         ({"batch_size": 64, "max_replay_size": 32}, "`max_replay_size` must be >= `batch_size` \\(64\\)"),
     ],
 )
@@ -591,11 +592,12 @@ def test_td3_learns_the_sparse_point_mass_task_that_random_actions_fail(bf16):
     assert np.mean([e.length for e in episodes]) < 15  # the goal is at most ~11 diagonal steps away
 
 
-def test_bc_alpha_gives_td3_plus_bc_loss_with_the_zero_residual_as_behaviour():
+@pytest.mark.parametrize("floor", [0.0, 100.0])
+def test_bc_alpha_gives_td3_plus_bc_loss_with_the_zero_residual_as_behaviour(floor):
     torch.manual_seed(0)
     cfg = TD3Config(
         policy_hidden_sizes=(8,), critic_hidden_sizes=(8,), batch_size=4, min_replay_size=4,
-        policy_delay=1, bc_alpha=2.5,
+        policy_delay=1, bc_alpha=2.5, bc_q_floor=floor,
     )  # fmt: skip
     learner = TD3Learner(cfg, make_td3_networks(3, 2, cfg), seed=0)
     gen = torch.Generator().manual_seed(1)
@@ -608,7 +610,9 @@ def test_bc_alpha_gives_td3_plus_bc_loss_with_the_zero_residual_as_behaviour():
     with torch.no_grad():  # the critic after its step, the policy before its step
         action = policy_before.action(batch.o_tm1)
         q = learner.critic(batch.o_tm1, action).mean(dim=0)
-        expected = -2.5 / q.abs().mean() * q.mean() + action.square().mean()
+        scale = q.abs().mean() if floor == 0 else torch.tensor(floor)  # |Q| of a fresh critic is below 100
+        expected = -2.5 / scale * q.mean() + action.square().mean()
+    assert q.abs().mean() < 100
     torch.testing.assert_close(metrics["loss/policy"], expected)
     with pytest.raises(ConfigError, match="bc_alpha"):
         TD3Config(bc_alpha=0.0)

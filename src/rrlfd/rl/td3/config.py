@@ -63,6 +63,9 @@ class TD3Config(ReplaySettings):
     """TD3+BC's α (Fujimoto & Gu 2021) with the base as the behaviour: the policy loss is
     −α·Q/mean|Q| + residual², which keeps the residual near 0 (the base) wherever the critic's gradient is
     weak; None: plain TD3 (on sparse rewards its policy can follow the untrained critic to the bound)."""
+    bc_q_floor: float = 0.0
+    """With ``bc_alpha``: the normaliser mean|Q| is taken as at least this (0: TD3+BC's own). On sparse 0/1
+    rewards Q starts near 0, where α/mean|Q| lets the untrained critic's gradient outweigh the base's pull."""
     policy_delay: int = 2
     """Update the policy and the targets every this many critic updates (TD3: 2)."""
     tau: float = 0.005
@@ -85,7 +88,7 @@ class TD3Config(ReplaySettings):
             )
         for name in ("action_bound", "policy_lr", "critic_lr", "tau", "updates_per_step"):
             require(getattr(self, name) > 0, f"`{name}` must be > 0, got {getattr(self, name)}.")
-        for name in ("exploration_std", "target_noise", "target_noise_clip"):
+        for name in ("exploration_std", "target_noise", "target_noise_clip", "bc_q_floor"):
             require(getattr(self, name) >= 0, f"`{name}` must be >= 0, got {getattr(self, name)}.")
         for name in ("num_critics", "critic_min_over", "policy_delay"):
             require(getattr(self, name) >= 1, f"`{name}` must be at least 1, got {getattr(self, name)}.")

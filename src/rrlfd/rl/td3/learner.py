@@ -43,8 +43,9 @@ class TD3Learner:
        [``vmin``, ``vmax``] where they are set;
     2. the critic step: Σ_e mean_B (Q_e(o_tm1, a_tm1) − y)², one Adam step of all E critics;
     3. every ``policy_delay``-th update (the 2nd, 4th, ...): the policy step, −mean_{e,B} Q_e(o_tm1, μ(o_tm1))
-       with the critics held (with ``bc_alpha``: −α/mean_B|Q̄|·mean_B Q̄ + mean_{B,D} μ², TD3+BC's loss with
-       the zero residual, the base, as the behaviour), then θ′ ← (1 − τ)θ′ + τθ for the policy and critics.
+       with the critics held (with ``bc_alpha``: −α/max(mean_B|Q̄|, ``bc_q_floor``)·mean_B Q̄ + mean_{B,D} μ²,
+       TD3+BC's loss with the zero residual, the base, as the behaviour), then θ′ ← (1 − τ)θ′ + τθ for the
+       policy and critics.
 
     An optimizer step whose loss or gradient is NaN or inf is skipped (``NonfiniteGuard``): its weights and
     Adam state stay as they were, so the Polyak step only ever mixes in finite weights.
@@ -139,7 +140,8 @@ class TD3Learner:
             action = action.float()
             loss = -q.mean()
             if self.cfg.bc_alpha is not None:  # TD3+BC with the base as behaviour: a residual of 0
-                loss = self.cfg.bc_alpha / q.detach().abs().mean() * loss + action.square().mean()
+                scale = q.detach().abs().mean().clamp(min=self.cfg.bc_q_floor)
+                loss = self.cfg.bc_alpha / scale * loss + action.square().mean()
         finally:
             self.critic.requires_grad_(True)
         self.policy_optimizer.zero_grad(set_to_none=True)
