@@ -274,10 +274,9 @@ def spec_rows(spec: SweepSpec | Sequence[SweepSpec], out: Path, rows: Sequence[R
     planned = {cell.run for cell in plan_union(specs, out) if cell.kind != "data"}
     kept = [row for row in rows if row.run in planned]
     if not kept:
-        names = " + ".join(repr(s.name) for s in specs)
         raise DataError(
-            f"{out / RESULTS_FILE} has no row of the cells of spec {names}; run `rrlfd sweep SPEC "
-            f"--out {out}` first, or leave out `--spec`."
+            f"{out / RESULTS_FILE} has no row of the cells of spec {specs_name(specs)!r}; run `rrlfd sweep "
+            f"SPEC --out {out}` first, or leave out `--spec`."
         )
     return kept
 
