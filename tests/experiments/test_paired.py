@@ -327,3 +327,15 @@ def test_the_claims_give_bc_on_the_residuals_seeds_while_a_sweep_is_under_way():
     (got,) = claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), markup=False)
     low, high = wilson_interval(2, STATES)
     assert got[1:4] == ["1", f"20 % [{100 * low:.0f}, {100 * high:.0f}]", "40 % [17, 69]"], got
+
+
+def test_a_seed_whose_bc_ran_on_another_machine_is_not_paired_with_its_residual():
+    # An archive merged from two machines: seed 1's BC was rerun elsewhere, so its residual's base is gone.
+    table = [replace(r, machine="other cpu") if (r.method, r.seed) == ("bc", 1) else r for r in rows()]
+    late = residual(pair_with_bc(None, table, successes))[-1]
+    assert [s for s, _ in late.per_seed] == [0]
+    assert (late.pooled.gained, late.pooled.lost) == (4, 0)
+    assert late.reference_success == pytest.approx(0.3)
+    (got,) = [r for r in claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), False)]
+    low, high = wilson_interval(3, STATES)
+    assert got[2] == f"30 % [{100 * low:.0f}, {100 * high:.0f}]", got  # BC of seed 0 alone, as paired

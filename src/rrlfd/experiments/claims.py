@@ -147,16 +147,17 @@ def _claim_row(
     text = [counts(curve[-1]), f"{final.frames:,}", fmt_seconds(final.wall_s), *(claims[c] for c in CLAIMS)]
     text = [html.escape(cell) for cell in text] if markup else text
     name = html.escape(name) if markup else name
-    return [name, str(final.n), _bc_interval(bc, final.seeds, markup), _interval(final, markup), *text]
+    return [name, str(final.n), _bc_interval(bc, residual, markup), _interval(final, markup), *text]
 
 
-def _bc_interval(bc: Variant, seeds: tuple[int, ...], markup: bool) -> str:
-    """BC's final success on the residual's ``seeds`` (a sweep under way: BC may have more).
+def _bc_interval(bc: Variant, residual: Variant, markup: bool) -> str:
+    """BC's final success on the residual's seeds and machines (a sweep under way: BC may have more).
 
-    Its aggregate where the seeds are the same; on one seed that run's Wilson interval; else the mean alone.
+    Its aggregate where the runs are the same seeds; on one seed that run's Wilson interval; else the mean.
     """
-    rows = [row for row in bc.final_rows if row.seed in seeds]
-    if bc.final.seeds == seeds or not rows:
+    ran = {(row.seed, row.machine) for row in residual.final_rows}
+    rows = [row for row in bc.final_rows if (row.seed, row.machine) in ran]
+    if len(rows) == len(bc.final_rows) or not rows:
         return _interval(bc.final, markup)
     if len(rows) == 1:
         return fmt_interval(rows[0].success, rows[0].ci_low, rows[0].ci_high, markup=markup)

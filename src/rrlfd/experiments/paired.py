@@ -74,6 +74,11 @@ def _length_ratio(pairs: Sequence[tuple[ResultRow, ResultRow]]) -> float | None:
     return float(np.mean(ratios)) if ratios else None
 
 
+def same_machine(first: ResultRow, second: ResultRow) -> bool:
+    """Whether two rows of one seed ran on the same machine (so the method ran on that seed's base)."""
+    return first.machine == second.machine
+
+
 Successes = Callable[[Path, ResultRow], dict[int, bool]]
 """``(out_dir, row) -> {held-out seed: success}`` of a row's evaluation."""
 
@@ -85,8 +90,13 @@ def _pair(
     successes: Successes,
     reference: str = "BC",
 ) -> Paired | None:
-    """One variant's rows at one frame count against the reference's (BC's), on the seeds both have."""
-    pairs = [(bc_rows[seed], rows[seed]) for seed in sorted(rows) if seed in bc_rows]
+    """One variant's rows at one frame count against the reference's (BC's), on the seeds both have.
+
+    A seed whose two runs name different machines is left out: another CPU trains another base from the
+    same seed (an archive merged from two machines), so its residual did not start from that BC.
+    """
+    pairs = [(bc_rows[s], rows[s]) for s in sorted(rows) if s in bc_rows]
+    pairs = [(bc, row) for bc, row in pairs if same_machine(bc, row)]
     per_seed, bc_all, all_ = [], {}, {}
     for bc, row in pairs:
         first, second = successes(out_dir, bc), successes(out_dir, row)
@@ -246,7 +256,8 @@ def paired_markdown(paired: Sequence[Paired], reference: str = "BC") -> list[str
 
 
 _PAIRED_NOTE = (
-    "Each method against the same seed's BC base on the same held-out states: states gained / lost "
+    "Each method against the same seed's BC base (run on the same machine) on the same held-out states: "
+    "states gained / lost "
     "(solved by one and not the other), with the exact sign test over the pooled (seed, state) pairs, and "
     "the mean length of successful episodes against BC's."
 )
