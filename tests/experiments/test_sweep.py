@@ -147,6 +147,24 @@ def test_plan_is_the_grid_with_each_cell_after_what_it_needs(tmp_path):
         )
 
 
+def test_only_some_methods_trains_only_the_bases_they_run_on(tmp_path):
+    spec = _spec(
+        tasks=["pick"],
+        seeds=[0],
+        bc_grid={"bc.data.max-episodes": [1, 2]},
+        methods={"tuned": {"method": "finetune-frozen", "budgets": [100], "bases": "grid"}},
+    )
+    grid_bases = ["cells/pick/bc/bc.data.max-episodes=1/seed0", "cells/pick/bc/bc.data.max-episodes=2/seed0"]
+    tuned = [c.id for c in plan_cells(spec.only(methods=("tuned",)), tmp_path) if c.kind == "bc"]
+    assert tuned == grid_bases  # not the default base, which no method of the selection needs
+    every = [c.id for c in plan_cells(spec.only(methods=("tuned", "bc")), tmp_path) if c.kind == "bc"]
+    assert (
+        every
+        == ["cells/pick/bc/default/seed0", *grid_bases]
+        == [c.id for c in plan_cells(spec, tmp_path) if c.kind == "bc"]
+    )
+
+
 def test_a_bc_grid_adds_bases_on_the_same_demos_and_bases_all_runs_a_method_on_each(tmp_path):
     spec = _spec(
         tasks=["pick"],

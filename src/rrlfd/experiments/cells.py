@@ -105,7 +105,7 @@ def plan_cells(spec: SweepSpec, out: Path) -> list[Cell]:
             data = spec.dataset(task) or out / (data_cell.run if data_cell else "") / "demos.h5"
             points = spec.bc_variants(task)
             bases = [_bc_cell(spec, task, seed, data, out, data_cell, point) for point in points]
-            cells += bases
+            cells += [bases[i] for i in spec.planned_bases(task)]
             for method in spec.methods:
                 on = spec.on_bases(task, method)
                 for base, point in zip(bases[on], points[on], strict=True):

@@ -116,6 +116,8 @@ class SweepSpec:
         bc_grid: ``train-bc`` flags (``bc.*``) -> values: beside the default base, one BC base per
             combination on the same demos (BC against the number of demos, bases of several strengths).
         name: the spec's name (default: the file's stem).
+        every_base: plan every BC base; ``False`` (``only`` some methods, not ``bc``): only the bases
+            those methods run on.
     """
 
     tasks: tuple[str, ...]
@@ -128,6 +130,7 @@ class SweepSpec:
     per_task: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     bc_grid: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     name: str = "sweep"
+    every_base: bool = True
 
     def bc_variants(self, task: str) -> list[dict[str, Any]]:
         """The BC bases of each seed of ``task``: the default (``{}``), then each point of its ``bc_grid``."""
@@ -141,6 +144,13 @@ class SweepSpec:
     def on_bases(self, task: str, method: MethodSpec) -> slice:
         """The part of a seed's bases (the default, then the ``bc_grid``'s points) ``method`` runs on."""
         return _BASE_PARTS[self.bases_of(task, method)]
+
+    def planned_bases(self, task: str) -> list[int]:
+        """Which of a seed's bases (``bc_variants``' indices) the sweep trains: all, or the methods' own."""
+        every = range(len(self.bc_variants(task)))
+        if self.every_base:
+            return list(every)
+        return sorted({i for method in self.methods for i in every[self.on_bases(task, method)]})
 
     def collect_flags(self, task: str, seed: int | None = None) -> dict[str, Any]:
         """The ``rrlfd collect`` flags of ``task``'s demos (of ``seed``'s, with ``demos_per_seed``).
@@ -192,7 +202,10 @@ class SweepSpec:
         kept = [m for m in self.methods if m.name in methods] if methods else list(self.methods)
         if max_frames:
             kept = [_capped(method, max_frames) for method in kept]
-        return dataclasses.replace(self, tasks=keep, seeds=kept_seeds, methods=tuple(kept), per_task=per_task)
+        every_base = self.every_base and (not methods or "bc" in methods)
+        return dataclasses.replace(
+            self, tasks=keep, seeds=kept_seeds, methods=tuple(kept), per_task=per_task, every_base=every_base
+        )
 
     def ingest_flags(self, task: str) -> tuple[str, str, dict[str, Any]] | None:
         """(ingester, source, its other flags) of a task whose demos ``rrlfd ingest`` makes, else ``None``."""
