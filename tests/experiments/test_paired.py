@@ -13,7 +13,7 @@ from rrlfd.envs import TASKS
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.claims import claim_rows, claims_summary, paper_claims
+from rrlfd.experiments.claims import claim_rows, claims_summary, paper_claims, seeds_by_machine
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
 from rrlfd.experiments.results import RESULTS_MD, aggregate, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
@@ -339,3 +339,12 @@ def test_a_seed_whose_bc_ran_on_another_machine_is_not_paired_with_its_residual(
     (got,) = [r for r in claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), False)]
     low, high = wilson_interval(3, STATES)
     assert got[2] == f"30 % [{100 * low:.0f}, {100 * high:.0f}]", got  # BC of seed 0 alone, as paired
+
+
+def test_the_claims_say_which_machine_ran_which_seeds_where_there_are_several():
+    table = [replace(r, machine="other cpu") if r.seed == 1 else r for r in rows()]
+    results, pairs = aggregate(table, reps=20), pair_with_bc(None, table, successes)
+    assert seeds_by_machine(results, pairs) == (
+        "Seeds by machine (each seed's BC and residual on one): cpu: pick 0/2; other cpu: pick 1."
+    )
+    assert seeds_by_machine(aggregate(rows(), reps=20), pair_with_bc(None, rows(), successes)) == ""

@@ -197,6 +197,22 @@ def claims_summary(results: Results, paired: Sequence[Paired], method: str = RES
     return text + "."
 
 
+def seeds_by_machine(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> str:
+    """Which machine ran which row's seeds, in a sentence; '' where every run of the rows ran on one."""
+    ran: dict[str, dict[str, list[int]]] = {}
+    for pair in claim_pairs(results, paired, method):
+        for row in pair.residual.final_rows:
+            ran.setdefault(row.machine, {}).setdefault(pair.name, []).append(row.seed)
+    if len(ran) < 2:
+        return ""
+    parts = [
+        f"{machine}: "
+        + ", ".join(f"{name} {'/'.join(map(str, sorted(seeds)))}" for name, seeds in rows.items())
+        for machine, rows in sorted(ran.items())
+    ]
+    return "Seeds by machine (each seed's BC and residual on one): " + "; ".join(parts) + "."
+
+
 def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
     """The markdown lines of the per-task claims table on ``method`` and its summary ([] without a row)."""
     rows = claim_rows(results, paired, markup=False, method=method)
@@ -205,4 +221,5 @@ def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RE
     lines = ["", "### The paper's claim, task by task", "", note(method), ""]
     lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return [*lines, "", claims_summary(results, paired, method)]
+    machines = seeds_by_machine(results, paired, method)
+    return [*lines, "", claims_summary(results, paired, method), *(["", machines] if machines else [])]

@@ -47,7 +47,7 @@ from rrlfd.experiments.aggregates import (
     task_rank,
 )
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
-from rrlfd.experiments.claims import RESIDUAL, claim_rows, claims_markdown, claims_summary
+from rrlfd.experiments.claims import RESIDUAL, claim_rows, claims_markdown, claims_summary, seeds_by_machine
 from rrlfd.experiments.claims import note as claims_note
 from rrlfd.experiments.paired import (
     Paired,
@@ -507,12 +507,13 @@ def _paired_sections(results: Results, paired: Sequence[Paired], claims_on: str)
     out = []
     claims = claim_rows(results, paired, markup=True, method=claims_on)
     if claims:
+        notes = (claims_summary(results, paired, claims_on), seeds_by_machine(results, paired, claims_on))
         out.append(
             section(
                 "The paper's claim, task by task",
                 f"<p>{html.escape(claims_note(claims_on))}</p>"
                 + table(CLAIMS_HEADER, claims)
-                + f"<p>{html.escape(claims_summary(results, paired, claims_on))}</p>",
+                + "".join(f"<p>{html.escape(text)}</p>" for text in notes if text),
             )
         )
     return [*out, _paired_table(paired)]
