@@ -474,6 +474,21 @@ def test_status_expects_each_cell_to_take_as_long_as_the_done_cells_like_it(tmp_
     )
 
 
+def test_status_estimates_from_an_archive_the_cells_it_holds_from_this_machines_kind(tmp_path):
+    spec, out, archive = _spec(seeds=[0, 1]), tmp_path / "out", tmp_path / "archive"
+    sweep = SweepState(plan_cells(spec, out), out, 1, lambda line: None, None)
+    bc0, bc1 = (next(c for c in sweep.cells if c.id == f"cells/pick/bc/default/seed{s}") for s in (0, 1))
+    for cell, seconds, machine in ((bc0, 40.0, sweep.machine), (bc1, 900.0, "Xeon, 2 cores, AMX")):
+        (archive / cell.id).mkdir(parents=True)
+        runs.write_json(
+            archive / cell.id / CELL_FILE, {"status": "done", "seconds": seconds, "machine": machine}
+        )
+    left = {s["cell"]: s["left_s"] for s in sweep_status(spec, out, archive)}
+    assert left[bc0.id] == left[bc1.id] == 40.0  # this machine's archived time; the Xeon's is left out
+    assert left["cells/pick/residual/default/seed0"] is None
+    assert {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}[bc0.id] is None  # without the archive
+
+
 @pytest.mark.slow
 def test_ray_backend_runs_the_cells_on_a_loopback_cluster(tmp_path):
     ray = pytest.importorskip("ray")

@@ -49,7 +49,8 @@ class Args:
     """Print the cells and their commands instead of running them."""
     status: bool = False
     """Print each cell's state (done, running, interrupted, failed, pending), its results and its expected
-    time to go (the median of the done cells like it), and the total at `--slots`; run nothing."""
+    time to go (the median of the done cells like it, here and in `--archive` from this machine's kind), and
+    the total at `--slots`; run nothing."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -71,7 +72,7 @@ def run(args: Args) -> dict[str, Any]:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         summary: dict[str, Any] = {"spec": specs_name(specs), "cells": len(cells), "dry_run": True}
     elif args.status:
-        summary = _print_status(specs, args.out, args.slots)
+        summary = _print_status(specs, args.out, args.slots, args.archive)
     else:
         summary = run_sweep(
             specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads,
@@ -81,14 +82,14 @@ def run(args: Args) -> dict[str, Any]:
     return summary
 
 
-def _print_status(specs: Any, out: Path, slots: int) -> dict[str, Any]:
+def _print_status(specs: Any, out: Path, slots: int, archive: Path | None) -> dict[str, Any]:
     from collections import Counter
 
     from rrlfd.eval.report import fmt_seconds
     from rrlfd.experiments.cells import specs_name
     from rrlfd.experiments.sweep_status import sweep_status
 
-    states = sweep_status(specs, out)
+    states = sweep_status(specs, out, archive)
     width = max((len(s["cell"]) for s in states), default=4)
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""

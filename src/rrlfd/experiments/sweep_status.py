@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
+from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.cells import Cell, as_specs, plan_union
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.sweep import LOCK_FILE, SweepState
@@ -62,16 +63,35 @@ def _peer_keys(cell: Cell) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     return (*like, cell.options), like
 
 
-def _seconds_left(cells: Sequence[Cell], states: Sequence[dict[str, Any]]) -> list[float | None]:
+def archived_seconds(cells: Sequence[Cell], archive: Path | None, machine: str) -> list[float | None]:
+    """Each cell's time as ``archive`` recorded it (``rrlfd sweep --archive``) where it ran on ``machine``.
+
+    ``None`` where the archive has no such record: another machine's times would mislead (an AVX2 CPU trains
+    BC in fp32, several times slower than one with native bf16).
+    """
+    times: list[float | None] = []
+    for cell in cells:
+        path = None if archive is None else archive / cell.id / CELL_FILE
+        record = runs.read_json(path) if path is not None and path.is_file() else {}
+        ran_here = record.get("status") == "done" and record.get("machine") == machine
+        times.append(float(record["seconds"]) if ran_here and "seconds" in record else None)
+    return times
+
+
+def _seconds_left(
+    cells: Sequence[Cell], states: Sequence[dict[str, Any]], archived: Sequence[float | None] = ()
+) -> list[float | None]:
     """Each cell's expected seconds to go (``None`` where no cell like it is done yet).
 
-    0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far.
+    0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far; the
+    cells done here count, and where a cell is not, its ``archived`` time (``archived_seconds``).
     """
     done: dict[tuple[Any, ...], list[float]] = {}
-    for cell, state in zip(cells, states, strict=True):
-        if state["state"] == "done":
-            for key in _peer_keys(cell):
-                done.setdefault(key, []).append(state["seconds"])
+    archived = list(archived) or [None] * len(cells)
+    for cell, state, before in zip(cells, states, archived, strict=True):
+        seconds = state["seconds"] if state["state"] == "done" else before
+        for key in _peer_keys(cell) if seconds is not None else ():
+            done.setdefault(key, []).append(seconds)
     left: list[float | None] = []
     for cell, state in zip(cells, states, strict=True):
         times = next((done[key] for key in _peer_keys(cell) if key in done), None)
@@ -82,13 +102,16 @@ def _seconds_left(cells: Sequence[Cell], states: Sequence[dict[str, Any]]) -> li
     return left
 
 
-def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[str, Any]]:
+def sweep_status(
+    spec: SweepSpec | Sequence[SweepSpec], out: Path, archive: Path | None = None
+) -> list[dict[str, Any]]:
     """Every cell of ``spec`` (or specs) in ``out`` as it stands, in the plan's order (reads, never writes).
 
     Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
     ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``left_s`` (expected
-    seconds to go, from the done cells like it; ``None`` where none is done), ``attempts``, its results so
-    far (``progress``: success at each budget) and its error.
+    seconds to go, from the done cells like it, here or in ``archive`` from this machine's kind; ``None``
+    where none is done), ``attempts``, its results so far (``progress``: success at each budget) and its
+    error.
     """
     out = out.resolve()
     sweep = SweepState(plan_union(as_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
@@ -104,6 +127,7 @@ def sweep_status(spec: SweepSpec | Sequence[SweepSpec], out: Path) -> list[dict[
             "attempts": record.get("attempts", 0), "progress": _progress(out, cell, record),
             "error": record.get("error", ""),
         })  # fmt: skip
-    for state, left in zip(states, _seconds_left(sweep.cells, states), strict=True):
+    archived = archived_seconds(sweep.cells, archive, sweep.machine)
+    for state, left in zip(states, _seconds_left(sweep.cells, states, archived), strict=True):
         state["left_s"] = None if left is None else round(left, 1)
     return states
