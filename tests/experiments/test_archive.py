@@ -9,7 +9,7 @@ import pytest
 
 from rrlfd.cli import main
 from rrlfd.errors import DataError
-from rrlfd.experiments.archive import archive_sweep, record_files
+from rrlfd.experiments.archive import archive_sweep, bases_replaced, record_files
 from rrlfd.experiments.results import RESULTS_MD, write_results
 from rrlfd.experiments.table import RESULTS_FILE, read_rows, write_rows
 from tests.experiments.test_paired import _budget_runs, _episodes
@@ -69,6 +69,22 @@ def test_archiving_again_replaces_the_runs_it_brings_and_keeps_the_others(tmp_pa
     assert {r.success for r in table if r.run == "rl"} == {0.1}
     assert not (dest / "rl" / "stale.json").exists()  # the run's earlier copy is replaced whole
     assert "5001,0" in (dest / "rl" / "eval/residual_000000200/episodes.csv").read_text()  # the rerun's
+
+
+def test_a_base_from_another_machine_is_refused_while_archived_runs_stand_on_the_old_one(tmp_path):
+    first, second, dest = tmp_path / "first", tmp_path / "second", tmp_path / "archive"
+    _sweep(first)
+    archive_sweep(first, dest)
+    before = (dest / RESULTS_FILE).read_text()
+    rows = [replace(r, machine="another cpu") for r in _sweep(second)]
+    write_rows(second / RESULTS_FILE, rows[:1])  # the other machine's BC alone: the residual's base goes
+    with pytest.raises(DataError, match=r"bc ran on another machine than another cpu, and 1 archived run"):
+        archive_sweep(second, dest)
+    assert (dest / RESULTS_FILE).read_text() == before
+    assert bases_replaced(read_rows(dest / RESULTS_FILE), {"bc": "cpu"}) == {}  # the same machine's copy
+    write_rows(second / RESULTS_FILE, rows)  # the base and the run on it, together
+    assert archive_sweep(second, dest).rows == 3
+    assert {r.machine for r in read_rows(dest / RESULTS_FILE)} == {"another cpu"}
 
 
 def test_bad_input_is_refused_before_anything_is_written(tmp_path, capsys):

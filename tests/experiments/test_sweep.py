@@ -22,7 +22,14 @@ from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.cells import flag_args, plan_cells, plan_union, spec_rows
 from rrlfd.experiments.spec import SweepSpec, select
-from rrlfd.experiments.sweep import Outcome, SweepState, _canonical_table, _schedule, run_sweep
+from rrlfd.experiments.sweep import (
+    Outcome,
+    SweepState,
+    _canonical_table,
+    _check_archived_bases,
+    _schedule,
+    run_sweep,
+)
 from rrlfd.experiments.sweep_status import sweep_status
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
 
@@ -693,3 +700,22 @@ def test_a_sweep_says_when_its_done_cells_ran_on_another_machine(tmp_path):
     assert sweep.other_machines() == []  # nothing counted done yet
     sweep.status = {data.id: "done", bc.id: "done"}
     assert sweep.other_machines() == ["Xeon, 2 cores, AMX"]
+
+
+def test_a_sweep_refuses_to_rebuild_a_base_the_archive_holds_from_another_machine_with_runs_on_it(tmp_path):
+    spec, out, archive = _spec(tasks=["pick"], seeds=[0]), tmp_path / "out", tmp_path / "archive"
+    bc, residual = "cells/pick/bc/default/seed0/run", "cells/pick/residual/default/seed0/run"
+    xeon = [
+        dataclasses.replace(r, machine="Xeon")
+        for r in (_row("pick", "bc", 0, 0, bc), _row("pick", "residual", 0, 100, residual))
+    ]
+    write_rows(archive / RESULTS_FILE, xeon)
+    with pytest.raises(ConfigError, match=f"{bc} ran on another machine than .* stand on it \\({residual}, "):
+        run_sweep(spec.only(methods=("bc",)), out, archive=archive)  # the base alone: its residual's is gone
+    assert not (out / "cells").exists() and not (out / "data").exists()  # nothing ran
+    assert main(["sweep", str(TINY), "--out", str(out), "--archive", str(archive), "--tasks", "pick",
+                 "--seeds", "0", "--methods", "bc"]) == 2  # fmt: skip
+    cells = plan_cells(spec, out)
+    _check_archived_bases(SweepState(cells, out, 1, lambda line: None, archive))  # its residual runs too
+    write_rows(archive / RESULTS_FILE, xeon[:1])  # nothing archived stands on the Xeon's base
+    _check_archived_bases(SweepState(plan_cells(spec.only(methods=("bc",)), out), out, 1, print, archive))

@@ -13,13 +13,14 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from rrlfd import runs
 from rrlfd.errors import DataError
-from rrlfd.experiments.table import RESULTS_FILE, ResultRow, read_rows, write_rows
+from rrlfd.experiments.aggregates import BC_METHOD
+from rrlfd.experiments.table import RESULTS_FILE, ResultRow, base_options, read_rows, write_rows
 
 KEPT_SUFFIXES = (".json", ".csv", ".yaml")
 """What a run's records are written as (configs, summaries, evaluations, episodes, metrics)."""
@@ -78,6 +79,45 @@ def _source_runs(src: Path, rows: Sequence[ResultRow]) -> list[str]:
     return runs
 
 
+def bases_replaced(held: Sequence[ResultRow], replacing: Mapping[str, str]) -> dict[str, list[str]]:
+    """The archived BC bases that ``replacing`` would overwrite from another machine, and who stands on them.
+
+    Args:
+        held: the archive's rows.
+        replacing: run -> the machine whose copy of it is to replace the archived one.
+
+    Returns:
+        BC run -> the archived runs of other methods on that base (its task, seed and ``bc.*`` options, from
+        the machine of its archived copy) that ``replacing`` leaves as they are: another CPU trains another
+        base from the same seed, so they would be left without theirs.
+    """
+    out = {}
+    for bc in {row.run: row for row in held if row.method == BC_METHOD}.values():
+        if bc.run not in replacing or replacing[bc.run] == bc.machine:
+            continue
+        on_it = {
+            row.run
+            for row in held
+            if row.method != BC_METHOD
+            and (row.task, row.seed, row.machine) == (bc.task, bc.seed, bc.machine)
+            and base_options(row.options) == bc.options
+            and row.run not in replacing
+        }
+        if on_it:
+            out[bc.run] = sorted(on_it)
+    return out
+
+
+def replaced_bases_message(dest: Path, replaced: Mapping[str, list[str]], machine: str) -> str:
+    """The one-line refusal for ``bases_replaced``'s findings."""
+    base, on_it = next(iter(replaced.items()))
+    return (
+        f"{dest}: {base} ran on another machine than {machine}, and {len(on_it)} archived run(s) stand on it "
+        f"({on_it[0]}, ...); a copy from {machine} would leave them without their base: run those too "
+        "(their specs), or archive into another directory."
+    )
+
+
 def archive_sweep(src: Path, dest: Path, rows: Sequence[ResultRow] | None = None) -> ArchiveSummary:
     """Copy the records of ``src``'s runs into ``dest`` and merge its table into ``dest/results.csv``.
 
@@ -87,8 +127,9 @@ def archive_sweep(src: Path, dest: Path, rows: Sequence[ResultRow] | None = None
         rows: the rows to archive (default: every row of ``src``'s table), e.g. one spec's.
 
     Raises:
-        DataError: ``src`` has no table, a row's run directory is gone, or ``dest``'s table is damaged
-            (checked before anything is written).
+        DataError: ``src`` has no table, a row's run directory is gone, ``dest``'s table is damaged, or a BC
+            base from another machine would replace one that other archived runs stand on
+            (``bases_replaced``); checked before anything is written.
     """
     src, dest = src.resolve(), dest.resolve()
     if src == dest:
@@ -106,6 +147,8 @@ def archive_sweep(src: Path, dest: Path, rows: Sequence[ResultRow] | None = None
 
 def _merge(src: Path, dest: Path, rows: list[ResultRow], run_ids: list[str]) -> ArchiveSummary:
     held = read_rows(dest / RESULTS_FILE) if (dest / RESULTS_FILE).is_file() else []
+    if replaced := bases_replaced(held, {row.run: row.machine for row in rows}):
+        raise DataError(replaced_bases_message(dest, replaced, rows[0].machine))
     files = size = 0
     for run in run_ids:
         copied, copied_bytes = _copy_run(src / run, dest / run)

@@ -39,7 +39,7 @@ from typing import Any
 
 from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.experiments.archive import CELL_FILE, archive_sweep
+from rrlfd.experiments.archive import CELL_FILE, archive_sweep, bases_replaced, replaced_bases_message
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
@@ -349,6 +349,7 @@ def run_sweep(
             if sweep.is_done(cell):
                 sweep.status[cell.id] = "done"
                 sweep.summary.reused += 1
+        _check_archived_bases(sweep)
         if others := sweep.other_machines():
             say(
                 f"{out}: its done cells ran on {'; '.join(others)}; this machine is {sweep.machine}, so the "
@@ -368,6 +369,20 @@ def run_sweep(
     sweep.summary.seconds = round(time.perf_counter() - started, 1)
     return {"spec": specs_name(specs), "out": str(out), **dataclasses.asdict(sweep.summary), "slots": slots,
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
+
+
+def _check_archived_bases(sweep: SweepState) -> None:
+    """Refuse, before any cell runs, to replace an archived base that other archived runs stand on.
+
+    Raises:
+        ConfigError: a cell to run here is a BC base that the archive holds from another machine with runs
+            of other methods on it that this sweep does not run again (``archive.bases_replaced``).
+    """
+    if sweep.archive is None or not (sweep.archive / RESULTS_FILE).is_file():
+        return
+    to_run = {cell.run: sweep.machine for cell in sweep.cells if sweep.status.get(cell.id) != "done"}
+    if replaced := bases_replaced(read_rows(sweep.archive / RESULTS_FILE), to_run):
+        raise ConfigError(replaced_bases_message(sweep.archive, replaced, sweep.machine))
 
 
 def _canonical_table(path: Path, rows: list[ResultRow], planned: set[str]) -> Path:
