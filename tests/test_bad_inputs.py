@@ -15,6 +15,7 @@ import pickle
 import shlex
 import shutil
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -63,6 +64,11 @@ def build_workspace(ws: Path) -> Path:
         episodes=10, success_length=40.0, wall_s=1.0, machine="cpu", run="bc",
     )  # fmt: skip
     write_rows(ws / "table" / RESULTS_FILE, [bc_row])
+    residual_row = replace(bc_row, method="residual", frames=100, run="res")
+    write_rows(ws / "archive" / RESULTS_FILE, [bc_row, residual_row])  # a residual archived on its base
+    (ws / "other_sweep" / "bc").mkdir(parents=True)
+    (ws / "other_sweep" / "bc" / "config.yaml").write_text("{}\n")
+    write_rows(ws / "other_sweep" / RESULTS_FILE, [replace(bc_row, machine="other cpu")])
     (ws / "bad.yaml").write_text("tasks: [pick\n")
     (ws / "nan_base.py").write_text(
         "import torch\nfrom rrlfd.rl.residual import ScriptedBase\n\n"
@@ -233,6 +239,11 @@ CASES = [
         "results of a machine the table lacks",
         "results {ws}/table --machine z80",
         "measured on 'z80'; its machines: cpu",
+    ),
+    (
+        "archive a base from another machine under archived runs",
+        "archive {ws}/other_sweep --to {ws}/archive",
+        "bc ran on another machine than other cpu, and 1 archived run(s) stand on it",
     ),
 ]
 
