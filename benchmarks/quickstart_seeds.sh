@@ -35,5 +35,5 @@ for summary in sorted(root.glob("seed*/runs/quickstart/summary.json")):
     fresh = root / f"seed{seed}.fresh_clone_s"
     fresh_min = f"{int(fresh.read_text()) / 60:.1f}" if fresh.is_file() else "–"
     print(f"| {seed} | {minutes:.1f} | {fresh_min} | {s['bc_success']:.3f} | {s['residual_success']:.3f} | "
-          f"{p.get('gained')} / {p.get('lost')}, p = {p.get('p_value')} |")
+          f"{p.get('gained')} / {p.get('lost')}, p = {p.get('p_value', float('nan')):.2g} |")
 PY
