@@ -241,6 +241,11 @@ CASES = [
         "measured on 'z80'; its machines: cpu",
     ),
     (
+        "claims into a file without markers",
+        "results {ws}/table --claims-into {ws}/notes.txt",
+        "needs the lines",
+    ),
+    (
         "archive a base from another machine under archived runs",
         "archive {ws}/other_sweep --to {ws}/archive",
         "bc ran on another machine than other cpu, and 1 archived run(s) stand on it",

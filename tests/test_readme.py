@@ -1,9 +1,15 @@
-"""The README's Python example runs as written (at the tiny preset it names)."""
+"""The README's Python example runs as written (at the tiny preset); its claims table is the archive's."""
 
 import re
 from pathlib import Path
 
 from rrlfd.cli import main
+from rrlfd.experiments.cells import spec_rows
+from rrlfd.experiments.claims import short_table, splice_claims
+from rrlfd.experiments.paired import pair_with_bc
+from rrlfd.experiments.results import aggregate
+from rrlfd.experiments.spec import SweepSpec
+from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -24,3 +30,18 @@ def test_the_python_example_trains_a_residual_on_a_scripted_base(tmp_path, monke
         main(["train-residual", "--config", str(run / "config.yaml"), "--out", str(tmp_path / "again")]) == 2
     )
     assert "built in Python" in capsys.readouterr().err
+
+
+def test_the_claims_table_is_the_one_rrlfd_results_writes_from_the_archive():
+    # The README's table is generated (`rrlfd results results --spec ... --claims-into README.md`); an
+    # archive changed without regenerating it would leave the README's numbers stale.
+    root = README.parent
+    rows = read_rows(root / "results" / RESULTS_FILE)
+    rows = spec_rows([SweepSpec.from_file(root / "sweeps" / "seven_tasks.yaml")], root / "results", rows)
+    table = short_table(aggregate(rows), pair_with_bc(root / "results", rows), "td3-fast")
+    text = README.read_text()
+    assert len(table) > 2
+    assert splice_claims(text, table, "README.md") == text, (
+        "README.md's claims table is not results/'s; regenerate it: rrlfd results results --spec "
+        "sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md --no-videos --out /tmp/report"
+    )

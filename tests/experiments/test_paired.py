@@ -10,12 +10,22 @@ import pytest
 
 from rrlfd.cli import main
 from rrlfd.envs import TASKS
-from rrlfd.errors import ConfigError
+from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.claims import claim_rows, claims_summary, paper_claims, seeds_by_machine
+from rrlfd.experiments.claims import (
+    CLAIMS_BEGIN,
+    CLAIMS_END,
+    SHORT_HEADER,
+    claim_rows,
+    claims_summary,
+    paper_claims,
+    seeds_by_machine,
+    short_table,
+    splice_claims,
+)
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
-from rrlfd.experiments.results import RESULTS_MD, aggregate, write_results
+from rrlfd.experiments.results import CLAIMS_MD, RESULTS_MD, aggregate, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 STATES = 10
@@ -348,3 +358,47 @@ def test_the_claims_say_which_machine_ran_which_seeds_where_there_are_several():
         "Seeds by machine (each seed's BC and residual on one): cpu: pick 0/2; other cpu: pick 1."
     )
     assert seeds_by_machine(aggregate(rows(), reps=20), pair_with_bc(None, rows(), successes)) == ""
+
+
+def test_the_short_claims_table_is_written_beside_the_report_and_into_a_readme_between_its_markers(
+    tmp_path, capsys
+):
+    write_rows(tmp_path / RESULTS_FILE, _budget_runs(tmp_path, "td3-fast"))
+    readme = tmp_path / "README.md"
+    before = f"# title\n\ntext\n{CLAIMS_BEGIN}\n| old |\n{CLAIMS_END}\n\nafter\n"
+    readme.write_text(before)
+    argv = ["results", str(tmp_path), "--no-videos", "--reps", "20", "--claims-on", "td3-fast"]
+    assert main([*argv, "--claims-into", str(readme)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    table = [
+        "| " + " | ".join(SHORT_HEADER) + " |",
+        "|---|---|---|---|---|---|",
+        "| pick | 1 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 1.00 × BC's |",  # p ≥ 0.05: not bold
+    ]
+    assert (tmp_path / CLAIMS_MD).read_text().splitlines() == table
+    assert summary["claims_into"] == str(readme)
+    assert readme.read_text() == before.replace("| old |", "\n".join(table))
+    # Without claims rows the report has no claims.md, and the README stays as it was: one line, exit 2.
+    spliced = readme.read_text()
+    assert main([*argv[:-2], "--claims-into", str(readme)]) == 2
+    assert "has no claims to write" in capsys.readouterr().err
+    assert readme.read_text() == spliced and not (tmp_path / CLAIMS_MD).exists()
+
+
+def test_the_short_claims_table_names_a_bases_demos_and_bolds_a_residual_that_beats_it():
+    few = {"bc.data.max-episodes": 5}
+    table = [row("bc", s, 0, {0}, **few) for s in range(3)]
+    table += [row("residual", s, 100, set(range(STATES)), **few) for s in range(3)]  # 27 gained
+    lines = short_table(aggregate(table, reps=20), pair_with_bc(None, table, successes))
+    beaten = "| pick, 5 demos | 3 | 10 % [10, 10] | **100 % [100, 100]** | 27 / 0, p = 1.5e-08 |"
+    assert lines[2].startswith(beaten)
+    assert short_table(aggregate(table[:3], reps=20), []) == []
+
+
+def test_splicing_the_claims_keeps_the_rest_and_refuses_a_file_without_both_markers_in_order():
+    text = f"a\n{CLAIMS_BEGIN}\nold\nold\n{CLAIMS_END}\nb"
+    assert splice_claims(text, ["new"], "R") == f"a\n{CLAIMS_BEGIN}\nnew\n{CLAIMS_END}\nb"
+    twice = f"{CLAIMS_BEGIN}\n{CLAIMS_BEGIN}\n{CLAIMS_END}\n"
+    for bad in ("a\nb\n", f"{CLAIMS_END}\n{CLAIMS_BEGIN}\n", twice):
+        with pytest.raises(DataError, match=r"R needs the lines .* once each, in that order"):
+            splice_claims(bad, ["new"], "R")

@@ -18,6 +18,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from rrlfd.errors import DataError
 from rrlfd.eval.report import fmt_interval, fmt_seconds
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
@@ -223,3 +224,67 @@ def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RE
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     machines = seeds_by_machine(results, paired, method)
     return [*lines, "", claims_summary(results, paired, method), *(["", machines] if machines else [])]
+
+
+SHORT_HEADER = ("task", "seeds", "BC", "residual", "gained / lost (pooled), sign test", "successes' length")
+"""The claims table in short, as a README shows it."""
+_READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
+"""Base options named in words in the short table (the others as ``key=value``)."""
+CLAIMS_BEGIN = "<!-- rrlfd results --claims-into: begin -->"
+CLAIMS_END = "<!-- rrlfd results --claims-into: end -->"
+"""The lines between which ``splice_claims`` writes the short table."""
+
+
+def _readable_label(task: str, options: str) -> str:
+    values = json.loads(options)
+    words = [_READABLE_OPTIONS.get(k, f"{k}={{}}").format(v) for k, v in values.items()]
+    return ", ".join([task, *words])
+
+
+def _length_cell(pair: ClaimPair) -> str:
+    ratio = pair.curve[-1].length_ratio
+    if ratio is not None:
+        return f"{ratio:.2f} × BC's"
+    return "(evaluated to the horizon)" if _runs_full_horizon((pair.bc, pair.residual)) else "–"
+
+
+def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
+    """The claims table's markdown lines in ``SHORT_HEADER``'s six columns ([] without a row).
+
+    The residual's interval is in bold where it beats BC (the first claim); the grid point of a base not
+    the default is in words (``door, 5 demos``).
+    """
+    pairs = claim_pairs(results, paired, method)
+    if not pairs:
+        return []
+    lines = ["| " + " | ".join(SHORT_HEADER) + " |", "|" + "---|" * len(SHORT_HEADER)]
+    for pair in pairs:
+        residual = _interval(pair.residual.final, markup=False)
+        cells = [
+            _readable_label(pair.task, pair.residual.final.options),
+            str(pair.residual.final.n),
+            _bc_interval(pair.bc, pair.residual, markup=False),
+            f"**{residual}**" if _beats(pair.curve[-1]) else residual,
+            counts(pair.curve[-1]),
+            _length_cell(pair),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def splice_claims(text: str, table: Sequence[str], source: str) -> str:
+    """``text`` with the lines between ``CLAIMS_BEGIN`` and ``CLAIMS_END`` replaced by ``table``.
+
+    Raises:
+        DataError: the two marker lines are not there once each, in order (``source`` names the file).
+    """
+    lines = text.splitlines()
+    begins = [i for i, line in enumerate(lines) if line.strip() == CLAIMS_BEGIN]
+    ends = [i for i, line in enumerate(lines) if line.strip() == CLAIMS_END]
+    if len(begins) != 1 or len(ends) != 1 or ends[0] < begins[0]:
+        raise DataError(
+            f"{source} needs the lines `{CLAIMS_BEGIN}` and `{CLAIMS_END}` once each, in that order, "
+            "where the claims table goes; add them and run again."
+        )
+    lines[begins[0] + 1 : ends[0]] = table
+    return "\n".join(lines) + ("\n" if text.endswith("\n") else "")

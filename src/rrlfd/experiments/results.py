@@ -47,7 +47,14 @@ from rrlfd.experiments.aggregates import (
     task_rank,
 )
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
-from rrlfd.experiments.claims import RESIDUAL, claim_rows, claims_markdown, claims_summary, seeds_by_machine
+from rrlfd.experiments.claims import (
+    RESIDUAL,
+    claim_rows,
+    claims_markdown,
+    claims_summary,
+    seeds_by_machine,
+    short_table,
+)
 from rrlfd.experiments.claims import note as claims_note
 from rrlfd.experiments.paired import (
     Paired,
@@ -70,6 +77,8 @@ from rrlfd.experiments.table import RESULTS_FILE, ResultRow, group_rows, read_ro
 DEFAULT_REPS = 2000
 """Bootstrap resamples of each interval."""
 RESULTS_MD = "results.md"
+CLAIMS_MD = "claims.md"
+"""The claims table in short (``claims.short_table``), for a README."""
 FIGURES_DIR = "figures"
 
 
@@ -443,7 +452,7 @@ def write_results(
     against: Sequence[str] = (),
     claims_on: str = RESIDUAL,
 ) -> dict[str, Any]:
-    """Aggregate a results table and write ``results.md``, ``index.html`` and the figures under ``out_dir``.
+    """Aggregate a results table and write ``results.md``, ``claims.md``, ``index.html`` and the figures.
 
     Args:
         out_dir: the results directory (holds ``results.csv``; the rows' runs are relative to it).
@@ -487,6 +496,12 @@ def write_results(
     figure = [f"![every task's curves]({TASKS_CURVES})"] if tasks_figure else []
     stages = stages_markdown(blocks)
     md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages, figure))
+    short = short_table(results, paired, claims_on)
+    claims_md = out_dir / CLAIMS_MD
+    if short:
+        claims_md.write_text("\n".join(short) + "\n")
+    else:  # an earlier report's table would no longer be this table's
+        claims_md.unlink(missing_ok=True)
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -495,6 +510,7 @@ def write_results(
         "final": {task: _final_means(v.final for v in results.of_task(task)) for task in results.tasks},
         **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
         "videos": {task: str(film.path) for task, film in films.items()},
+        **({"claims_md": str(claims_md)} if short else {}),
         **({"against_bc": _paired_summary(paired)} if paired else {}),
         **({"against": {name: _paired_summary(p) for name, p in head_to_head.items()}} if against else {}),
     }
