@@ -243,7 +243,7 @@ CASES = [
     (
         "claims into a file without markers",
         "results {ws}/table --claims-into {ws}/notes.txt",
-        "needs the lines",
+        "needs a block of the claims table",
     ),
     (
         "archive a base from another machine under archived runs",

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from rrlfd.cli import main
 from rrlfd.experiments.cells import spec_rows
-from rrlfd.experiments.claims import short_table, splice_claims
+from rrlfd.experiments.claims import full_table, short_table, splice_claims
 from rrlfd.experiments.paired import pair_with_bc
 from rrlfd.experiments.results import aggregate
 from rrlfd.experiments.spec import SweepSpec
@@ -32,16 +32,19 @@ def test_the_python_example_trains_a_residual_on_a_scripted_base(tmp_path, monke
     assert "built in Python" in capsys.readouterr().err
 
 
-def test_the_claims_table_is_the_one_rrlfd_results_writes_from_the_archive():
-    # The README's table is generated (`rrlfd results results --spec ... --claims-into README.md`); an
-    # archive changed without regenerating it would leave the README's numbers stale.
+def test_the_claims_tables_are_the_ones_rrlfd_results_writes_from_the_archive():
+    # The README's table and docs/results.md's are generated (`rrlfd results results --spec ...
+    # --claims-into ...`); an archive changed without regenerating them would leave their numbers stale.
     root = README.parent
     rows = read_rows(root / "results" / RESULTS_FILE)
     rows = spec_rows([SweepSpec.from_file(root / "sweeps" / "seven_tasks.yaml")], root / "results", rows)
-    table = short_table(aggregate(rows), pair_with_bc(root / "results", rows), "td3-fast")
-    text = README.read_text()
-    assert len(table) > 2
-    assert splice_claims(text, table, "README.md") == text, (
-        "README.md's claims table is not results/'s; regenerate it: rrlfd results results --spec "
-        "sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md --no-videos --out /tmp/report"
-    )
+    results, paired = aggregate(rows), pair_with_bc(root / "results", rows)
+    short, full = short_table(results, paired, "td3-fast"), full_table(results, paired, "td3-fast")
+    assert len(short) > 2 and len(full) > 4
+    for path in (README, root / "docs" / "results.md"):
+        text = path.read_text()
+        assert splice_claims(text, short, full, path.name) == text, (
+            f"{path.name}'s claims table is not results/'s; regenerate it: rrlfd results results --spec "
+            "sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md docs/results.md "
+            "--no-videos --out /tmp/report"
+        )

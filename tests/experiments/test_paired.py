@@ -15,6 +15,7 @@ from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
 from rrlfd.experiments.claims import (
     CLAIMS_BEGIN,
+    CLAIMS_BEGIN_FULL,
     CLAIMS_END,
     SHORT_HEADER,
     claim_rows,
@@ -360,29 +361,35 @@ def test_the_claims_say_which_machine_ran_which_seeds_where_there_are_several():
     assert seeds_by_machine(aggregate(rows(), reps=20), pair_with_bc(None, rows(), successes)) == ""
 
 
-def test_the_short_claims_table_is_written_beside_the_report_and_into_a_readme_between_its_markers(
+def test_the_claims_tables_are_written_beside_the_report_and_into_files_between_their_markers(
     tmp_path, capsys
 ):
     write_rows(tmp_path / RESULTS_FILE, _budget_runs(tmp_path, "td3-fast"))
-    readme = tmp_path / "README.md"
-    before = f"# title\n\ntext\n{CLAIMS_BEGIN}\n| old |\n{CLAIMS_END}\n\nafter\n"
-    readme.write_text(before)
+    readme, doc = tmp_path / "README.md", tmp_path / "results_doc.md"
+    readme.write_text(f"# title\n\ntext\n{CLAIMS_BEGIN}\n| old |\n{CLAIMS_END}\n\nafter\n")
+    doc.write_text(f"a\n{CLAIMS_BEGIN_FULL}\nold\n{CLAIMS_END}\nb\n{CLAIMS_BEGIN}\n{CLAIMS_END}\n")
     argv = ["results", str(tmp_path), "--no-videos", "--reps", "20", "--claims-on", "td3-fast"]
-    assert main([*argv, "--claims-into", str(readme)]) == 0
+    assert main([*argv, "--claims-into", str(readme), str(doc)]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    table = [
+    short = [
         "| " + " | ".join(SHORT_HEADER) + " |",
         "|---|---|---|---|---|---|",
         "| pick | 1 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 1.00 × BC's |",  # p ≥ 0.05: not bold
     ]
-    assert (tmp_path / CLAIMS_MD).read_text().splitlines() == table
-    assert summary["claims_into"] == str(readme)
-    assert readme.read_text() == before.replace("| old |", "\n".join(table))
-    # Without claims rows the report has no claims.md, and the README stays as it was: one line, exit 2.
-    spliced = readme.read_text()
-    assert main([*argv[:-2], "--claims-into", str(readme)]) == 2
+    assert (tmp_path / CLAIMS_MD).read_text().splitlines() == short
+    assert summary["claims_into"] == [str(readme), str(doc)]
+    table = "\n".join(short)
+    assert readme.read_text() == f"# title\n\ntext\n{CLAIMS_BEGIN}\n{table}\n{CLAIMS_END}\n\nafter\n"
+    lines = doc.read_text().splitlines()
+    full = lines[2 : lines.index(CLAIMS_END)]
+    assert full[0].startswith("The paper's claims checked task by task on the `td3-fast` rows")
+    assert any(line.startswith(CLAIM) for line in full) and full[-1].startswith("Over the 1 rows")
+    assert lines[lines.index("b") :] == ["b", CLAIMS_BEGIN, *short, CLAIMS_END]  # a file may hold both
+    # Without claims rows the report has no claims.md, and the files stay as they were: one line, exit 2.
+    written = readme.read_text(), doc.read_text()
+    assert main([*argv[:-2], "--claims-into", str(readme), str(doc)]) == 2
     assert "has no claims to write" in capsys.readouterr().err
-    assert readme.read_text() == spliced and not (tmp_path / CLAIMS_MD).exists()
+    assert (readme.read_text(), doc.read_text()) == written and not (tmp_path / CLAIMS_MD).exists()
 
 
 def test_the_short_claims_table_names_a_bases_demos_and_bolds_a_residual_that_beats_it():
@@ -395,10 +402,11 @@ def test_the_short_claims_table_names_a_bases_demos_and_bolds_a_residual_that_be
     assert short_table(aggregate(table[:3], reps=20), []) == []
 
 
-def test_splicing_the_claims_keeps_the_rest_and_refuses_a_file_without_both_markers_in_order():
-    text = f"a\n{CLAIMS_BEGIN}\nold\nold\n{CLAIMS_END}\nb"
-    assert splice_claims(text, ["new"], "R") == f"a\n{CLAIMS_BEGIN}\nnew\n{CLAIMS_END}\nb"
-    twice = f"{CLAIMS_BEGIN}\n{CLAIMS_BEGIN}\n{CLAIMS_END}\n"
-    for bad in ("a\nb\n", f"{CLAIMS_END}\n{CLAIMS_BEGIN}\n", twice):
-        with pytest.raises(DataError, match=r"R needs the lines .* once each, in that order"):
-            splice_claims(bad, ["new"], "R")
+def test_splicing_the_claims_keeps_the_rest_and_refuses_markers_without_their_pair():
+    text = f"a\n{CLAIMS_BEGIN}\nold\nold\n{CLAIMS_END}\nb\n  {CLAIMS_BEGIN_FULL}\n{CLAIMS_END}"
+    spliced = f"a\n{CLAIMS_BEGIN}\nnew\n{CLAIMS_END}\nb\n  {CLAIMS_BEGIN_FULL}\nfull\nfull\n{CLAIMS_END}"
+    assert splice_claims(text, ["new"], ["full", "full"], "R") == spliced
+    nested = f"{CLAIMS_BEGIN}\n{CLAIMS_BEGIN_FULL}\n{CLAIMS_END}\n"
+    for bad in ("a\nb\n", f"{CLAIMS_END}\n{CLAIMS_BEGIN}\n", f"{CLAIMS_BEGIN}\nx\n", nested):
+        with pytest.raises(DataError, match=r"R needs a block of the claims table"):
+            splice_claims(bad, ["new"], ["full"], "R")

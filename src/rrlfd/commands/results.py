@@ -45,20 +45,23 @@ class Args:
     out: Path | None = None
     """Write `results.md`, `index.html` and `figures/` here instead of into DIR (another report from the same
     table, e.g. a comparison, leaving DIR's own as it is)."""
-    claims_into: Path | None = None
-    """Also write the claims table in short (`claims.md`) into this file (a README), between its lines
-    `<!-- rrlfd results --claims-into: begin -->` and `<!-- rrlfd results --claims-into: end -->`."""
+    claims_into: tuple[Path, ...] = ()
+    """Also write the claims table into these files, between their lines `<!-- rrlfd results --claims-into:
+    begin -->` (the short table of `claims.md`, a README's) or `<!-- rrlfd results --claims-into: begin full
+    -->` (the full one) and `<!-- rrlfd results --claims-into: end -->`."""
 
 
 def run(args: Args) -> dict[str, Any]:
     """Write the tables, figures and page, and print the summary line."""
     from rrlfd.errors import DataError
     from rrlfd.experiments.cells import spec_rows
+    from rrlfd.experiments.claims import claims_target
     from rrlfd.experiments.results import write_results
     from rrlfd.experiments.spec import SweepSpec
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
-    target = _claims_target(args.claims_into)  # a file without its markers is refused before the work
+    for path in args.claims_into:  # a file without its markers is refused before the work
+        claims_target(path)
     rows = read_rows(args.dir / RESULTS_FILE)
     if args.spec:
         rows = spec_rows([SweepSpec.from_file(path) for path in args.spec], args.dir, rows)
@@ -82,40 +85,7 @@ def run(args: Args) -> dict[str, Any]:
         rows = [dataclasses.replace(row, run=str((args.dir / row.run).resolve())) for row in rows]
     summary = write_results(
         out_dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
-        claims_on=args.claims_on,
+        claims_on=args.claims_on, claims_into=args.claims_into,
     )  # fmt: skip
-    if target is not None:
-        _splice_claims(args.claims_into, target, summary, args.claims_on)
     print_json_line(summary)
     return summary
-
-
-def _claims_target(path: Path | None) -> str | None:
-    """The text of the file `--claims-into` names, checked for its markers (None without the option)."""
-    from rrlfd.errors import DataError
-    from rrlfd.experiments.claims import splice_claims
-
-    if path is None:
-        return None
-    if not path.is_file():
-        raise DataError(f"--claims-into {path}: no such file; name the README that holds the claims markers.")
-    text = path.read_text()
-    splice_claims(text, [], f"--claims-into {path}")
-    return text
-
-
-def _splice_claims(path: Path, text: str, summary: dict[str, Any], method: str) -> None:
-    """Write the report's `claims.md` between the markers of `path` (whose text is `text`), atomically."""
-    from rrlfd.errors import DataError
-    from rrlfd.experiments.claims import splice_claims
-    from rrlfd.utils import atomic_write
-
-    if "claims_md" not in summary:
-        raise DataError(
-            f"--claims-into {path}: the table has no claims to write (no `{method}` rows compared with their "
-            f"BC); {path} is left as it was. Name the method with `--claims-on`."
-        )
-    table = Path(summary["claims_md"]).read_text().splitlines()
-    spliced = splice_claims(text, table, f"--claims-into {path}")
-    atomic_write(path, lambda tmp: tmp.write_text(spliced))
-    summary["claims_into"] = str(path)

@@ -8,7 +8,8 @@ of their own (``residual`` unless the caller names another, as a spec's ``td3-fa
 base it ran on, a spec's ``bc_grid`` bases beside the default, against that base): the residual beats its
 BC base (pooled p < 0.05 with more states gained than lost), with little or no initial drop (its first
 evaluation is not significantly below BC), and its successes are shorter than BC's (21 % on average in
-the paper).
+the paper). The table comes in full (``results.md``) and in short (a README's); ``splice_into`` writes them
+between marker lines of other files, so a README's table is the archive's.
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ import html
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 from rrlfd.errors import DataError
 from rrlfd.eval.report import fmt_interval, fmt_seconds
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
 from rrlfd.experiments.table import base_options
+from rrlfd.utils import atomic_write
 
 RESIDUAL = "residual"
 """The method whose rows the claims are checked on by default."""
@@ -214,16 +217,21 @@ def seeds_by_machine(results: Results, paired: Sequence[Paired], method: str = R
     return "Seeds by machine (each seed's BC and residual on one): " + "; ".join(parts) + "."
 
 
-def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
-    """The markdown lines of the per-task claims table on ``method`` and its summary ([] without a row)."""
+def full_table(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
+    """The markdown lines of the claims table on ``method`` with its note and summary ([] without a row)."""
     rows = claim_rows(results, paired, markup=False, method=method)
     if not rows:
         return []
-    lines = ["", "### The paper's claim, task by task", "", note(method), ""]
-    lines += ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines = [note(method), "", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     machines = seeds_by_machine(results, paired, method)
     return [*lines, "", claims_summary(results, paired, method), *(["", machines] if machines else [])]
+
+
+def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
+    """``full_table`` under its heading, for ``results.md`` ([] without a row)."""
+    table = full_table(results, paired, method)
+    return ["", "### The paper's claim, task by task", "", *table] if table else []
 
 
 SHORT_HEADER = ("task", "seeds", "BC", "residual", "gained / lost (pooled), sign test", "successes' length")
@@ -231,8 +239,10 @@ SHORT_HEADER = ("task", "seeds", "BC", "residual", "gained / lost (pooled), sign
 _READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
 """Base options named in words in the short table (the others as ``key=value``)."""
 CLAIMS_BEGIN = "<!-- rrlfd results --claims-into: begin -->"
+"""Where ``splice_claims`` writes the short table (a README's)."""
+CLAIMS_BEGIN_FULL = "<!-- rrlfd results --claims-into: begin full -->"
+"""Where it writes the full table, with its note and summary (a results document's)."""
 CLAIMS_END = "<!-- rrlfd results --claims-into: end -->"
-"""The lines between which ``splice_claims`` writes the short table."""
 
 
 def _readable_label(task: str, options: str) -> str:
@@ -272,19 +282,61 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
     return lines
 
 
-def splice_claims(text: str, table: Sequence[str], source: str) -> str:
-    """``text`` with the lines between ``CLAIMS_BEGIN`` and ``CLAIMS_END`` replaced by ``table``.
+def splice_claims(text: str, short: Sequence[str], full: Sequence[str], source: str) -> str:
+    """``text`` with each block between a begin marker and the next ``CLAIMS_END`` replaced by a table.
+
+    ``short`` (``short_table``'s lines) goes after ``CLAIMS_BEGIN``, ``full`` (``full_table``'s) after
+    ``CLAIMS_BEGIN_FULL``; everything outside the blocks stays as it was.
 
     Raises:
-        DataError: the two marker lines are not there once each, in order (``source`` names the file).
+        DataError: no block, or a marker without its pair (``source`` names the file).
     """
-    lines = text.splitlines()
-    begins = [i for i, line in enumerate(lines) if line.strip() == CLAIMS_BEGIN]
-    ends = [i for i, line in enumerate(lines) if line.strip() == CLAIMS_END]
-    if len(begins) != 1 or len(ends) != 1 or ends[0] < begins[0]:
+    tables = {CLAIMS_BEGIN: short, CLAIMS_BEGIN_FULL: full}
+    out: list[str] = []
+    table: Sequence[str] | None = None  # the open block's table
+    blocks = 0
+    for line in text.splitlines():
+        mark = line.strip()
+        if table is None and mark in tables:
+            table, blocks = tables[mark], blocks + 1
+        elif table is not None and mark == CLAIMS_END:
+            out += table
+            table = None
+        elif mark in tables or mark == CLAIMS_END:
+            blocks = 0  # a begin inside a block, or an end outside one
+            break
+        elif table is not None:
+            continue  # the block's old table
+        out.append(line)
+    if table is not None or blocks == 0:
         raise DataError(
-            f"{source} needs the lines `{CLAIMS_BEGIN}` and `{CLAIMS_END}` once each, in that order, "
-            "where the claims table goes; add them and run again."
+            f"{source} needs a block of the claims table: a line `{CLAIMS_BEGIN}` (the short table) or "
+            f"`{CLAIMS_BEGIN_FULL}` (the full one), then `{CLAIMS_END}`; add them where it goes, run again."
         )
-    lines[begins[0] + 1 : ends[0]] = table
-    return "\n".join(lines) + ("\n" if text.endswith("\n") else "")
+    return "\n".join(out) + ("\n" if text.endswith("\n") else "")
+
+
+def claims_target(path: Path) -> str:
+    """The text of a file to write the claims into, checked for its markers (before any work is done).
+
+    Raises:
+        DataError: no such file, or no block of markers in it.
+    """
+    source = f"--claims-into {path}"
+    if not path.is_file():
+        raise DataError(f"{source}: no such file; name a file that holds the claims markers (a README).")
+    text = path.read_text()
+    splice_claims(text, [], [], source)
+    return text
+
+
+def splice_into(paths: Sequence[Path], short: Sequence[str], full: Sequence[str], method: str) -> None:
+    """Write the claims tables between the markers of each of ``paths``, each file atomically."""
+    if paths and not short:
+        raise DataError(
+            f"--claims-into: the table has no claims to write (no `{method}` rows compared with their BC); "
+            f"{', '.join(map(str, paths))} left as they were. Name the method with `--claims-on`."
+        )
+    for path in paths:
+        spliced = splice_claims(claims_target(path), short, full, f"--claims-into {path}")
+        atomic_write(path, lambda tmp, text=spliced: tmp.write_text(text))

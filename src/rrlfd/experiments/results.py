@@ -52,8 +52,10 @@ from rrlfd.experiments.claims import (
     claim_rows,
     claims_markdown,
     claims_summary,
+    full_table,
     seeds_by_machine,
     short_table,
+    splice_into,
 )
 from rrlfd.experiments.claims import note as claims_note
 from rrlfd.experiments.paired import (
@@ -451,6 +453,7 @@ def write_results(
     against_bc: bool = True,
     against: Sequence[str] = (),
     claims_on: str = RESIDUAL,
+    claims_into: Sequence[Path] = (),
 ) -> dict[str, Any]:
     """Aggregate a results table and write ``results.md``, ``claims.md``, ``index.html`` and the figures.
 
@@ -466,12 +469,14 @@ def write_results(
             (``rrlfd.experiments.paired``; needs the run directories' episodes).
         against: methods of the table to compare every other RL method with, on the same base and frames.
         claims_on: the method whose rows the paper's claims are checked on (``residual``, or a spec's name).
+        claims_into: files to write the claims tables into, between their markers (``claims.splice_claims``).
 
     Returns:
         The summary: paths written, and each task's and variant's final mean success with its interval.
 
     Raises:
-        DataError: no ``results.csv`` (or an empty or damaged one).
+        DataError: no ``results.csv`` (or an empty or damaged one); ``claims_into`` without claims to write
+            (those files stay as they were).
         ConfigError: a method of ``against``, or a ``claims_on`` other than the default, that the table does
             not have.
     """
@@ -502,6 +507,7 @@ def write_results(
         claims_md.write_text("\n".join(short) + "\n")
     else:  # an earlier report's table would no longer be this table's
         claims_md.unlink(missing_ok=True)
+    splice_into(claims_into, short, full_table(results, paired, claims_on), claims_on)
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -511,6 +517,7 @@ def write_results(
         **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
         "videos": {task: str(film.path) for task, film in films.items()},
         **({"claims_md": str(claims_md)} if short else {}),
+        **({"claims_into": [str(path) for path in claims_into]} if claims_into else {}),
         **({"against_bc": _paired_summary(paired)} if paired else {}),
         **({"against": {name: _paired_summary(p) for name, p in head_to_head.items()}} if against else {}),
     }
