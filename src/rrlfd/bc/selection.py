@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from rrlfd.bc.config import BCConfig
+from rrlfd.bc.network import BCNetwork
 from rrlfd.bc.policy import load_bc_policy, save_bc_checkpoint
 from rrlfd.eval.protocol import EvalConfig, evaluate_policy
 from rrlfd.runs import RunDir
-
-if TYPE_CHECKING:
-    from rrlfd.bc.trainer import BCTrainer
 
 BEST = "best"
 LAST = "last"
@@ -35,15 +33,10 @@ class Checkpointer:
     """``save_bc_checkpoint``'s description of the policy: ``task``, ``network_kwargs``, ``observation``,
     ``action``, ``stats`` and ``env``."""
 
-    def save(self, trainer: BCTrainer, name: str, val_loss: float | None) -> None:
-        """Write ``checkpoints/NAME`` from ``trainer``'s network, with its epoch and validation loss."""
-        extra = {
-            "config": self.cfg.to_dict(),
-            "epoch": trainer.epoch,
-            "val_loss": val_loss,
-            "data": self.data_facts,
-        }
-        save_bc_checkpoint(self.run.checkpoint(name), trainer.network, **self.policy, extra=extra)
+    def save(self, network: BCNetwork, epoch: int, name: str, val_loss: float | None) -> None:
+        """Write ``checkpoints/NAME`` from ``network`` after ``epoch`` epochs, with its validation loss."""
+        extra = {"config": self.cfg.to_dict(), "epoch": epoch, "val_loss": val_loss, "data": self.data_facts}
+        save_bc_checkpoint(self.run.checkpoint(name), network, **self.policy, extra=extra)
 
 
 @dataclass(frozen=True)

@@ -537,7 +537,7 @@ def _end_of_epoch(
     success``, then the validation loss.
     """
     val_loss = metrics["val/loss"]
-    checkpointer.save(trainer, LAST, val_loss)
+    checkpointer.save(trainer.network, trainer.epoch, LAST, val_loss)
     success = rollouts.success() if rollouts is not None and trainer.epoch > 0 else None
     metrics = {**metrics, **({"select/success": success} if rollouts is not None else {})}
     trainer.last_metrics = dict(metrics)
@@ -548,7 +548,7 @@ def _end_of_epoch(
     improved = rank(val_loss, success) > rank(trainer.best_val_loss, trainer.best_success)
     if (val_loss is not None or success is not None) and improved:
         trainer.best_val_loss, trainer.best_success, trainer.best_epoch = val_loss, success, trainer.epoch
-        checkpointer.save(trainer, BEST, val_loss)
+        checkpointer.save(trainer.network, trainer.epoch, BEST, val_loss)
     save_state(run.train_state, trainer.state_dict())
 
 
