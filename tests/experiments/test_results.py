@@ -253,3 +253,13 @@ def test_tasks_come_in_the_papers_order_and_unknown_tasks_after():
     results = aggregate(table(("relocate", "zeta", "push", "door", "pick")), reps=10)
     assert results.tasks == ["pick", "push", "door", "relocate", "zeta"]
     assert [v.final.task for v in results.variants][::2] == ["pick", "push", "door", "relocate", "zeta"]
+
+
+def test_a_panel_says_when_its_lines_stand_on_different_numbers_of_seeds():
+    from rrlfd.experiments.plots import _seeds_label
+
+    results = aggregate(table(), reps=REPS)
+    assert _seeds_label(results.of_task("pick")) == "8 seeds"
+    under_way = aggregate([r for r in table() if r.method == "bc" or r.seed < 2], reps=REPS)
+    assert _seeds_label(under_way.of_task("pick")) == "2-8 seeds"  # BC on 8, the residual on 2 so far
+    assert _seeds_label(aggregate(table()[:1], reps=REPS).of_task("pick")) == "1 seed"

@@ -93,7 +93,8 @@ def plot_task_curves(
         title: the figure title.
 
     Returns:
-        The path written. A method has one colour in every panel; each panel's title gives its seeds.
+        The path written. A method has one colour in every panel; each panel's title gives its seeds (a range
+        where its lines have different numbers of them).
     """
     plt = _pyplot()
     cols = min(_PANEL_COLUMNS, len(tasks))
@@ -105,8 +106,7 @@ def plot_task_curves(
     legend: dict[str, Any] = {}
     for i, (ax, (task, variants, bases)) in enumerate(zip(axes.flat, tasks, strict=False)):
         _draw_curves(ax, variants, bases, [color_of[v.final.label] for v in variants])
-        seeds = max(v.final.n for v in [*variants, *bases])
-        ax.set_title(f"{task} ({seeds} seed{'s' if seeds > 1 else ''})", fontsize="medium")
+        ax.set_title(f"{task} ({_seeds_label([*variants, *bases])})", fontsize="medium")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
@@ -304,6 +304,13 @@ def _colors(variants: Sequence[Variant]) -> list[str]:
         colors.append(_BC_COLOR if v.is_bc else cycle[index % len(cycle)])
         index += not v.is_bc
     return colors
+
+
+def _seeds_label(variants: Sequence[Variant]) -> str:
+    """``3 seeds``, or ``2-3 seeds`` where the lines stand on different numbers (a sweep under way)."""
+    counts = sorted({v.final.n for v in variants})
+    text = str(counts[0]) if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
+    return f"{text} seed{'s' if counts[-1] > 1 else ''}"
 
 
 def _legend(agg: Aggregate) -> str:
