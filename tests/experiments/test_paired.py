@@ -236,7 +236,7 @@ def test_the_claims_have_a_row_for_each_base_the_residual_ran_on():
     got = [(r[0], r[2], r[3], r[4]) for r in rows_]
     assert got == [
         ("pick", "100 % [72, 100]", "100 % [72, 100]", "0 / 0, p = 1"),
-        ("pick (bc.data.max-episodes=5)", "10 % [2, 40]", "40 % [17, 69]", "3 / 0, p = 0.25"),
+        ("pick (5 demos)", "10 % [2, 40]", "40 % [17, 69]", "3 / 0, p = 0.25"),
     ]
 
 
@@ -397,7 +397,7 @@ def test_the_short_claims_table_names_a_bases_demos_and_bolds_a_residual_that_be
     table = [row("bc", s, 0, {0}, **few) for s in range(3)]
     table += [row("residual", s, 100, set(range(STATES)), **few) for s in range(3)]  # 27 gained
     lines = short_table(aggregate(table, reps=20), pair_with_bc(None, table, successes))
-    beaten = "| pick, 5 demos | 3 | 10 % [10, 10] | **100 % [100, 100]** | 27 / 0, p = 1.5e-08 |"
+    beaten = "| pick (5 demos) | 3 | 10 % [10, 10] | **100 % [100, 100]** | 27 / 0, p = 1.5e-08 |"
     assert lines[2].startswith(beaten)
     assert short_table(aggregate(table[:3], reps=20), []) == []
 

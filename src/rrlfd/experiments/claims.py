@@ -85,10 +85,14 @@ def _interval(agg: Aggregate, markup: bool) -> str:
     return fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup)
 
 
+_READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
+"""Base options named in words in a row's name (the others as ``key=value``)."""
+
+
 def _base_label(task: str, options: str) -> str:
-    """The row's name: the task, with its base's grid point when it is not the default base."""
-    values = json.loads(options)
-    return task if not values else f"{task} ({' '.join(f'{k}={v}' for k, v in values.items())})"
+    """The row's name: the task, with its base's grid point other than the default (``door (5 demos)``)."""
+    words = [_READABLE_OPTIONS.get(k, f"{k}={{}}").format(v) for k, v in json.loads(options).items()]
+    return f"{task} ({', '.join(words)})" if words else task
 
 
 @dataclass(frozen=True)
@@ -97,7 +101,7 @@ class ClaimPair:
 
     task: str
     name: str
-    """The row's name: the task, with the base's grid point when it is not the default base."""
+    """The row's name: the task, with its base's grid point when it is not the default (``_base_label``)."""
     bc: Variant
     residual: Variant
     curve: tuple[Paired, ...]
@@ -236,19 +240,11 @@ def claims_markdown(results: Results, paired: Sequence[Paired], method: str = RE
 
 SHORT_HEADER = ("task", "seeds", "BC", "residual", "gained / lost (pooled), sign test", "successes' length")
 """The claims table in short, as a README shows it."""
-_READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
-"""Base options named in words in the short table (the others as ``key=value``)."""
 CLAIMS_BEGIN = "<!-- rrlfd results --claims-into: begin -->"
 """Where ``splice_claims`` writes the short table (a README's)."""
 CLAIMS_BEGIN_FULL = "<!-- rrlfd results --claims-into: begin full -->"
 """Where it writes the full table, with its note and summary (a results document's)."""
 CLAIMS_END = "<!-- rrlfd results --claims-into: end -->"
-
-
-def _readable_label(task: str, options: str) -> str:
-    values = json.loads(options)
-    words = [_READABLE_OPTIONS.get(k, f"{k}={{}}").format(v) for k, v in values.items()]
-    return ", ".join([task, *words])
 
 
 def _length_cell(pair: ClaimPair) -> str:
@@ -261,8 +257,7 @@ def _length_cell(pair: ClaimPair) -> str:
 def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDUAL) -> list[str]:
     """The claims table's markdown lines in ``SHORT_HEADER``'s six columns ([] without a row).
 
-    The residual's interval is in bold where it beats BC (the first claim); the grid point of a base not
-    the default is in words (``door, 5 demos``).
+    The residual's interval is in bold where it beats BC (the first claim).
     """
     pairs = claim_pairs(results, paired, method)
     if not pairs:
@@ -271,7 +266,7 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
     for pair in pairs:
         residual = _interval(pair.residual.final, markup=False)
         cells = [
-            _readable_label(pair.task, pair.residual.final.options),
+            pair.name,
             str(pair.residual.final.n),
             _bc_interval(pair.bc, pair.residual, markup=False),
             f"**{residual}**" if _beats(pair.curve[-1]) else residual,
