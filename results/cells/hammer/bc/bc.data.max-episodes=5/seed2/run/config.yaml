@@ -1,8 +1,8 @@
 kind: bc
 task: hammer
 data:
-  path: /work/sweeps/pick/data/hammer/seed2/demos.h5
-  created: '2026-12-22T03:58:33+00:00'
+  path: /work/sweeps/s25/data/hammer/seed2/demos.h5
+  created: '2026-12-23T18:23:20+00:00'
   image_size: 84
 config:
   data:
@@ -36,7 +36,7 @@ config:
   learning_rate: 0.001
   adam_eps: 1.0e-07
   max_batches_per_epoch: null
-  bf16: true
+  bf16: false
   bf16_simulated: false
   channels_last: true
   select_by: val_loss
