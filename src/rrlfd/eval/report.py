@@ -124,6 +124,12 @@ def table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return f"<table>{head}{''.join(_row(*cells) for cells in rows)}</table>"
 
 
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """The markdown lines of a table (the cells are text)."""
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    return lines + ["| " + " | ".join(row) + " |" for row in rows]
+
+
 def section(heading: str, body: str) -> str:
     """A titled section (the heading is text, the body HTML)."""
     return f"<h2>{html.escape(heading)}</h2>{body}"

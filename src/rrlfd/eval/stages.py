@@ -13,6 +13,7 @@ from pathlib import Path
 from rrlfd.envs import stage_names
 from rrlfd.errors import DataError
 from rrlfd.eval.protocol import STAGE_COLUMN, read_episode_rows
+from rrlfd.eval.report import markdown_table
 
 
 def read_stages(eval_dir: Path) -> dict[int, str]:
@@ -35,15 +36,9 @@ def read_stages(eval_dir: Path) -> dict[int, str]:
 
 
 Table = tuple[list[str], list[list[str]]]
-"""A table's header and rows, as text (``markdown_table`` or ``rrlfd.eval.report.table`` renders it)."""
+"""A table's header and rows, as text (``rrlfd.eval.report``'s ``markdown_table`` or ``table`` renders it)."""
 StageMap = Mapping[int, str]
 """Held-out seed -> the furthest stage its episode reached (``read_stages``)."""
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    """The markdown lines of a table."""
-    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
-    return lines + ["| " + " | ".join(row) + " |" for row in rows]
 
 
 def count_table(order: Sequence[str], columns: Sequence[tuple[str, Sequence[str]]]) -> Table:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rrlfd.errors import DataError
-from rrlfd.eval.report import fmt_interval, fmt_seconds
+from rrlfd.eval.report import fmt_interval, fmt_seconds, markdown_table
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
 from rrlfd.experiments.table import base_options
@@ -226,8 +226,7 @@ def full_table(results: Results, paired: Sequence[Paired], method: str = RESIDUA
     rows = claim_rows(results, paired, markup=False, method=method)
     if not rows:
         return []
-    lines = [note(method), "", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    lines = [note(method), "", *markdown_table(HEADER, rows)]
     machines = seeds_by_machine(results, paired, method)
     return [*lines, "", claims_summary(results, paired, method), *(["", machines] if machines else [])]
 
@@ -262,7 +261,7 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
     pairs = claim_pairs(results, paired, method)
     if not pairs:
         return []
-    lines = ["| " + " | ".join(SHORT_HEADER) + " |", "|" + "---|" * len(SHORT_HEADER)]
+    rows = []
     for pair in pairs:
         residual = _interval(pair.residual.final, markup=False)
         cells = [
@@ -273,8 +272,8 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
             counts(pair.curve[-1]),
             _length_cell(pair),
         ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return lines
+        rows.append(cells)
+    return markdown_table(SHORT_HEADER, rows)
 
 
 def splice_claims(text: str, short: Sequence[str], full: Sequence[str], source: str) -> str:

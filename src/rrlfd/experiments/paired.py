@@ -22,6 +22,7 @@ import numpy as np
 from rrlfd import runs
 from rrlfd.errors import ConfigError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED, default_eval_dir, read_per_seed_success
+from rrlfd.eval.report import markdown_table
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
 from rrlfd.experiments.aggregates import BC_METHOD, task_rank
 from rrlfd.experiments.table import ResultRow, base_options, group_rows, reference_base
@@ -250,9 +251,7 @@ def paired_markdown(paired: Sequence[Paired], reference: str = "BC") -> list[str
     note = _PAIRED_NOTE if reference == "BC" else _METHOD_NOTE.format(reference=reference)
     header = paired_header(reference)
     lines = ["", f"### {paired_title(reference)}", "", note, ""]
-    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(c.replace("|", "\\|") for c in paired_cells(p)) + " |" for p in paired]
-    return lines
+    return lines + markdown_table(header, [[c.replace("|", "\\|") for c in paired_cells(p)] for p in paired])
 
 
 _PAIRED_NOTE = (

@@ -31,6 +31,7 @@ from rrlfd.eval.report import (
     fmt_interval,
     fmt_seconds,
     image,
+    markdown_table,
     section,
     table,
     video_section,
@@ -422,8 +423,7 @@ def markdown(
     lines = [f"# {title}", "", _method_note(results, reps), *(["", *figure_lines] if figure_lines else [])]
     groups = [(task, [v.final for v in results.of_task(task)]) for task in results.tasks]
     for name, aggs in [*groups, *([(ALL_TASKS, list(results.overall))] if results.overall else [])]:
-        lines += ["", f"### {name}", "", "| " + " | ".join(_HEADER) + " |", "|" + "---|" * len(_HEADER)]
-        lines += ["| " + " | ".join(_cells(a, markup=False)) + " |" for a in aggs]
+        lines += ["", f"### {name}", "", *markdown_table(_HEADER, [_cells(a, markup=False) for a in aggs])]
     lines += [*claims_markdown(results, paired, claims_on), *stage_lines, *paired_markdown(paired)]
     for reference, pairs in (head_to_head or {}).items():
         lines += paired_markdown(pairs, reference)

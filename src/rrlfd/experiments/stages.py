@@ -14,11 +14,11 @@ from pathlib import Path
 
 from rrlfd.envs import TASKS, stage_names
 from rrlfd.errors import DataError
+from rrlfd.eval.report import markdown_table
 from rrlfd.eval.stages import (
     StageMap,
     Table,
     count_table,
-    markdown_table,
     move_caption,
     move_table,
     read_stages,
