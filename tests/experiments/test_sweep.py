@@ -28,6 +28,7 @@ from rrlfd.experiments.sweep import (
     _canonical_table,
     _check_archived_bases,
     _schedule,
+    left_elsewhere,
     run_sweep,
 )
 from rrlfd.experiments.sweep_status import sweep_status
@@ -719,3 +720,51 @@ def test_a_sweep_refuses_to_rebuild_a_base_the_archive_holds_from_another_machin
     _check_archived_bases(SweepState(cells, out, 1, lambda line: None, archive))  # its residual runs too
     write_rows(archive / RESULTS_FILE, xeon[:1])  # nothing archived stands on the Xeon's base
     _check_archived_bases(SweepState(plan_cells(spec.only(methods=("bc",)), out), out, 1, print, archive))
+
+
+def test_cells_on_a_base_archived_from_another_machine_are_left_to_it_with_demos_only_they_need(tmp_path):
+    cells = plan_cells(_spec(tasks=["pick", "push"]), tmp_path)
+    seed0 = {"cells/pick/bc/default/seed0/run": "Xeon"}
+    left = left_elsewhere(cells, seed0, done=())  # not data/pick: seed 1 needs it
+    assert left == {"cells/pick/bc/default/seed0": "Xeon", "cells/pick/residual/default/seed0": "Xeon"}
+    both = {**seed0, "cells/pick/bc/default/seed1/run": "Xeon"}
+    left = left_elsewhere(cells, both, done=())
+    assert set(left) == {c.id for c in cells if c.task == "pick"} and set(left.values()) == {"Xeon"}
+    assert left_elsewhere(cells, seed0, done={"cells/pick/bc/default/seed0"}) == {}  # a base done here stays
+
+
+def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp_path, capsys):
+    spec, out, archive = _spec(tasks=["pick"], seeds=[0]), tmp_path / "out", tmp_path / "archive"
+    bc, residual = "cells/pick/bc/default/seed0/run", "cells/pick/residual/default/seed0/run"
+    write_rows(archive / RESULTS_FILE, [
+        dataclasses.replace(r, machine="Xeon, 2 cores, AMX")
+        for r in (_row("pick", "bc", 0, 0, bc), _row("pick", "residual", 0, 100, residual))
+    ])  # fmt: skip
+    said = []
+    summary = run_sweep(
+        spec.only(methods=("bc",)), out, archive=archive, skip_other_machines=True, say=said.append
+    )
+    assert (summary["elsewhere"], summary["ran"], summary["failed"]) == (2, 0, 0)  # the base and its demos
+    assert said[0].startswith("2 cells left to Xeon, 2 cores, AMX, where the archive's bases of them ran")
+    assert not (out / "cells").exists() and not (out / "data").exists()
+    args = [
+        "sweep",
+        str(TINY),
+        "--out",
+        str(out),
+        "--tasks",
+        "pick",
+        "--seeds",
+        "0",
+        "--archive",
+        str(archive),
+    ]
+    assert main([*args, "--status", "--skip-other-machines"]) == 0
+    printed = capsys.readouterr().out
+    assert "cells/pick/residual/default/seed0  elsewhere" in printed and "Xeon, 2 cores, AMX" in printed
+    assert json.loads(printed.splitlines()[-1])["elsewhere"] == 3
+    assert main([*args[:-2], "--skip-other-machines"]) == 2
+    assert (
+        "`--skip-other-machines` reads the archive's machines: give `--archive DIR` too."
+        in capsys.readouterr().err
+    )

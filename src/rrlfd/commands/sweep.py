@@ -45,6 +45,10 @@ class Args:
     archive: Path | None = None
     """Archive each finished cell's records (no weights; `rrlfd archive`) into this directory as it ends, e.g.
     `results/` in the repository, so they outlive the sweep's disk."""
+    skip_other_machines: bool = False
+    """With `--archive`: leave to its machine every cell whose BC base the archive holds from another one
+    (and the cells on it), instead of refusing to replace that base; run the rest (another CPU trains
+    another base from the same seed)."""
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
     status: bool = False
@@ -72,33 +76,36 @@ def run(args: Args) -> dict[str, Any]:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         summary: dict[str, Any] = {"spec": specs_name(specs), "cells": len(cells), "dry_run": True}
     elif args.status:
-        summary = _print_status(specs, args.out, args.slots, args.archive)
+        summary = _print_status(specs, args.out, args.slots, args.archive, args.skip_other_machines)
     else:
         summary = run_sweep(
             specs, args.out, slots=args.slots, backend=args.backend, threads=args.threads,
-            archive=args.archive,
+            archive=args.archive, skip_other_machines=args.skip_other_machines,
         )  # fmt: skip
     print_json_line(summary)
     return summary
 
 
-def _print_status(specs: Any, out: Path, slots: int, archive: Path | None) -> dict[str, Any]:
+def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip: bool) -> dict[str, Any]:
     from collections import Counter
 
     from rrlfd.eval.report import fmt_seconds
     from rrlfd.experiments.cells import specs_name
     from rrlfd.experiments.sweep_status import sweep_status
 
-    states = sweep_status(specs, out, archive)
+    states = sweep_status(specs, out, archive, skip)
     width = max((len(s["cell"]) for s in states), default=4)
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
         left = f"~{fmt_seconds(s['left_s'])} to go" if s["left_s"] else ""
-        if s["left_s"] == 0 and s["state"] != "done":  # it has taken longer than the cells like it
+        if s["left_s"] == 0 and s["state"] not in (
+            "done",
+            "elsewhere",
+        ):  # it has taken longer than the cells like it
             left = "past estimate"
         line = f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {left:>16}  {s['progress']}  {s['error']}"
         print(line.rstrip())
-    left = [s["left_s"] for s in states if s["state"] != "done"]
+    left = [s["left_s"] for s in states if s["state"] not in ("done", "elsewhere")]
     known = sum(x for x in left if x is not None)
     return {
         "spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states),

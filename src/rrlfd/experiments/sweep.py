@@ -32,14 +32,20 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.experiments.archive import CELL_FILE, archive_sweep, bases_replaced, replaced_bases_message
+from rrlfd.experiments.archive import (
+    CELL_FILE,
+    archive_sweep,
+    bases_elsewhere,
+    bases_replaced,
+    replaced_bases_message,
+)
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
@@ -159,6 +165,8 @@ class SweepSummary:
     reused: int = 0
     failed: int = 0
     skipped: int = 0
+    elsewhere: int = 0
+    """Cells left to the machine whose base the archive holds (``skip_other_machines``)."""
     seconds: float = 0.0
     failures: tuple[dict[str, str], ...] = ()
 
@@ -316,6 +324,7 @@ def run_sweep(
     backend: str = "local",
     threads: int = 0,
     archive: Path | None = None,
+    skip_other_machines: bool = False,
     say: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
 ) -> dict[str, Any]:
     """Run (or continue) every cell of ``spec`` into ``out``; returns the summary.
@@ -327,6 +336,8 @@ def run_sweep(
         backend: ``local`` (child processes here) or ``ray`` (Ray tasks, ``RAY_ADDRESS``'s cluster).
         threads: cores per cell (0: this machine's cores divided among the slots).
         archive: a directory each finished cell's records are archived into (``archive_sweep``) as it ends.
+        skip_other_machines: leave to their machine the cells whose BC base ``archive`` holds from another
+            one (``left_elsewhere``), instead of refusing to replace it; run the rest.
         say: where each cell's one-line outcome goes.
 
     Returns:
@@ -336,6 +347,8 @@ def run_sweep(
         raise ConfigError(f"`--slots` must be at least 1; got {slots}.")
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}.")
+    if skip_other_machines and archive is None:
+        raise ConfigError("`--skip-other-machines` reads the archive's machines: give `--archive DIR` too.")
     out = out.resolve()
     threads = cell_threads(threads, slots)
     started = time.perf_counter()
@@ -349,6 +362,8 @@ def run_sweep(
             if sweep.is_done(cell):
                 sweep.status[cell.id] = "done"
                 sweep.summary.reused += 1
+        if skip_other_machines:
+            _leave_elsewhere(sweep)
         _check_archived_bases(sweep)
         if others := sweep.other_machines():
             say(
@@ -371,6 +386,44 @@ def run_sweep(
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
 
 
+def left_elsewhere(cells: Sequence[Cell], bases: Mapping[str, str], done: Collection[str]) -> dict[str, str]:
+    """The cells not ``done`` here that are another machine's to run: cell id -> that machine.
+
+    Another CPU trains another base from the same seed, so a BC base whose record ``bases`` gives from
+    another machine (``archive.bases_elsewhere``) stays that machine's, with every cell that needs it and
+    the demos only such cells need.
+    """
+    left = {c.id: bases[c.run] for c in cells if c.kind == "bc" and c.run in bases and c.id not in done}
+    grew = True
+    while grew:  # the cells on a base left, and the cells on those
+        grew = False
+        for cell in cells:
+            machine = next((left[need] for need in cell.needs if need in left), None)
+            if machine and cell.id not in left and cell.id not in done:
+                left[cell.id], grew = machine, True
+    kept_needs = {need for cell in cells if cell.id not in left for need in cell.needs}
+    for cell in cells:
+        users = [left[c.id] for c in cells if cell.id in c.needs and c.id in left]
+        if cell.kind == "data" and users and cell.id not in kept_needs and cell.id not in done:
+            left[cell.id] = users[0]
+    return left
+
+
+def _leave_elsewhere(sweep: SweepState) -> None:
+    """Take the cells that are another machine's (``left_elsewhere``) out of this sweep, and say so."""
+    held = read_rows(sweep.archive / RESULTS_FILE) if (sweep.archive / RESULTS_FILE).is_file() else []
+    done = {cell_id for cell_id, state in sweep.status.items() if state == "done"}
+    left = left_elsewhere(sweep.cells, bases_elsewhere(held, sweep.machine), done)
+    if left:
+        sweep.cells = [cell for cell in sweep.cells if cell.id not in left]
+        sweep.summary.elsewhere = len(left)
+        machines = "; ".join(sorted(set(left.values())))
+        first = next(iter(left))
+        sweep.say(
+            f"{len(left)} cells left to {machines}, where the archive's bases of them ran ({first}, ...)"
+        )
+
+
 def _check_archived_bases(sweep: SweepState) -> None:
     """Refuse, before any cell runs, to replace an archived base that other archived runs stand on.
 
@@ -382,7 +435,8 @@ def _check_archived_bases(sweep: SweepState) -> None:
         return
     to_run = {cell.run: sweep.machine for cell in sweep.cells if sweep.status.get(cell.id) != "done"}
     if replaced := bases_replaced(read_rows(sweep.archive / RESULTS_FILE), to_run):
-        raise ConfigError(replaced_bases_message(sweep.archive, replaced, sweep.machine))
+        message = replaced_bases_message(sweep.archive, replaced, sweep.machine)
+        raise ConfigError(f"{message[:-1]}; or leave them to that machine: `--skip-other-machines`.")
 
 
 def _canonical_table(path: Path, rows: list[ResultRow], planned: set[str]) -> Path:

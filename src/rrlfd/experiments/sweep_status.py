@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
-from rrlfd.experiments.archive import CELL_FILE
+from rrlfd.experiments.archive import CELL_FILE, bases_elsewhere
 from rrlfd.experiments.cells import Cell, as_specs, plan_union
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import LOCK_FILE, SweepState
+from rrlfd.experiments.sweep import LOCK_FILE, SweepState, left_elsewhere
+from rrlfd.experiments.table import RESULTS_FILE, read_rows
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
 
 
@@ -103,15 +104,19 @@ def _seconds_left(
 
 
 def sweep_status(
-    spec: SweepSpec | Sequence[SweepSpec], out: Path, archive: Path | None = None
+    spec: SweepSpec | Sequence[SweepSpec],
+    out: Path,
+    archive: Path | None = None,
+    skip_other_machines: bool = False,
 ) -> list[dict[str, Any]]:
     """Every cell of ``spec`` (or specs) in ``out`` as it stands, in the plan's order (reads, never writes).
 
     Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
-    ``interrupted``: its sweep stopped, ``failed``, ``pending``), ``seconds`` so far, ``left_s`` (expected
-    seconds to go, from the done cells like it, here or in ``archive`` from this machine's kind; ``None``
-    where none is done), ``attempts``, its results so far (``progress``: success at each budget) and its
-    error.
+    ``interrupted``: its sweep stopped, ``failed``, ``pending``; with ``skip_other_machines``,
+    ``elsewhere``: another machine's, named in ``progress``, ``sweep.left_elsewhere``), ``seconds`` so far,
+    ``left_s`` (expected seconds to go, from the done cells like it, here or in ``archive`` from this
+    machine's kind; ``None`` where none is done), ``attempts``, its results so far (``progress``: success at
+    each budget) and its error.
     """
     out = out.resolve()
     sweep = SweepState(plan_union(as_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
@@ -130,4 +135,11 @@ def sweep_status(
     archived = archived_seconds(sweep.cells, archive, sweep.machine)
     for state, left in zip(states, _seconds_left(sweep.cells, states, archived), strict=True):
         state["left_s"] = None if left is None else round(left, 1)
+    if skip_other_machines and archive is not None and (archive / RESULTS_FILE).is_file():
+        bases = bases_elsewhere(read_rows(archive / RESULTS_FILE), sweep.machine)
+        done = {state["cell"] for state in states if state["state"] == "done"}
+        left = left_elsewhere(sweep.cells, bases, done)
+        for state in states:
+            if state["cell"] in left:
+                state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
     return states
