@@ -263,3 +263,14 @@ def test_a_panel_says_when_its_lines_stand_on_different_numbers_of_seeds():
     under_way = aggregate([r for r in table() if r.method == "bc" or r.seed < 2], reps=REPS)
     assert _seeds_label(under_way.of_task("pick")) == "2-8 seeds"  # BC on 8, the residual on 2 so far
     assert _seeds_label(aggregate(table()[:1], reps=REPS).of_task("pick")) == "1 seed"
+
+
+def test_a_legend_names_a_grid_point_in_words_as_the_claims_rows_do():
+    import dataclasses
+
+    from rrlfd.experiments.plots import _legend, _name
+
+    final = aggregate(table()[:1], reps=REPS).variants[0].final
+    five = dataclasses.replace(final, method="td3-fast", options='{"bc.data.max-episodes":5,"c":0.1}')
+    assert _name(five) == "td3-fast (5 demos, c=0.1)" and _name(five, "BC") == "BC (5 demos, c=0.1)"
+    assert _legend(final) == f"{final.method} (n={final.n})"

@@ -15,7 +15,6 @@ between marker lines of other files, so a README's table is the archive's.
 from __future__ import annotations
 
 import html
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,7 @@ from rrlfd.errors import DataError
 from rrlfd.eval.report import fmt_interval, fmt_seconds, markdown_table
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts
-from rrlfd.experiments.table import base_options
+from rrlfd.experiments.table import base_options, options_in_words
 from rrlfd.utils import atomic_write
 
 RESIDUAL = "residual"
@@ -85,14 +84,10 @@ def _interval(agg: Aggregate, markup: bool) -> str:
     return fmt_interval(agg.mean.value, agg.mean.low, agg.mean.high, markup=markup)
 
 
-_READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
-"""Base options named in words in a row's name (the others as ``key=value``)."""
-
-
 def _base_label(task: str, options: str) -> str:
     """The row's name: the task, with its base's grid point other than the default (``door (5 demos)``)."""
-    words = [_READABLE_OPTIONS.get(k, f"{k}={{}}").format(v) for k, v in json.loads(options).items()]
-    return f"{task} ({', '.join(words)})" if words else task
+    words = options_in_words(options)
+    return f"{task} ({words})" if words else task
 
 
 @dataclass(frozen=True)

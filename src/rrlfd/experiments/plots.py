@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rrlfd.experiments.aggregates import reference_variant
+from rrlfd.experiments.table import options_in_words
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -165,7 +166,7 @@ def _draw_base(ax: Axes, base: Variant, color: str) -> None:
     low, high = _bounds(base.final)
     rate = base.final.mean.value
     ax.axhspan(low, high, color=color, alpha=_BAND_ALPHA / 1.5, linewidth=0)
-    label = "BC" + base.final.label.removeprefix(base.final.method)
+    label = _name(base.final, "BC")
     linestyle = "--" if base.final.options == "{}" else ":"
     ax.axhline(rate, color=color, linestyle=linestyle, label=f"{label} (n={base.final.n})")
     # Before any learning a residual agent is its base: its curve starts from the base at frame 0.
@@ -313,5 +314,11 @@ def _seeds_label(variants: Sequence[Variant]) -> str:
     return f"{text} seed{'s' if counts[-1] > 1 else ''}"
 
 
+def _name(agg: Aggregate, method: str = "") -> str:
+    """A line's name in a legend: its method with its grid point in words (``td3-fast (5 demos)``)."""
+    words = options_in_words(agg.options)
+    return f"{method or agg.method} ({words})" if words else method or agg.method
+
+
 def _legend(agg: Aggregate) -> str:
-    return f"{agg.label} (n={agg.n})"
+    return f"{_name(agg)} (n={agg.n})"

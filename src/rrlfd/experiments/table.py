@@ -127,6 +127,15 @@ def options_json(values: Mapping[str, Any]) -> str:
     return json.dumps(dict(sorted(values.items())), separators=(",", ":"))
 
 
+READABLE_OPTIONS = {"bc.data.max-episodes": "{} demos"}
+"""Grid options named in words for a reader (the others as ``key=value``)."""
+
+
+def options_in_words(options: str) -> str:
+    """A grid point as a reader names it: ``{"bc.data.max-episodes":5}`` -> ``5 demos`` ("" for none)."""
+    return ", ".join(READABLE_OPTIONS.get(k, f"{k}={{}}").format(v) for k, v in json.loads(options).items())
+
+
 def _parse(record: Mapping[str, str], path: Path, line: int) -> ResultRow:
     try:
         length = record["success_length"]
