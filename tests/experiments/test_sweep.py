@@ -722,15 +722,23 @@ def test_a_sweep_refuses_to_rebuild_a_base_the_archive_holds_from_another_machin
     _check_archived_bases(SweepState(plan_cells(spec.only(methods=("bc",)), out), out, 1, print, archive))
 
 
-def test_cells_on_a_base_archived_from_another_machine_are_left_to_it_with_demos_only_they_need(tmp_path):
-    cells = plan_cells(_spec(tasks=["pick", "push"]), tmp_path)
-    seed0 = {"cells/pick/bc/default/seed0/run": "Xeon"}
-    left = left_elsewhere(cells, seed0, done=())  # not data/pick: seed 1 needs it
-    assert left == {"cells/pick/bc/default/seed0": "Xeon", "cells/pick/residual/default/seed0": "Xeon"}
-    both = {**seed0, "cells/pick/bc/default/seed1/run": "Xeon"}
-    left = left_elsewhere(cells, both, done=())
-    assert set(left) == {c.id for c in cells if c.task == "pick"} and set(left.values()) == {"Xeon"}
-    assert left_elsewhere(cells, seed0, done={"cells/pick/bc/default/seed0"}) == {}  # a base done here stays
+def test_a_seed_whose_bases_ran_on_another_machine_is_left_to_it_with_demos_only_it_needs(tmp_path):
+    residual = {"method": "residual", "preset": "tiny", "budgets": [100], "bases": "all"}
+    spec = _spec(
+        tasks=["pick", "push"], bc_grid={"bc.data.max-episodes": [1]}, methods={"residual": residual}
+    )
+    cells = plan_cells(spec, tmp_path)
+    base, five = "cells/pick/bc/default/seed{}/run", "cells/pick/bc/bc.data.max-episodes=1/seed{}/run"
+    xeon = [dataclasses.replace(_row("pick", "bc", 0, 0, base.format(0)), machine="Xeon")]
+    seed0 = {c.id for c in cells if c.task == "pick" and c.seed == 0}  # both bases and the runs on them
+    assert len(seed0) == 4 and left_elsewhere(cells, xeon, "here", done=()) == dict.fromkeys(seed0, "Xeon")
+    both = [*xeon, dataclasses.replace(xeon[0], seed=1, run=base.format(1))]
+    pick = {c.id for c in cells if c.task == "pick"}
+    assert set(left_elsewhere(cells, both, "here", ())) == pick  # their demos too
+    mixed = [*xeon, dataclasses.replace(_row("pick", "bc", 0, 0, five.format(0)), machine="here")]
+    left = left_elsewhere(cells, mixed, "here", ())  # a seed with a base here: only the Xeon's base is left
+    assert set(left) == {"cells/pick/bc/default/seed0", "cells/pick/residual/default/seed0"}
+    assert left_elsewhere(cells, xeon, "here", done={"cells/pick/bc/default/seed0"}) == {}  # a base done here
 
 
 def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp_path, capsys):

@@ -46,9 +46,9 @@ class Args:
     """Archive each finished cell's records (no weights; `rrlfd archive`) into this directory as it ends, e.g.
     `results/` in the repository, so they outlive the sweep's disk."""
     skip_other_machines: bool = False
-    """With `--archive`: leave to its machine every cell whose BC base the archive holds from another one
-    (and the cells on it), instead of refusing to replace that base; run the rest (another CPU trains
-    another base from the same seed)."""
+    """With `--archive`: leave to its machine every BC base the archive holds from another one, the cells on
+    it, and every cell of a task's seed whose archived bases all ran elsewhere, instead of refusing to
+    replace them; run the rest (another CPU trains another base from the same seed)."""
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
     status: bool = False

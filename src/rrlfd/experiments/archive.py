@@ -108,11 +108,6 @@ def bases_replaced(held: Sequence[ResultRow], replacing: Mapping[str, str]) -> d
     return out
 
 
-def bases_elsewhere(held: Sequence[ResultRow], machine: str) -> dict[str, str]:
-    """The BC bases that ``held`` (an archive's rows) has from another machine than ``machine``: run -> it."""
-    return {row.run: row.machine for row in held if row.method == BC_METHOD and row.machine != machine}
-
-
 def replaced_bases_message(dest: Path, replaced: Mapping[str, list[str]], machine: str) -> str:
     """The one-line refusal for ``bases_replaced``'s findings."""
     base, on_it = next(iter(replaced.items()))

@@ -32,20 +32,15 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
-from rrlfd.experiments.archive import (
-    CELL_FILE,
-    archive_sweep,
-    bases_elsewhere,
-    bases_replaced,
-    replaced_bases_message,
-)
+from rrlfd.experiments.aggregates import BC_METHOD
+from rrlfd.experiments.archive import CELL_FILE, archive_sweep, bases_replaced, replaced_bases_message
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
@@ -166,7 +161,7 @@ class SweepSummary:
     failed: int = 0
     skipped: int = 0
     elsewhere: int = 0
-    """Cells left to the machine whose base the archive holds (``skip_other_machines``)."""
+    """Cells left to the machine the archive's bases of them ran on (``skip_other_machines``)."""
     seconds: float = 0.0
     failures: tuple[dict[str, str], ...] = ()
 
@@ -336,8 +331,8 @@ def run_sweep(
         backend: ``local`` (child processes here) or ``ray`` (Ray tasks, ``RAY_ADDRESS``'s cluster).
         threads: cores per cell (0: this machine's cores divided among the slots).
         archive: a directory each finished cell's records are archived into (``archive_sweep``) as it ends.
-        skip_other_machines: leave to their machine the cells whose BC base ``archive`` holds from another
-            one (``left_elsewhere``), instead of refusing to replace it; run the rest.
+        skip_other_machines: leave to their machine the cells that ``archive``'s bases from another one
+            make that machine's (``left_elsewhere``), instead of refusing to replace them; run the rest.
         say: where each cell's one-line outcome goes.
 
     Returns:
@@ -386,21 +381,37 @@ def run_sweep(
             "backend": backend, "threads": threads, "results": str(table)}  # fmt: skip
 
 
-def left_elsewhere(cells: Sequence[Cell], bases: Mapping[str, str], done: Collection[str]) -> dict[str, str]:
-    """The cells not ``done`` here that are another machine's to run: cell id -> that machine.
+def left_elsewhere(
+    cells: Sequence[Cell], held: Sequence[ResultRow], machine: str, done: Collection[str]
+) -> dict[str, str]:
+    """The cells not ``done`` here that are another machine's to run, by ``held`` (an archive's rows).
 
-    Another CPU trains another base from the same seed, so a BC base whose record ``bases`` gives from
-    another machine (``archive.bases_elsewhere``) stays that machine's, with every cell that needs it and
-    the demos only such cells need.
+    Another CPU trains another base from the same seed, so a BC base archived from another machine stays
+    that machine's, with every cell that needs it; and a task's seed whose bases all ran on another machine
+    (none archived from this one or done here) stays that machine's whole, its other bases too, so that they
+    compare within one machine. The demos that only such cells need go with them.
+
+    Returns:
+        cell id -> the machine it is left to.
     """
-    left = {c.id: bases[c.run] for c in cells if c.kind == "bc" and c.run in bases and c.id not in done}
+    bases = {row.run: row for row in held if row.method == BC_METHOD}
+    here = {(row.task, row.seed) for row in bases.values() if row.machine == machine}
+    here |= {(cell.task, cell.seed) for cell in cells if cell.kind == "bc" and cell.id in done}
+    runs_there = {run: row.machine for run, row in bases.items() if row.machine != machine}
+    seeds_there = {(r.task, r.seed): r.machine for r in bases.values() if (r.task, r.seed) not in here}
+    left = {}
+    for cell in cells:
+        there = runs_there.get(cell.run) if cell.kind == "bc" else None
+        there = there or (seeds_there.get((cell.task, cell.seed)) if cell.kind != "data" else None)
+        if there and cell.id not in done:
+            left[cell.id] = there
     grew = True
     while grew:  # the cells on a base left, and the cells on those
         grew = False
         for cell in cells:
-            machine = next((left[need] for need in cell.needs if need in left), None)
-            if machine and cell.id not in left and cell.id not in done:
-                left[cell.id], grew = machine, True
+            there = next((left[need] for need in cell.needs if need in left), None)
+            if there and cell.id not in left and cell.id not in done:
+                left[cell.id], grew = there, True
     kept_needs = {need for cell in cells if cell.id not in left for need in cell.needs}
     for cell in cells:
         users = [left[c.id] for c in cells if cell.id in c.needs and c.id in left]
@@ -413,7 +424,7 @@ def _leave_elsewhere(sweep: SweepState) -> None:
     """Take the cells that are another machine's (``left_elsewhere``) out of this sweep, and say so."""
     held = read_rows(sweep.archive / RESULTS_FILE) if (sweep.archive / RESULTS_FILE).is_file() else []
     done = {cell_id for cell_id, state in sweep.status.items() if state == "done"}
-    left = left_elsewhere(sweep.cells, bases_elsewhere(held, sweep.machine), done)
+    left = left_elsewhere(sweep.cells, held, sweep.machine, done)
     if left:
         sweep.cells = [cell for cell in sweep.cells if cell.id not in left]
         sweep.summary.elsewhere = len(left)

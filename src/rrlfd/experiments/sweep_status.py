@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from rrlfd import runs
-from rrlfd.experiments.archive import CELL_FILE, bases_elsewhere
+from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.cells import Cell, as_specs, plan_union
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.sweep import LOCK_FILE, SweepState, left_elsewhere
@@ -136,9 +136,8 @@ def sweep_status(
     for state, left in zip(states, _seconds_left(sweep.cells, states, archived), strict=True):
         state["left_s"] = None if left is None else round(left, 1)
     if skip_other_machines and archive is not None and (archive / RESULTS_FILE).is_file():
-        bases = bases_elsewhere(read_rows(archive / RESULTS_FILE), sweep.machine)
         done = {state["cell"] for state in states if state["state"] == "done"}
-        left = left_elsewhere(sweep.cells, bases, done)
+        left = left_elsewhere(sweep.cells, read_rows(archive / RESULTS_FILE), sweep.machine, done)
         for state in states:
             if state["cell"] in left:
                 state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
