@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Every spec behind the seven-task table and the paper's comparisons in one directory, seed by seed (every
+# task's first seed before any task's second), each cell archived into results/ as it ends; the cells that
+# results/ makes another machine's (its bases of them ran there) are left to it: `--skip-other-machines`.
+# Usage: sweeps/run_all.sh OUT [rrlfd sweep flags: --max-frames 50000 --slots 2 ...]; rerun it to go on.
+# RRLFD (default `rrlfd`) is the command, ARCHIVE (default this checkout's results/) the archive.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+out=${1:?usage: sweeps/run_all.sh OUT [rrlfd sweep flags]}
+shift
+rrlfd=${RRLFD:-rrlfd}
+flags=(--out "$out" --archive "${ARCHIVE:-$(pwd)/results}" --skip-other-machines "$@")
+$rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_inputs.yaml sweeps/full_state_residual.yaml \
+  sweeps/strengths.yaml sweeps/baselines.yaml sweeps/bc_demos.yaml "${flags[@]}"
+# TD3 in bf16 where the CPU computes bf16 natively only: elsewhere it is emulated, several times slower.
+methods=(dmpo-fast dmpo-paper-nets)
+if grep -qE "avx512_bf16|amx_bf16" /proc/cpuinfo; then methods+=(td3-fast-bf16); fi
+$rrlfd sweep sweeps/learners.yaml "${flags[@]}" --methods "${methods[@]}"
