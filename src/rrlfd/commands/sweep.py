@@ -86,6 +86,10 @@ def run(args: Args) -> dict[str, Any]:
     return summary
 
 
+_NOTHING_TO_GO = ("done", "elsewhere")
+"""States of a cell that this machine has no time to spend on."""
+
+
 def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip: bool) -> dict[str, Any]:
     from collections import Counter
 
@@ -98,14 +102,13 @@ def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip:
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
         left = f"~{fmt_seconds(s['left_s'])} to go" if s["left_s"] else ""
-        if s["left_s"] == 0 and s["state"] not in (
-            "done",
-            "elsewhere",
+        if (
+            s["left_s"] == 0 and s["state"] not in _NOTHING_TO_GO
         ):  # it has taken longer than the cells like it
             left = "past estimate"
         line = f"{s['cell']:<{width}}  {s['state']:<11}  {time:>8}  {left:>16}  {s['progress']}  {s['error']}"
         print(line.rstrip())
-    left = [s["left_s"] for s in states if s["state"] not in ("done", "elsewhere")]
+    left = [s["left_s"] for s in states if s["state"] not in _NOTHING_TO_GO]
     known = sum(x for x in left if x is not None)
     return {
         "spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states),
