@@ -311,9 +311,12 @@ def test_tiny_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path):
     command = [sys.executable, "-m", "rrlfd.cli", "sweep", str(TINY), "--out", str(out), "--threads", "1"]
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 300
-    while (
-        list(_status(out).values()).count("done") < 3 and time.monotonic() < deadline and proc.poll() is None
-    ):
+
+    def midway() -> bool:  # 3 cells done and the next one started (between them, nothing is interrupted)
+        states = list(_status(out).values())
+        return states.count("done") >= 3 and "running" in states
+
+    while not midway() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
