@@ -774,6 +774,12 @@ def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp
     printed = capsys.readouterr().out
     assert "cells/pick/residual/default/seed0  elsewhere" in printed and "Xeon, 2 cores, AMX" in printed
     assert json.loads(printed.splitlines()[-1])["elsewhere"] == 3
+    assert main([*args, "--dry-run", "--skip-other-machines"]) == 0  # the plan without the Xeon's cells
+    printed = capsys.readouterr().out
+    assert "cells/pick/" not in printed and "data/pick/seed0" not in printed
+    summary = {"spec": "tiny", "cells": 0, "dry_run": True, "elsewhere": 3}
+    assert json.loads(printed.splitlines()[-1]) == summary
+    assert main([*args, "--dry-run"]) == 0 and "cells/pick/residual/default/seed0" in capsys.readouterr().out
     assert main([*args[:-2], "--skip-other-machines"]) == 2
     assert (
         "`--skip-other-machines` reads the archive's machines: give `--archive DIR` too."

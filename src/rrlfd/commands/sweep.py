@@ -62,19 +62,25 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.errors import ConfigError
     from rrlfd.experiments.cells import THREADS, plan_union, specs_name
     from rrlfd.experiments.spec import SweepSpec, select
-    from rrlfd.experiments.sweep import cell_threads, run_sweep
+    from rrlfd.experiments.sweep import SKIP_NEEDS_ARCHIVE, cell_threads, run_sweep
 
     if not args.spec:
         raise ConfigError("name a sweep spec: `rrlfd sweep SPEC.yaml --out DIR` (format: sweeps/tiny.yaml).")
     wanted = (args.tasks, args.seeds, args.methods, args.max_frames)
     specs = select([SweepSpec.from_file(path) for path in args.spec], *wanted)
+    if args.skip_other_machines and args.archive is None:
+        raise ConfigError(SKIP_NEEDS_ARCHIVE)
     if args.dry_run:
         cells, threads = plan_union(specs, args.out), str(cell_threads(args.threads, args.slots))
-        for cell in cells:
+        left = _elsewhere(specs, args.out, args.archive) if args.skip_other_machines else set()
+        for cell in (cell for cell in cells if cell.id not in left):
             print(cell.id)
             for command in cell.commands:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
-        summary: dict[str, Any] = {"spec": specs_name(specs), "cells": len(cells), "dry_run": True}
+        to_run = len(cells) - len(left)
+        summary: dict[str, Any] = {"spec": specs_name(specs), "cells": to_run, "dry_run": True}
+        if left:
+            summary["elsewhere"] = len(left)
     elif args.status:
         summary = _print_status(specs, args.out, args.slots, args.archive, args.skip_other_machines)
     else:
@@ -84,6 +90,13 @@ def run(args: Args) -> dict[str, Any]:
         )  # fmt: skip
     print_json_line(summary)
     return summary
+
+
+def _elsewhere(specs: Any, out: Path, archive: Path | None) -> set[str]:
+    """The cells a sweep with `--skip-other-machines` would leave to another machine."""
+    from rrlfd.experiments.sweep_status import sweep_status
+
+    return {s["cell"] for s in sweep_status(specs, out, archive, True) if s["state"] == "elsewhere"}
 
 
 _NOTHING_TO_GO = ("done", "elsewhere")

@@ -306,6 +306,9 @@ def _schedule(sweep: SweepState, backend: Any, slots: int) -> None:
             sweep.finish(cell, outcome)
 
 
+SKIP_NEEDS_ARCHIVE = "`--skip-other-machines` reads the archive's machines: give `--archive DIR` too."
+
+
 def cell_threads(threads: int, slots: int) -> int:
     """The cores each cell gets: ``threads``, or this machine's divided among the slots (0)."""
     return threads or max(1, usable_cores() // slots)
@@ -343,7 +346,7 @@ def run_sweep(
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose one of: {', '.join(BACKENDS)}.")
     if skip_other_machines and archive is None:
-        raise ConfigError("`--skip-other-machines` reads the archive's machines: give `--archive DIR` too.")
+        raise ConfigError(SKIP_NEEDS_ARCHIVE)
     out = out.resolve()
     threads = cell_threads(threads, slots)
     started = time.perf_counter()
