@@ -11,8 +11,11 @@ shift
 rrlfd=${RRLFD:-rrlfd}
 flags=(--out "$out" --archive "${ARCHIVE:-$(pwd)/results}" --skip-other-machines "$@")
 $rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_inputs.yaml sweeps/full_state_residual.yaml \
-  sweeps/strengths.yaml sweeps/baselines.yaml sweeps/bc_demos.yaml "${flags[@]}"
+  sweeps/strengths.yaml sweeps/baselines.yaml sweeps/bc_demos.yaml sweeps/ablations.yaml sweeps/door.yaml \
+  "${flags[@]}"
 # TD3 in bf16 where the CPU computes bf16 natively only: elsewhere it is emulated, several times slower.
 methods=(dmpo-fast dmpo-paper-nets)
 if grep -qE "avx512_bf16|amx_bf16" /proc/cpuinfo; then methods+=(td3-fast-bf16); fi
 $rrlfd sweep sweeps/learners.yaml "${flags[@]}" --methods "${methods[@]}"
+# The TD target clipped to the values a sparse success reward allows, beside td3-fast on the UR5 bases.
+$rrlfd sweep sweeps/value_bounds.yaml "${flags[@]}"
