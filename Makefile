@@ -7,7 +7,7 @@ STAMP := $(VENV)/.rrlfd-installed
 DEV_STAMP := $(VENV)/.rrlfd-dev-installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-dev quickstart test lint clean
+.PHONY: install install-dev quickstart test lint tables clean
 
 # What the quickstart needs: CPU torch, then the package. The test tools and Ray come on top for `make test`.
 $(STAMP): pyproject.toml requirements/torch-cpu.txt
@@ -35,6 +35,13 @@ test: $(DEV_STAMP)
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# The README's and docs/results.md's seven-task tables and curves from results/ (tests/test_readme.py holds the
+# tables to it): after every change to the archive.
+tables: $(STAMP)
+	$(BIN)/rrlfd results results --spec sweeps/seven_tasks.yaml --claims-on td3-fast \
+	  --claims-into README.md docs/results.md --no-videos --out runs/tables
+	cp runs/tables/figures/all_tasks_curves.png docs/figures/seven_tasks_curves.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

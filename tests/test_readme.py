@@ -44,7 +44,7 @@ def test_the_claims_tables_are_the_ones_rrlfd_results_writes_from_the_archive():
     for path in (README, root / "docs" / "results.md"):
         text = path.read_text()
         assert splice_claims(text, short, full, path.name) == text, (
-            f"{path.name}'s claims table is not results/'s; regenerate it: rrlfd results results --spec "
-            "sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md docs/results.md "
-            "--no-videos --out /tmp/report"
+            f"{path.name}'s claims table is not results/'s; regenerate it: `make tables` (rrlfd results "
+            "results --spec sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md "
+            "docs/results.md)"
         )
