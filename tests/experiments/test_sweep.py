@@ -500,6 +500,22 @@ def test_status_estimates_from_an_archive_the_cells_it_holds_from_this_machines_
     assert {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}[bc0.id] is None  # without the archive
 
 
+def test_status_estimates_a_bc_base_from_the_bases_of_its_demo_count_alone(tmp_path):
+    def left_after_the_default_base(bc_grid, out):
+        spec = _spec(seeds=[0], bc_grid=bc_grid)
+        sweep = SweepState(plan_cells(spec, out), out, 1, lambda line: None, None)
+        cell = next(c for c in sweep.cells if c.id == "cells/pick/bc/default/seed0")
+        sweep.record_path(cell).parent.mkdir(parents=True, exist_ok=True)
+        record = {"commands": sweep.stored_commands(cell), "status": "done", "seconds": 200.0}
+        runs.write_json(sweep.record_path(cell), record)
+        return {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}
+
+    fewer = left_after_the_default_base({"bc.data.max-episodes": [1]}, tmp_path / "fewer")
+    assert fewer["cells/pick/bc/bc.data.max-episodes=1/seed0"] is None  # another demo count: no estimate
+    inputs = left_after_the_default_base({"bc.data.inputs": ["none"]}, tmp_path / "inputs")
+    assert inputs["cells/pick/bc/bc.data.inputs=none/seed0"] == 200.0  # the same demos, other inputs
+
+
 @pytest.mark.slow
 def test_ray_backend_runs_the_cells_on_a_loopback_cluster(tmp_path):
     ray = pytest.importorskip("ray")

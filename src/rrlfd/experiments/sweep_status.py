@@ -54,13 +54,20 @@ def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
                      for frames, success in rows)  # fmt: skip
 
 
+def _demos(cell: Cell) -> str | None:
+    """The demos a BC cell trains on, as its command gives them (the last `--bc.data.max-episodes`)."""
+    flags = [arg for command in cell.commands for arg in command]
+    at = [i for i, arg in enumerate(flags[:-1]) if arg == "--bc.data.max-episodes"]
+    return flags[at[-1] + 1] if cell.kind == "bc" and at else None
+
+
 def _peer_keys(cell: Cell) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     """The cells whose times predict this one's: like it, at its grid point first, then at any.
 
-    Like it: the same kind, task, method and budgets (a BC base from 5 demos trains far faster than one
-    from 100, so the grid point comes first).
+    Like it: the same kind, task, method, budgets and, for BC, demos (a base from 5 demos trains far faster
+    than one from 100; BC from images only as fast as from images and state).
     """
-    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes)
+    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes, _demos(cell))
     return (*like, cell.options), like
 
 
