@@ -408,18 +408,22 @@ def left_elsewhere(
         there = there or (seeds_there.get((cell.task, cell.seed)) if cell.kind != "data" else None)
         if there and cell.id not in done:
             left[cell.id] = there
-    grew = True
-    while grew:  # the cells on a base left, and the cells on those
-        grew = False
-        for cell in cells:
-            there = next((left[need] for need in cell.needs if need in left), None)
-            if there and cell.id not in left and cell.id not in done:
-                left[cell.id], grew = there, True
+    users: dict[str, list[Cell]] = {}
+    for cell in cells:
+        for need in cell.needs:
+            users.setdefault(need, []).append(cell)
+    reach = list(left)
+    while reach:  # the cells on a base left, and the cells on those
+        there = left[cell_id := reach.pop()]
+        for user in users.get(cell_id, ()):
+            if user.id not in left and user.id not in done:
+                left[user.id] = there
+                reach.append(user.id)
     kept_needs = {need for cell in cells if cell.id not in left for need in cell.needs}
     for cell in cells:
-        users = [left[c.id] for c in cells if cell.id in c.needs and c.id in left]
-        if cell.kind == "data" and users and cell.id not in kept_needs and cell.id not in done:
-            left[cell.id] = users[0]
+        needed_by = [left[user.id] for user in users.get(cell.id, ()) if user.id in left]
+        if cell.kind == "data" and needed_by and cell.id not in kept_needs and cell.id not in done:
+            left[cell.id] = needed_by[0]
     return left
 
 
