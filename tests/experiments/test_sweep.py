@@ -500,20 +500,44 @@ def test_status_estimates_from_an_archive_the_cells_it_holds_from_this_machines_
     assert {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}[bc0.id] is None  # without the archive
 
 
-def test_status_estimates_a_bc_base_from_the_bases_of_its_demo_count_alone(tmp_path):
-    def left_after_the_default_base(bc_grid, out):
-        spec = _spec(seeds=[0], bc_grid=bc_grid)
+def test_status_estimates_a_bc_base_and_its_residual_from_cells_of_their_demo_count(tmp_path):
+    def spec_with(bc_grid):
+        return _spec(
+            tasks=["pick"],
+            seeds=[0, 1],
+            bc={"preset": "tiny", "bc.epochs": 1, "bc.data.max-episodes": 2},
+            bc_grid=bc_grid,
+            methods={"residual": {"method": "residual", "budgets": [100], "bases": "all"}},
+        )
+
+    def done(spec, out, cell_id, seconds):
         sweep = SweepState(plan_cells(spec, out), out, 1, lambda line: None, None)
-        cell = next(c for c in sweep.cells if c.id == "cells/pick/bc/default/seed0")
+        cell = next(c for c in sweep.cells if c.id == cell_id)
         sweep.record_path(cell).parent.mkdir(parents=True, exist_ok=True)
-        record = {"commands": sweep.stored_commands(cell), "status": "done", "seconds": 200.0}
+        record = {"commands": sweep.stored_commands(cell), "status": "done", "seconds": seconds}
         runs.write_json(sweep.record_path(cell), record)
+
+    def left(spec, out):
         return {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}
 
-    fewer = left_after_the_default_base({"bc.data.max-episodes": [1]}, tmp_path / "fewer")
-    assert fewer["cells/pick/bc/bc.data.max-episodes=1/seed0"] is None  # another demo count: no estimate
-    inputs = left_after_the_default_base({"bc.data.inputs": ["none"]}, tmp_path / "inputs")
-    assert inputs["cells/pick/bc/bc.data.inputs=none/seed0"] == 200.0  # the same demos, other inputs
+    demos, inputs = spec_with({"bc.data.max-episodes": [1, 4]}), spec_with({"bc.data.inputs": ["none"]})
+    for spec, out in ((demos, tmp_path / "demos"), (inputs, tmp_path / "inputs")):
+        done(spec, out, "cells/pick/bc/default/seed0", 200.0)  # 2 demos
+        done(spec, out, "cells/pick/residual/default/seed0", 500.0)
+    same = left(inputs, tmp_path / "inputs")  # the same demos, other inputs: the default base's times
+    assert same["cells/pick/bc/bc.data.inputs=none/seed0"] == 200.0
+    assert same["cells/pick/residual/bc.data.inputs=none/seed0"] == 500.0
+    first = left(demos, tmp_path / "demos")
+    assert first["cells/pick/bc/bc.data.max-episodes=1/seed0"] == 100.0  # one count done: in proportion
+    assert first["cells/pick/bc/bc.data.max-episodes=4/seed0"] == 400.0
+    assert first["cells/pick/residual/bc.data.max-episodes=1/seed0"] is None  # none on a 1-demo base yet
+    done(demos, tmp_path / "demos", "cells/pick/bc/bc.data.max-episodes=1/seed0", 150.0)
+    done(demos, tmp_path / "demos", "cells/pick/residual/bc.data.max-episodes=1/seed0", 700.0)
+    second = left(demos, tmp_path / "demos")
+    assert second["cells/pick/bc/bc.data.max-episodes=4/seed0"] == 300.0  # the line through 1 and 2 demos
+    assert second["cells/pick/bc/bc.data.max-episodes=1/seed1"] == 150.0  # its own count done: its time
+    assert second["cells/pick/residual/bc.data.max-episodes=1/seed1"] == 700.0
+    assert second["cells/pick/residual/default/seed1"] == 500.0
 
 
 @pytest.mark.slow

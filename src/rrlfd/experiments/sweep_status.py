@@ -54,21 +54,50 @@ def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
                      for frames, success in rows)  # fmt: skip
 
 
-def _demos(cell: Cell) -> str | None:
-    """The demos a BC cell trains on, as its command gives them (the last `--bc.data.max-episodes`)."""
+def _demos(cell: Cell, cells: Mapping[str, Cell]) -> str | None:
+    """The demos a BC cell trains on, as its command gives them (the last `--bc.data.max-episodes`).
+
+    An RL cell's are its base's (``None`` without one).
+    """
+    if cell.kind == "rl":
+        bases = [cells[need] for need in cell.needs if need in cells and cells[need].kind == "bc"]
+        return _demos(bases[0], cells) if bases else None
     flags = [arg for command in cell.commands for arg in command]
     at = [i for i, arg in enumerate(flags[:-1]) if arg == "--bc.data.max-episodes"]
     return flags[at[-1] + 1] if cell.kind == "bc" and at else None
 
 
-def _peer_keys(cell: Cell) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+def _peer_keys(cell: Cell, cells: Mapping[str, Cell]) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     """The cells whose times predict this one's: like it, at its grid point first, then at any.
 
-    Like it: the same kind, task, method, budgets and, for BC, demos (a base from 5 demos trains far faster
-    than one from 100; BC from images only as fast as from images and state).
+    Like it: the same kind, task, method, budgets and demos (its own, or for RL its base's: a base from 5
+    demos trains far faster than one from 100, and its residual's episodes run longer; BC from images only as
+    fast as from images and state).
     """
-    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes, _demos(cell))
+    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes, _demos(cell, cells))
     return (*like, cell.options), like
+
+
+def _scaled_by_demos(
+    cell: Cell, cells: Mapping[str, Cell], done: Mapping[tuple[Any, ...], list[float]]
+) -> float | None:
+    """A BC cell's seconds from the same task's bases of other demo counts, where none of its own is done.
+
+    A line through each count's median (training grows with the demos, the evaluation does not), or where
+    one count is done, its time in proportion; ``None`` where none is, or the demos are not a count.
+    """
+    demos = _demos(cell, cells)
+    if cell.kind != "bc" or demos is None or not demos.isdigit():
+        return None
+    task = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes)
+    points = [(int(key[-1]), statistics.median(times)) for key, times in done.items()
+              if key[:-1] == task and str(key[-1]).isdigit()]  # fmt: skip
+    if len(points) < 2:
+        return points[0][1] * int(demos) / points[0][0] if points else None
+    counts, seconds = zip(*points, strict=True)
+    slope = max(0.0, statistics.linear_regression(counts, seconds).slope)
+    intercept = max(0.0, statistics.fmean(seconds) - slope * statistics.fmean(counts))
+    return intercept + slope * int(demos)
 
 
 def archived_seconds(cells: Sequence[Cell], archive: Path | None, machine: str) -> list[float | None]:
@@ -94,19 +123,21 @@ def _seconds_left(
     0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far; the
     cells done here count, and where a cell is not, its ``archived`` time (``archived_seconds``).
     """
+    by_id = {cell.id: cell for cell in cells}
     done: dict[tuple[Any, ...], list[float]] = {}
     archived = list(archived) or [None] * len(cells)
     for cell, state, before in zip(cells, states, archived, strict=True):
         seconds = state["seconds"] if state["state"] == "done" else before
-        for key in _peer_keys(cell) if seconds is not None else ():
+        for key in _peer_keys(cell, by_id) if seconds is not None else ():
             done.setdefault(key, []).append(seconds)
     left: list[float | None] = []
     for cell, state in zip(cells, states, strict=True):
-        times = next((done[key] for key in _peer_keys(cell) if key in done), None)
+        times = next((done[key] for key in _peer_keys(cell, by_id) if key in done), None)
+        expected = _scaled_by_demos(cell, by_id, done) if times is None else statistics.median(times)
         if state["state"] == "done":
             left.append(0.0)
         else:
-            left.append(None if times is None else max(0.0, statistics.median(times) - state["seconds"]))
+            left.append(None if expected is None else max(0.0, expected - state["seconds"]))
     return left
 
 
