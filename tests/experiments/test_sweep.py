@@ -530,7 +530,7 @@ def test_status_estimates_a_bc_base_and_its_residual_from_cells_of_their_demo_co
     first = left(demos, tmp_path / "demos")
     assert first["cells/pick/bc/bc.data.max-episodes=1/seed0"] == 100.0  # one count done: in proportion
     assert first["cells/pick/bc/bc.data.max-episodes=4/seed0"] == 400.0
-    assert first["cells/pick/residual/bc.data.max-episodes=1/seed0"] is None  # none on a 1-demo base yet
+    assert first["cells/pick/residual/bc.data.max-episodes=1/seed0"] == 500.0  # none on 1 demo: any base's
     done(demos, tmp_path / "demos", "cells/pick/bc/bc.data.max-episodes=1/seed0", 150.0)
     done(demos, tmp_path / "demos", "cells/pick/residual/bc.data.max-episodes=1/seed0", 700.0)
     second = left(demos, tmp_path / "demos")

@@ -67,15 +67,17 @@ def _demos(cell: Cell, cells: Mapping[str, Cell]) -> str | None:
     return flags[at[-1] + 1] if cell.kind == "bc" and at else None
 
 
-def _peer_keys(cell: Cell, cells: Mapping[str, Cell]) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
-    """The cells whose times predict this one's: like it, at its grid point first, then at any.
+def _peer_keys(cell: Cell, cells: Mapping[str, Cell]) -> tuple[tuple[Any, ...], ...]:
+    """The cells whose times predict this one's, nearest first: like it at its grid point, then at any.
 
     Like it: the same kind, task, method, budgets and demos (its own, or for RL its base's: a base from 5
     demos trains far faster than one from 100, and its residual's episodes run longer; BC from images only as
-    fast as from images and state).
+    fast as from images and state). Last, for RL, the same method on a base of any demos (for BC the task's
+    other demo counts give ``_scaled_by_demos``).
     """
-    like = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes, _demos(cell, cells))
-    return (*like, cell.options), like
+    method = (cell.kind, cell.task, cell.method, cell.budgets, cell.episodes)
+    like = (*method, _demos(cell, cells))
+    return ((*like, cell.options), like, method) if cell.kind == "rl" else ((*like, cell.options), like)
 
 
 def _scaled_by_demos(
