@@ -10,8 +10,9 @@ out=${1:?usage: sweeps/run_all.sh OUT [rrlfd sweep flags]}
 shift
 rrlfd=${RRLFD:-rrlfd}
 flags=(--out "$out" --archive "${ARCHIVE:-$(pwd)/results}" --skip-other-machines "$@")
+# In this order within a seed: the paper's comparisons (ablations, Door's) before the bases of other demo counts.
 $rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_inputs.yaml sweeps/full_state_residual.yaml \
-  sweeps/strengths.yaml sweeps/baselines.yaml sweeps/bc_demos.yaml sweeps/ablations.yaml sweeps/door.yaml \
+  sweeps/baselines.yaml sweeps/ablations.yaml sweeps/door.yaml sweeps/strengths.yaml sweeps/bc_demos.yaml \
   "${flags[@]}"
 # TD3 in bf16 where the CPU computes bf16 natively only: elsewhere it is emulated, several times slower.
 methods=(dmpo-fast dmpo-paper-nets)
