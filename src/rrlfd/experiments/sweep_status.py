@@ -122,8 +122,9 @@ def _seconds_left(
 ) -> list[float | None]:
     """Each cell's expected seconds to go (``None`` where no cell like it is done yet).
 
-    0 when done, else the median time of the done cells like it (``_peer_keys``) less its time so far; the
-    cells done here count, and where a cell is not, its ``archived`` time (``archived_seconds``).
+    0 when done, else the median time of the done cells like it (``_peer_keys``; a BC base of a demo count
+    none has reached: ``_scaled_by_demos``) less its time so far; the cells done here count, and where a
+    cell is not, its ``archived`` time (``archived_seconds``).
     """
     by_id = {cell.id: cell for cell in cells}
     done: dict[tuple[Any, ...], list[float]] = {}
