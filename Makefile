@@ -42,6 +42,7 @@ tables: $(STAMP)
 	$(BIN)/rrlfd results results --spec sweeps/seven_tasks.yaml --claims-on td3-fast \
 	  --claims-into README.md docs/results.md --no-videos --out runs/tables
 	cp runs/tables/figures/all_tasks_curves.png docs/figures/seven_tasks_curves.png
+	cp runs/tables/figures/against_base.png docs/figures/seven_tasks_against_base.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

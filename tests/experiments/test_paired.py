@@ -18,15 +18,18 @@ from rrlfd.experiments.claims import (
     CLAIMS_BEGIN_FULL,
     CLAIMS_END,
     SHORT_HEADER,
+    base_points,
+    claim_pairs,
     claim_rows,
     claims_summary,
     paper_claims,
     seeds_by_machine,
     short_table,
     splice_claims,
+    strength_summary,
 )
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
-from rrlfd.experiments.results import CLAIMS_MD, RESULTS_MD, aggregate, write_results
+from rrlfd.experiments.results import AGAINST_BASE, CLAIMS_MD, RESULTS_MD, aggregate, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 STATES = 10
@@ -350,6 +353,29 @@ def test_a_seed_whose_bc_ran_on_another_machine_is_not_paired_with_its_residual(
     (got,) = [r for r in claim_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes), False)]
     low, high = wilson_interval(3, STATES)
     assert got[2] == f"30 % [{100 * low:.0f}, {100 * high:.0f}]", got  # BC of seed 0 alone, as paired
+
+
+def test_each_seed_of_a_claims_row_is_a_point_of_its_base_against_the_residual_on_one_machine(tmp_path):
+    def points(table):
+        return base_points(claim_pairs(aggregate(table, reps=20), pair_with_bc(None, table, successes)))
+
+    # Final (200 frames): seed 0 BC 3 -> 7 states, seed 1 5 -> 10; seed 2 has no BC.
+    assert points(rows()) == [("pick", 0.3, 0.7), ("pick", 0.5, 1.0)]
+    assert strength_summary([*points(rows()), ("door", 1.0, 1.0), ("door", 0.1, 0.05)]) == (
+        "Of 4 seed × base pairs, 2 end above their base, 1 level, 1 below. Mean gain by the base's success: "
+        "0-30 % (1): -5.0 points (-5.0 to -5.0); 30-60 % (2): +45.0 points (+40.0 to +50.0); "
+        "90-100 % (1): +0.0 points (+0.0 to +0.0)."
+    )
+    elsewhere = [replace(r, machine="other cpu") if (r.method, r.seed) == ("bc", 1) else r for r in rows()]
+    assert points(elsewhere) == [("pick", 0.3, 0.7)]
+    write_results(tmp_path, _budget_runs(tmp_path), videos=False, reps=20)
+    assert (tmp_path / AGAINST_BASE).stat().st_size > 0
+    assert f"]({AGAINST_BASE})" in (tmp_path / RESULTS_MD).read_text()
+    assert "Against the base&#x27;s strength" in (tmp_path / "index.html").read_text()
+    write_results(
+        tmp_path / "no-pairs", _budget_runs(tmp_path / "no-pairs"), videos=False, reps=20, against_bc=False
+    )
+    assert not (tmp_path / "no-pairs" / AGAINST_BASE).exists()
 
 
 def test_the_claims_say_which_machine_ran_which_seeds_where_there_are_several():

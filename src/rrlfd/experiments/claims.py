@@ -22,7 +22,7 @@ from pathlib import Path
 from rrlfd.errors import DataError
 from rrlfd.eval.report import fmt_interval, fmt_seconds, markdown_table
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
-from rrlfd.experiments.paired import Paired, counts
+from rrlfd.experiments.paired import Paired, counts, same_machine
 from rrlfd.experiments.table import base_options, options_in_words
 from rrlfd.utils import atomic_write
 
@@ -123,6 +123,21 @@ def claim_pairs(results: Results, paired: Sequence[Paired], method: str = RESIDU
             if bc is not None and curve:
                 pairs.append(ClaimPair(task, _base_label(task, options), bc, residual, tuple(curve)))
     return pairs
+
+
+def base_points(pairs: Sequence[ClaimPair]) -> list[tuple[str, float, float]]:
+    """(row name, BC's success, the method's final success) per seed of each ``claim_pairs`` row.
+
+    Only the seeds whose base and run ran on one machine (elsewhere the run did not start from that base).
+    """
+    points = []
+    for pair in pairs:
+        bases = {row.seed: row for row in pair.bc.final_rows}
+        for row in pair.residual.final_rows:
+            base = bases.get(row.seed)
+            if base is not None and same_machine(base, row):
+                points.append((pair.name, base.success, row.success))
+    return points
 
 
 def claim_rows(
@@ -269,6 +284,36 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
         ]
         rows.append(cells)
     return markdown_table(SHORT_HEADER, rows)
+
+
+STRENGTH_BANDS = (0.0, 0.3, 0.6, 0.9, 1.0)
+"""The bands of base success ``strength_summary`` groups the points in (the last includes 100 %)."""
+
+
+def strength_summary(points: Sequence[tuple[str, float, float]]) -> str:
+    """In words: how many points end above, level with and below their base, and the mean gain per band."""
+    gains = [(base, run - base) for _, base, run in points]
+    above, below = sum(g > 0 for _, g in gains), sum(g < 0 for _, g in gains)
+    parts = []
+    for low, high in zip(STRENGTH_BANDS, STRENGTH_BANDS[1:], strict=False):
+        last = high == STRENGTH_BANDS[-1]
+        band = [100 * g for b, g in gains if low <= b and (b < high or last)]
+        if band:
+            parts.append(f"{100 * low:.0f}-{100 * high:.0f} % ({len(band)}): {sum(band) / len(band):+.1f} "
+                         f"points ({min(band):+.1f} to {max(band):+.1f})")  # fmt: skip
+    return (
+        f"Of {len(gains)} seed × base pairs, {above} end above their base, {len(gains) - above - below} "
+        f"level, {below} below. Mean gain by the base's success: {'; '.join(parts)}."
+    )
+
+
+def write_short_table(path: Path, short: list[str]) -> list[str]:
+    """Write the short table (``short_table``) to ``path``, or remove an earlier report's; return it."""
+    if short:
+        path.write_text("\n".join(short) + "\n")
+    else:  # an earlier report's table would no longer be this table's
+        path.unlink(missing_ok=True)
+    return short
 
 
 def splice_claims(text: str, short: Sequence[str], full: Sequence[str], source: str) -> str:

@@ -1,4 +1,4 @@
-"""The figures of ``rrlfd results``: learning curves (a task, all tasks), final bars, grid maps, BC by flag.
+"""The figures of ``rrlfd results``: learning curves, final bars, grid maps, BC by flag, runs against bases.
 
 Every figure shows success on the held-out states aggregated over seeds (``rrlfd.experiments.results``): the
 mean with its 95 % interval (a stratified bootstrap over seeds, or one run's Wilson interval), as PNGs
@@ -294,6 +294,40 @@ def plot_against_flag(
         ax.annotate(f"n={final.n}", (xi, final.mean.value), textcoords="offset points", xytext=(4, 4))
     ax.set_xlabel(key)
     ax.set_ylabel("mean success on held-out states")
+    return _save(fig, ax, path, title)
+
+
+def plot_against_base(
+    points: Sequence[tuple[str, float, float]], path: Path, method: str, title: str = ""
+) -> Path | None:
+    """Plot each run's final success against its BC base's, one point per seed and base, with y = x.
+
+    The paper's residual-against-base figure: how the gain depends on the base's strength. Points above the
+    diagonal beat their base.
+
+    Args:
+        points: (row name, e.g. ``door (5 demos)``; the base's success; the run's final success).
+        path: the PNG to write.
+        method: the runs' method, for the y axis.
+        title: the figure title.
+
+    Returns:
+        The path written, or ``None`` without points.
+    """
+    if not points:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
+    ax.plot([0, 1], [0, 1], "--", color=_BC_COLOR, label="= its base")
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, name in enumerate(dict.fromkeys(name for name, _, _ in points)):
+        mine = [(base, run) for row, base, run in points if row == name]
+        ax.scatter(*zip(*mine, strict=True), color=cycle[i % len(cycle)], label=f"{name} (n={len(mine)})")
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_aspect("equal")
+    ax.set_xlabel("BC base's success on held-out states")
+    ax.set_ylabel(f"{method}'s final success")
+    ax.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize="small")
     return _save(fig, ax, path, title)
 
 

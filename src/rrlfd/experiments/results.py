@@ -50,6 +50,8 @@ from rrlfd.experiments.aggregates import (
 from rrlfd.experiments.claims import HEADER as CLAIMS_HEADER
 from rrlfd.experiments.claims import (
     RESIDUAL,
+    base_points,
+    claim_pairs,
     claim_rows,
     claims_markdown,
     claims_summary,
@@ -57,6 +59,8 @@ from rrlfd.experiments.claims import (
     seeds_by_machine,
     short_table,
     splice_into,
+    strength_summary,
+    write_short_table,
 )
 from rrlfd.experiments.claims import note as claims_note
 from rrlfd.experiments.paired import (
@@ -70,7 +74,14 @@ from rrlfd.experiments.paired import (
     paired_title,
     state_success,
 )
-from rrlfd.experiments.plots import plot_against_flag, plot_curves, plot_final, plot_grid, plot_task_curves
+from rrlfd.experiments.plots import (
+    plot_against_base,
+    plot_against_flag,
+    plot_curves,
+    plot_final,
+    plot_grid,
+    plot_task_curves,
+)
 from rrlfd.experiments.spec import BASE_FLAG_PREFIX
 from rrlfd.experiments.stages import NOTE as STAGES_NOTE
 from rrlfd.experiments.stages import TITLE as STAGES_TITLE
@@ -261,6 +272,9 @@ def curve_file(task: str) -> str:
 
 TASKS_CURVES = f"{FIGURES_DIR}/all_tasks_curves.png"
 """Every task's learning curves in panels of one figure, relative to the results directory."""
+AGAINST_BASE = f"{FIGURES_DIR}/against_base.png"
+"""The claims' method against its BC base, a point per seed and base, relative to the results directory."""
+AGAINST_BASE_TITLE = "Against the base's strength"
 
 
 def video_file(task: str) -> str:
@@ -496,17 +510,13 @@ def write_results(
     sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
     md = out_dir / RESULTS_MD
+    base_html, base_md = _against_base(out_dir, results, paired, claims_on)
     blocks = stage_blocks(out_dir, results, paired, claims_on)
-    sections += [_stages_section(blocks)] if blocks else []
+    sections += [*base_html, *([_stages_section(blocks)] if blocks else [])]
     figure = [f"![every task's curves]({TASKS_CURVES})"] if tasks_figure else []
-    stages = stages_markdown(blocks)
+    stages = [*base_md, *stages_markdown(blocks)]
     md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages, figure))
-    short = short_table(results, paired, claims_on)
-    claims_md = out_dir / CLAIMS_MD
-    if short:
-        claims_md.write_text("\n".join(short) + "\n")
-    else:  # an earlier report's table would no longer be this table's
-        claims_md.unlink(missing_ok=True)
+    short = write_short_table(out_dir / CLAIMS_MD, short_table(results, paired, claims_on))
     splice_into(claims_into, short, full_table(results, paired, claims_on), claims_on)
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
@@ -516,11 +526,25 @@ def write_results(
         "final": {task: _final_means(v.final for v in results.of_task(task)) for task in results.tasks},
         **({"all_tasks": _final_means(results.overall)} if results.overall else {}),
         "videos": {task: str(film.path) for task, film in films.items()},
-        **({"claims_md": str(claims_md)} if short else {}),
+        **({"claims_md": str(out_dir / CLAIMS_MD)} if short else {}),
         **({"claims_into": [str(path) for path in claims_into]} if claims_into else {}),
         **({"against_bc": _paired_summary(paired)} if paired else {}),
         **({"against": {name: _paired_summary(p) for name, p in head_to_head.items()}} if against else {}),
     }
+
+
+def _against_base(
+    out_dir: Path, results: Results, paired: Sequence[Paired], claims_on: str
+) -> tuple[list[str], list[str]]:
+    """The claims' method against its base's strength (``plots.plot_against_base``): HTML and markdown."""
+    points = base_points(claim_pairs(results, paired, claims_on))
+    title = f"{claims_on}'s final success against its BC base's, per seed and base"
+    path = plot_against_base(points, out_dir / AGAINST_BASE, claims_on, title)
+    if path is None:
+        return [], []
+    words = strength_summary(points)
+    html_section = section(AGAINST_BASE_TITLE, image(path, out_dir, title) + f"<p>{html.escape(words)}</p>")
+    return [html_section], ["", f"### {AGAINST_BASE_TITLE}", "", f"![{title}]({AGAINST_BASE})", "", words]
 
 
 def _paired_sections(results: Results, paired: Sequence[Paired], claims_on: str) -> list[str]:
