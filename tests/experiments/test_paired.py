@@ -372,10 +372,8 @@ def test_each_seed_of_a_claims_row_is_a_point_of_its_base_against_the_residual_o
     assert (tmp_path / AGAINST_BASE).stat().st_size > 0
     assert f"]({AGAINST_BASE})" in (tmp_path / RESULTS_MD).read_text()
     assert "Against the base&#x27;s strength" in (tmp_path / "index.html").read_text()
-    write_results(
-        tmp_path / "no-pairs", _budget_runs(tmp_path / "no-pairs"), videos=False, reps=20, against_bc=False
-    )
-    assert not (tmp_path / "no-pairs" / AGAINST_BASE).exists()
+    write_results(tmp_path, _budget_runs(tmp_path), videos=False, reps=20, against_bc=False)
+    assert not (tmp_path / AGAINST_BASE).exists()  # no pairs now: the earlier report's figure is gone
 
 
 def test_the_claims_say_which_machine_ran_which_seeds_where_there_are_several():

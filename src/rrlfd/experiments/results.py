@@ -541,6 +541,7 @@ def _against_base(
     title = f"{claims_on}'s final success against its BC base's, per seed and base"
     path = plot_against_base(points, out_dir / AGAINST_BASE, claims_on, title)
     if path is None:
+        (out_dir / AGAINST_BASE).unlink(missing_ok=True)  # an earlier report's would no longer be this one's
         return [], []
     words = strength_summary(points)
     html_section = section(AGAINST_BASE_TITLE, image(path, out_dir, title) + f"<p>{html.escape(words)}</p>")
