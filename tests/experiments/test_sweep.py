@@ -7,6 +7,7 @@ import dataclasses
 import itertools
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -23,12 +24,14 @@ from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.cells import flag_args, plan_cells, plan_union, spec_rows
 from rrlfd.experiments.spec import SweepSpec, select
 from rrlfd.experiments.sweep import (
+    TAKEN_FROM,
     Outcome,
     SweepState,
     _canonical_table,
     _check_archived_bases,
     _schedule,
     left_elsewhere,
+    reuse_plan,
     run_sweep,
 )
 from rrlfd.experiments.sweep_status import sweep_status
@@ -825,3 +828,37 @@ def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp
         "`--skip-other-machines` reads the archive's machines: give `--archive DIR` too."
         in capsys.readouterr().err
     )
+
+
+def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_only_where_needed(tmp_path):
+    spec, archive, quiet = _spec(tasks=["pick"], seeds=[0]), tmp_path / "archive", lambda line: None
+    bc, residual = "cells/pick/bc/default/seed0", "cells/pick/residual/default/seed0"
+    first = run_sweep(spec, tmp_path / "first", threads=1, archive=archive, say=quiet)
+    assert (first["ran"], first["archived"]) == (3, 0)
+    archived_record = (archive / bc / CELL_FILE).read_text()
+    # A lost disk: a new directory takes both runs from the archive, and collects no demos for them.
+    out, said = tmp_path / "out", []
+    states = {s["cell"]: s["state"] for s in sweep_status(spec, out, archive)}
+    assert states == {"data/pick": "archived", bc: "archived", residual: "archived"}
+    second = run_sweep(spec, out, threads=1, archive=archive, say=said.append)
+    assert (second["ran"], second["archived"], second["reused"]) == (0, 2, 0)
+    assert said[0].startswith(f"2 cells taken from {archive}") and not (out / "data").exists()
+    assert _without_times(out / RESULTS_FILE) == _without_times(tmp_path / "first" / RESULTS_FILE)
+    assert (archive / bc / CELL_FILE).read_text() == archived_record  # not archived onto itself
+    # Another machine's kind, or other commands: not taken.
+    other = SweepState(plan_cells(spec, tmp_path / "x"), tmp_path / "x", 1, quiet, archive)
+    other.machine = "Xeon, 2 cores, AMX"
+    assert reuse_plan(other).take == ()
+    longer = _spec(tasks=["pick"], seeds=[0], eval_episodes=3)
+    assert (
+        reuse_plan(SweepState(plan_cells(longer, tmp_path / "y"), tmp_path / "y", 1, quiet, archive)).take
+        == ()
+    )
+    # The residual to redo (gone here and from the archive): its base runs again for its weights, demos too.
+    shutil.rmtree(archive / residual)
+    shutil.rmtree(out / residual)
+    assert {s["cell"]: s["state"] for s in sweep_status(spec, out, archive)}[bc] == "again"
+    third = run_sweep(spec, out, threads=1, archive=archive, say=quiet)
+    assert (third["ran"], third["failed"], third["reused"]) == (3, 0, 0)
+    assert TAKEN_FROM not in json.loads((out / bc / CELL_FILE).read_text())
+    assert _without_times(out / RESULTS_FILE) == _without_times(tmp_path / "first" / RESULTS_FILE)

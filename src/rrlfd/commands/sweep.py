@@ -44,7 +44,8 @@ class Args:
     """Cores per cell: torch threads and evaluation workers (0: this machine's cores / slots)."""
     archive: Path | None = None
     """Archive each finished cell's records (no weights; `rrlfd archive`) into this directory as it ends, e.g.
-    `results/` in the repository, so they outlive the sweep's disk."""
+    `results/` in the repository, so they outlive the sweep's disk; a cell it holds done on this machine's
+    kind with the same commands is taken from it, not run, unless a cell to run needs its weights."""
     skip_other_machines: bool = False
     """With `--archive`: leave to its machine every BC base the archive holds from another one, the cells on
     it, and every cell of a task's seed whose archived bases all ran elsewhere, instead of refusing to
@@ -52,9 +53,9 @@ class Args:
     dry_run: bool = False
     """Print the cells and their commands instead of running them."""
     status: bool = False
-    """Print each cell's state (done, running, interrupted, failed, pending), its results and its expected
-    time to go (the median of the done cells like it, here and in `--archive` from this machine's kind), and
-    the total at `--slots`; run nothing."""
+    """Print each cell's state (done, running, interrupted, failed, pending; archived: to be taken from
+    `--archive`), its results and its expected time to go (the median of the done cells like it, here and in
+    `--archive` from this machine's kind), and the total at `--slots`; run nothing."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -99,7 +100,7 @@ def _elsewhere(specs: Any, out: Path, archive: Path | None) -> set[str]:
     return {s["cell"] for s in sweep_status(specs, out, archive, True) if s["state"] == "elsewhere"}
 
 
-_NOTHING_TO_GO = ("done", "elsewhere")
+_NOTHING_TO_GO = ("done", "elsewhere", "archived")
 """States of a cell that this machine has no time to spend on."""
 
 

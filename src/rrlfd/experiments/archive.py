@@ -51,7 +51,7 @@ def record_files(run_dir: Path) -> list[Path]:
     return kept
 
 
-def _copy_run(src: Path, dest: Path) -> tuple[int, int]:
+def copy_run(src: Path, dest: Path) -> tuple[int, int]:
     """Replace ``dest`` with ``src``'s records (staged beside it: a crash mid-copy leaves the old copy)."""
     staging = dest.with_name(dest.name + ".archiving")
     shutil.rmtree(staging, ignore_errors=True)
@@ -151,7 +151,7 @@ def _merge(src: Path, dest: Path, rows: list[ResultRow], run_ids: list[str]) -> 
         raise DataError(replaced_bases_message(dest, replaced, rows[0].machine))
     files = size = 0
     for run in run_ids:
-        copied, copied_bytes = _copy_run(src / run, dest / run)
+        copied, copied_bytes = copy_run(src / run, dest / run)
         files, size = files + copied, size + copied_bytes
     archived = set(run_ids)
     merged = [row for row in held if row.run not in archived] + list(rows)

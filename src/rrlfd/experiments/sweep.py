@@ -28,6 +28,7 @@ import ctypes
 import dataclasses
 import fcntl
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -40,7 +41,13 @@ from typing import Any
 from rrlfd import runs
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.experiments.aggregates import BC_METHOD
-from rrlfd.experiments.archive import CELL_FILE, archive_sweep, bases_replaced, replaced_bases_message
+from rrlfd.experiments.archive import (
+    CELL_FILE,
+    archive_sweep,
+    bases_replaced,
+    copy_run,
+    replaced_bases_message,
+)
 from rrlfd.experiments.cells import THREADS, Cell, as_specs, cell_rows, plan_union, specs_name
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, append_rows, read_rows, write_rows
@@ -162,6 +169,8 @@ class SweepSummary:
     skipped: int = 0
     elsewhere: int = 0
     """Cells left to the machine the archive's bases of them ran on (``skip_other_machines``)."""
+    archived: int = 0
+    """Cells taken from the archive, where it holds them done on this machine's kind (``reuse_plan``)."""
     seconds: float = 0.0
     failures: tuple[dict[str, str], ...] = ()
 
@@ -246,11 +255,15 @@ class SweepState:
         ran = {self.read_record(c).get("machine") for c in self.cells if self.status.get(c.id) == "done"}
         return sorted(m for m in ran if m is not None and m != self.machine)
 
-    def rows(self) -> Iterator[ResultRow]:
-        """Every finished cell's rows, in the plan's order (what the table holds, whatever ran first)."""
+    def rows(self, taken: bool = True) -> Iterator[ResultRow]:
+        """Every finished cell's rows, in the plan's order (what the table holds, whatever ran first).
+
+        ``taken=False``: without the cells taken from the archive (archiving them again copies them onto
+        themselves).
+        """
         for cell in self.cells:
             record = self.read_record(cell)
-            if record.get("status") == "done":
+            if record.get("status") == "done" and (taken or TAKEN_FROM not in record):
                 yield from (ResultRow(**row) for row in record.get("rows", []))
 
 
@@ -304,6 +317,87 @@ def _schedule(sweep: SweepState, backend: Any, slots: int) -> None:
             except Exception as err:  # the backend lost the cell (a Ray node died): the cell failed
                 outcome = Outcome(False, 0.0, f"{type(err).__name__}: {err}")
             sweep.finish(cell, outcome)
+
+
+TAKEN_FROM = "taken_from"
+"""In a cell's record: the archive it was taken from (its records, not its weights)."""
+
+
+@dataclass(frozen=True)
+class ReusePlan:
+    """What an archive spares this machine (``reuse_plan``)."""
+
+    take: tuple[str, ...] = ()
+    """Cells to take from the archive: done there on this machine's kind, with the same commands."""
+    again: tuple[str, ...] = ()
+    """Cells taken from it earlier whose weights or demos a cell to run needs: they run again."""
+    idle: tuple[str, ...] = ()
+    """Demos that only taken cells need: not collected."""
+
+
+def _archived_record(sweep: SweepState, cell: Cell) -> dict[str, Any]:
+    """``cell``'s archived record where the archive holds it done here, with the same commands, else {}."""
+    path = sweep.archive / cell.id / CELL_FILE if sweep.archive is not None else None
+    if path is None or not path.is_file() or not (sweep.archive / cell.run).is_dir():
+        return {}
+    record = runs.read_json(path)
+    same = record.get("machine") == sweep.machine and record.get("commands") == sweep.stored_commands(cell)
+    return record if record.get("status") == "done" and same else {}
+
+
+def reuse_plan(sweep: SweepState) -> ReusePlan:
+    """The cells to take from ``sweep``'s archive instead of running them, and what must run for the rest.
+
+    An archived cell from this machine's kind with the same commands gives the rows it would give again
+    (same seeds, same kernels), so it is taken as it stands if it never started here; but the archive keeps
+    no weights or demos, so a cell that one to run needs (a base under a new residual) runs, and so on down
+    what it needs.
+    """
+    if sweep.archive is None:
+        return ReusePlan()
+    pending = [cell for cell in sweep.cells if sweep.status.get(cell.id) != "done"]
+    # Only cells never started here: an interrupted or changed run keeps its own directory.
+    takeable = {cell.id for cell in pending if cell.kind != "data" and not sweep.record_path(cell).exists()
+                and _archived_record(sweep, cell)}  # fmt: skip
+    taken = {cell.id for cell in sweep.cells if sweep.status.get(cell.id) == "done"
+             and TAKEN_FROM in sweep.read_record(cell)}  # fmt: skip
+    by_id = {cell.id: cell for cell in sweep.cells}
+    reach = [cell.id for cell in pending if cell.kind != "data" and cell.id not in takeable]
+    needed: set[str] = set()
+    while reach:
+        for need in by_id[reach.pop()].needs:
+            if need in by_id and need not in needed:
+                needed.add(need)
+                reach.append(need)
+    wanted = {need for cell in sweep.cells for need in cell.needs}
+    return ReusePlan(
+        take=tuple(c.id for c in pending if c.id in takeable - needed),
+        again=tuple(c.id for c in sweep.cells if c.id in taken & needed),
+        idle=tuple(c.id for c in pending if c.kind == "data" and c.id in wanted - needed),
+    )
+
+
+def _take_from_archive(sweep: SweepState) -> None:
+    """Carry out ``reuse_plan``: copy in the cells to take, clear those to run again, drop idle demos."""
+    plan = reuse_plan(sweep)
+    by_id = {cell.id: cell for cell in sweep.cells}
+    for cell_id in plan.again:
+        shutil.rmtree(sweep.out / cell_id)
+        del sweep.status[cell_id]
+        sweep.summary.reused -= 1
+    for cell_id in plan.take:
+        cell = by_id[cell_id]
+        record = _archived_record(sweep, cell)
+        copy_run(sweep.archive / cell.run, sweep.out / cell.run)
+        runs.write_json(sweep.record_path(cell), {**record, TAKEN_FROM: str(sweep.archive)})
+        sweep.status[cell_id] = "done"
+    sweep.cells = [cell for cell in sweep.cells if cell.id not in plan.idle]
+    sweep.summary.archived = len(plan.take)
+    if plan.take or plan.again:
+        sweep.say(
+            f"{len(plan.take)} cells taken from {sweep.archive}, where they ran on this machine's kind; "
+            f"{len(plan.again)} taken earlier run again (cells to run need their weights or demos)"
+        )
 
 
 SKIP_NEEDS_ARCHIVE = "`--skip-other-machines` reads the archive's machines: give `--archive DIR` too."
@@ -362,6 +456,7 @@ def run_sweep(
                 sweep.summary.reused += 1
         if skip_other_machines:
             _leave_elsewhere(sweep)
+        _take_from_archive(sweep)
         _check_archived_bases(sweep)
         if others := sweep.other_machines():
             say(
@@ -370,7 +465,7 @@ def run_sweep(
             )
         # A cell that finished just before an interruption may not have reached the table yet.
         append_rows(out / RESULTS_FILE, sweep.rows())
-        sweep.archive_rows(list(sweep.rows()))
+        sweep.archive_rows(list(sweep.rows(taken=False)))
         runner = BACKENDS[backend](slots)
         try:
             _schedule(sweep, runner, slots)

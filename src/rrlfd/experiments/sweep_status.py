@@ -16,7 +16,7 @@ from rrlfd import runs
 from rrlfd.experiments.archive import CELL_FILE
 from rrlfd.experiments.cells import Cell, as_specs, plan_union
 from rrlfd.experiments.spec import SweepSpec
-from rrlfd.experiments.sweep import LOCK_FILE, SweepState, left_elsewhere
+from rrlfd.experiments.sweep import LOCK_FILE, SweepState, left_elsewhere, reuse_plan
 from rrlfd.experiments.table import RESULTS_FILE, read_rows
 from rrlfd.rl.residual.trainer import EVAL_HISTORY_FILE
 
@@ -50,6 +50,11 @@ def _progress(out: Path, cell: Cell, record: Mapping[str, Any]) -> str:
     history = out / cell.run / EVAL_HISTORY_FILE
     if not rows and cell.kind == "rl" and history.is_file():
         rows = [(e["frames"], e["success_rate"]) for e in runs.read_json(history)["evaluations"]]
+    return _successes(rows)
+
+
+def _successes(rows: Sequence[tuple[int, float]]) -> str:
+    """Success at each budget: ``10,000: 12.5 %, 25,000: ...`` (a BC row, at no frames: ``27.0 %``)."""
     return ", ".join(f"{frames:,}: {100 * success:.1f} %" if frames else f"{100 * success:.1f} %"
                      for frames, success in rows)  # fmt: skip
 
@@ -154,10 +159,11 @@ def sweep_status(
 
     Each: ``cell``, ``state`` (``done``, ``changed``: done with other commands, ``running``,
     ``interrupted``: its sweep stopped, ``failed``, ``pending``; with ``skip_other_machines``,
-    ``elsewhere``: another machine's, named in ``progress``, ``sweep.left_elsewhere``), ``seconds`` so far,
-    ``left_s`` (expected seconds to go, from the done cells like it, here or in ``archive`` from this
-    machine's kind; ``None`` where none is done), ``attempts``, its results so far (``progress``: success at
-    each budget) and its error.
+    ``elsewhere``: another machine's, named in ``progress``, ``sweep.left_elsewhere``; with ``archive``,
+    ``archived``: to be taken from it, ``again``: taken from it, to run again, ``sweep.reuse_plan``),
+    ``seconds`` so far, ``left_s`` (expected seconds to go, from the done cells like it, here or in
+    ``archive`` from this machine's kind; ``None`` where none is done), ``attempts``, its results so far
+    (``progress``: success at each budget) and its error.
     """
     out = out.resolve()
     sweep = SweepState(plan_union(as_specs(spec), out), out, threads=1, say=lambda line: None, archive=None)
@@ -176,10 +182,22 @@ def sweep_status(
     archived = archived_seconds(sweep.cells, archive, sweep.machine)
     for state, left in zip(states, _seconds_left(sweep.cells, states, archived), strict=True):
         state["left_s"] = None if left is None else round(left, 1)
+    done = {state["cell"] for state in states if state["state"] == "done"}
+    left = {}
     if skip_other_machines and archive is not None and (archive / RESULTS_FILE).is_file():
-        done = {state["cell"] for state in states if state["state"] == "done"}
         left = left_elsewhere(sweep.cells, read_rows(archive / RESULTS_FILE), sweep.machine, done)
-        for state in states:
-            if state["cell"] in left:
-                state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
+    sweep.cells, sweep.archive = [cell for cell in sweep.cells if cell.id not in left], archive
+    sweep.status = dict.fromkeys(done, "done")
+    plan = reuse_plan(sweep)
+    for state in states:
+        if state["cell"] in left:
+            state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
+        elif state["cell"] in plan.take or state["cell"] in plan.idle:
+            record = {} if state["cell"] in plan.idle else runs.read_json(archive / state["cell"] / CELL_FILE)
+            rows = [(row["frames"], row["success"]) for row in record.get("rows", [])]
+            state.update(state="archived", progress=_successes(rows) or "demos only archived cells need",
+                         left_s=0.0)  # fmt: skip
+        elif state["cell"] in plan.again:
+            record = runs.read_json(out / state["cell"] / CELL_FILE)
+            state.update(state="again", seconds=0.0, left_s=record.get("seconds"))
     return states
