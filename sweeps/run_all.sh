@@ -10,7 +10,11 @@ out=${1:?usage: sweeps/run_all.sh OUT [rrlfd sweep flags]}
 shift
 rrlfd=${RRLFD:-rrlfd}
 flags=(--out "$out" --archive "${ARCHIVE:-$(pwd)/results}" --skip-other-machines "$@")
-# In this order within a seed: the paper's comparisons (ablations, Door's) before the bases of other demo counts.
+# First the BC bases of every demo count (minutes each, the residual's hours): BC against the demos on all
+# seven tasks for each seed this machine runs, and the bases the comparisons stand on.
+$rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_demos.yaml sweeps/strengths.yaml "${flags[@]}" --methods bc
+# Then in this order within a seed: the paper's comparisons (ablations, Door's) before the residual on the
+# bases of other demo counts.
 $rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_inputs.yaml sweeps/full_state_residual.yaml \
   sweeps/baselines.yaml sweeps/ablations.yaml sweeps/door.yaml sweeps/strengths.yaml sweeps/bc_demos.yaml \
   "${flags[@]}"
