@@ -4,10 +4,10 @@ import re
 from pathlib import Path
 
 from rrlfd.cli import main
+from rrlfd.experiments.aggregates import aggregate
 from rrlfd.experiments.cells import spec_rows
 from rrlfd.experiments.claims import full_table, short_table, splice_claims
 from rrlfd.experiments.paired import pair_with_bc
-from rrlfd.experiments.results import aggregate
 from rrlfd.experiments.spec import SweepSpec
 from rrlfd.experiments.table import RESULTS_FILE, read_rows
 

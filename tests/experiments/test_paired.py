@@ -13,6 +13,7 @@ from rrlfd.envs import TASKS
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.protocol import DEFAULT_EVAL_SEED
 from rrlfd.eval.stats import wilson_interval
+from rrlfd.experiments.aggregates import aggregate
 from rrlfd.experiments.claims import (
     CLAIMS_BEGIN,
     CLAIMS_BEGIN_FULL,
@@ -29,7 +30,7 @@ from rrlfd.experiments.claims import (
     strength_summary,
 )
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
-from rrlfd.experiments.results import AGAINST_BASE, CLAIMS_MD, RESULTS_MD, aggregate, write_results
+from rrlfd.experiments.results import AGAINST_BASE, CLAIMS_MD, RESULTS_MD, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 STATES = 10

@@ -12,14 +12,8 @@ import pytest
 from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.stats import wilson_interval
-from rrlfd.experiments.results import (
-    ALL_TASKS,
-    RESULTS_MD,
-    TASKS_CURVES,
-    aggregate,
-    curve_file,
-    write_results,
-)
+from rrlfd.experiments.aggregates import ALL_TASKS, aggregate
+from rrlfd.experiments.results import RESULTS_MD, TASKS_CURVES, curve_file, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 EPISODES = 20

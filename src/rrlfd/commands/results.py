@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import tyro
 from tyro.conf import Positional
 
-from rrlfd.experiments.results import DEFAULT_REPS
+from rrlfd.experiments.aggregates import DEFAULT_REPS
 from rrlfd.utils import print_json_line
 
 

@@ -30,9 +30,10 @@ from rrlfd.eval.protocol import (
 )
 from rrlfd.eval.report import links_section, paired_paragraph, settings_section, stages_section
 from rrlfd.eval.stats import PairedComparison, paired_sign_test
+from rrlfd.experiments.aggregates import aggregate
 from rrlfd.experiments.paired import evaluation_dir
 from rrlfd.experiments.pipeline import train_residual
-from rrlfd.experiments.results import RESULTS_MD, aggregate, film_videos, write_results
+from rrlfd.experiments.results import RESULTS_MD, film_videos, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, row_from_evaluation, write_rows
 from rrlfd.machine import machine_name, usable_cores
 from rrlfd.policies import read_run_info
