@@ -862,3 +862,11 @@ def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_on
     assert (third["ran"], third["failed"], third["reused"]) == (3, 0, 0)
     assert TAKEN_FROM not in json.loads((out / bc / CELL_FILE).read_text())
     assert _without_times(out / RESULTS_FILE) == _without_times(tmp_path / "first" / RESULTS_FILE)
+    # Taken, then asked with other commands (a smaller budget): nothing here resumes it, so it runs from
+    # nothing, and its base with it.
+    run_sweep(spec, tmp_path / "later", threads=1, archive=archive, say=quiet)
+    capped = spec.only(max_frames=100)
+    states = {s["cell"]: s["state"] for s in sweep_status(capped, tmp_path / "later", archive)}
+    assert (states[bc], states[residual]) == ("again", "again")
+    fourth = run_sweep(capped, tmp_path / "later", threads=1, archive=archive, say=quiet)
+    assert (fourth["ran"], fourth["failed"], fourth["archived"]) == (3, 0, 0)

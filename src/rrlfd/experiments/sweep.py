@@ -330,7 +330,8 @@ class ReusePlan:
     take: tuple[str, ...] = ()
     """Cells to take from the archive: done there on this machine's kind, with the same commands."""
     again: tuple[str, ...] = ()
-    """Cells taken from it earlier whose weights or demos a cell to run needs: they run again."""
+    """Cells taken from it earlier whose weights or demos a cell to run needs, or whose commands changed:
+    they run again, from nothing."""
     idle: tuple[str, ...] = ()
     """Demos that only taken cells need: not collected."""
 
@@ -359,8 +360,9 @@ def reuse_plan(sweep: SweepState) -> ReusePlan:
     # Only cells never started here: an interrupted or changed run keeps its own directory.
     takeable = {cell.id for cell in pending if cell.kind != "data" and not sweep.record_path(cell).exists()
                 and _archived_record(sweep, cell)}  # fmt: skip
-    taken = {cell.id for cell in sweep.cells if sweep.status.get(cell.id) == "done"
-             and TAKEN_FROM in sweep.read_record(cell)}  # fmt: skip
+    taken = {cell.id for cell in sweep.cells if TAKEN_FROM in sweep.read_record(cell)}
+    # Taken with other commands (a larger budget): its run starts from nothing, as nothing here resumes it.
+    changed = {cell.id for cell in pending if cell.id in taken}
     by_id = {cell.id: cell for cell in sweep.cells}
     reach = [cell.id for cell in pending if cell.kind != "data" and cell.id not in takeable]
     needed: set[str] = set()
@@ -372,7 +374,7 @@ def reuse_plan(sweep: SweepState) -> ReusePlan:
     wanted = {need for cell in sweep.cells for need in cell.needs}
     return ReusePlan(
         take=tuple(c.id for c in pending if c.id in takeable - needed),
-        again=tuple(c.id for c in sweep.cells if c.id in taken & needed),
+        again=tuple(c.id for c in sweep.cells if c.id in (taken & needed) | changed),
         idle=tuple(c.id for c in pending if c.kind == "data" and c.id in wanted - needed),
     )
 
@@ -383,8 +385,8 @@ def _take_from_archive(sweep: SweepState) -> None:
     by_id = {cell.id: cell for cell in sweep.cells}
     for cell_id in plan.again:
         shutil.rmtree(sweep.out / cell_id)
-        del sweep.status[cell_id]
-        sweep.summary.reused -= 1
+        if sweep.status.pop(cell_id, None) == "done":
+            sweep.summary.reused -= 1
     for cell_id in plan.take:
         cell = by_id[cell_id]
         record = _archived_record(sweep, cell)

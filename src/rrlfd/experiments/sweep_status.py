@@ -179,16 +179,20 @@ def sweep_status(
             "attempts": record.get("attempts", 0), "progress": _progress(out, cell, record),
             "error": record.get("error", ""),
         })  # fmt: skip
-    archived = archived_seconds(sweep.cells, archive, sweep.machine)
-    for state, left in zip(states, _seconds_left(sweep.cells, states, archived), strict=True):
-        state["left_s"] = None if left is None else round(left, 1)
     done = {state["cell"] for state in states if state["state"] == "done"}
     left = {}
     if skip_other_machines and archive is not None and (archive / RESULTS_FILE).is_file():
         left = left_elsewhere(sweep.cells, read_rows(archive / RESULTS_FILE), sweep.machine, done)
-    sweep.cells, sweep.archive = [cell for cell in sweep.cells if cell.id not in left], archive
+    cells = sweep.cells
+    sweep.cells, sweep.archive = [cell for cell in cells if cell.id not in left], archive
     sweep.status = dict.fromkeys(done, "done")
     plan = reuse_plan(sweep)
+    for state in states:  # before the estimates: a cell to run again starts from nothing
+        if state["cell"] in plan.again:
+            state.update(state="again", seconds=0.0)
+    archived = archived_seconds(cells, archive, sweep.machine)
+    for state, seconds in zip(states, _seconds_left(cells, states, archived), strict=True):
+        state["left_s"] = None if seconds is None else round(seconds, 1)
     for state in states:
         if state["cell"] in left:
             state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
@@ -197,7 +201,4 @@ def sweep_status(
             rows = [(row["frames"], row["success"]) for row in record.get("rows", [])]
             state.update(state="archived", progress=_successes(rows) or "demos only archived cells need",
                          left_s=0.0)  # fmt: skip
-        elif state["cell"] in plan.again:
-            record = runs.read_json(out / state["cell"] / CELL_FILE)
-            state.update(state="again", seconds=0.0, left_s=record.get("seconds"))
     return states
