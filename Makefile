@@ -36,13 +36,15 @@ lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# The README's and docs/results.md's seven-task tables and curves from results/ (tests/test_readme.py holds the
+# The README's and docs/results.md's seven-task tables and curves, and BC against the demos, from results/ (tests/test_readme.py holds the
 # tables to it): after every change to the archive.
 tables: $(STAMP)
 	$(BIN)/rrlfd results results --spec sweeps/seven_tasks.yaml --claims-on td3-fast \
 	  --claims-into README.md docs/results.md --no-videos --out runs/tables
 	cp runs/tables/figures/all_tasks_curves.png docs/figures/seven_tasks_curves.png
 	cp runs/tables/figures/against_base.png docs/figures/seven_tasks_against_base.png
+	$(BIN)/rrlfd results results --spec sweeps/bc_demos.yaml --no-videos --out runs/bc_demos
+	cp runs/bc_demos/figures/all_tasks_bc_grid.png docs/figures/bc_demos.png
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -13,7 +13,7 @@ from rrlfd.cli import main
 from rrlfd.errors import ConfigError, DataError
 from rrlfd.eval.stats import wilson_interval
 from rrlfd.experiments.aggregates import ALL_TASKS, aggregate
-from rrlfd.experiments.results import RESULTS_MD, TASKS_CURVES, curve_file, write_results
+from rrlfd.experiments.results import RESULTS_MD, TASKS_BC_GRID, TASKS_CURVES, curve_file, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
 
 EPISODES = 20
@@ -198,6 +198,15 @@ def test_a_bc_grid_gets_its_figure_and_its_residuals_are_compared_with_their_own
     assert (tmp_path / "figures/pick_bc_grid.png").stat().st_size > 0
     write_results(tmp_path / "plain", table(), videos=False, reps=REPS)
     assert not (tmp_path / "plain/figures/pick_bc_grid.png").exists()  # BC without a grid: no figure
+    assert not (tmp_path / TASKS_BC_GRID).exists()  # one task's grid: its own figure alone
+    push = [dataclasses.replace(r, task="push", run=r.run.replace("pick", "push")) for r in rows]
+    write_results(tmp_path / "two", rows + push, videos=False, reps=REPS)
+    assert (tmp_path / "two" / TASKS_BC_GRID).stat().st_size > 0  # both tasks' grids in panels of one figure
+    assert (
+        f"![BC against its grid on every task]({TASKS_BC_GRID})"
+        in (tmp_path / "two" / RESULTS_MD).read_text()
+    )
+    assert TASKS_BC_GRID in referenced_files((tmp_path / "two" / "index.html").read_text())
 
 
 def test_the_default_base_joins_the_bc_grid_figure_at_the_value_its_run_took(tmp_path):

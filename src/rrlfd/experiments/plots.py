@@ -98,9 +98,7 @@ def plot_task_curves(
         where its lines have different numbers of them).
     """
     plt = _pyplot()
-    cols = min(_PANEL_COLUMNS, len(tasks))
-    rows = -(-len(tasks) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), dpi=_DPI, squeeze=False)
+    fig, axes, cols = _panels(len(tasks))
     cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     labels = dict.fromkeys(v.final.label for _, variants, _ in tasks for v in variants)
     color_of = {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
@@ -117,16 +115,32 @@ def plot_task_curves(
             ax.set_xlabel("training frames")
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             legend.setdefault(label.rsplit(" (n=", 1)[0], handle)
-    for ax in axes.flat[len(tasks) :]:
+    return _save_panels(fig, axes, len(tasks), path, title, legend)
+
+
+def _panels(count: int) -> tuple[Any, Any, int]:
+    """A figure of ``count`` panels, up to ``_PANEL_COLUMNS`` a row: the figure, its axes and the columns."""
+    cols = min(_PANEL_COLUMNS, count)
+    rows = -(-count // cols)
+    fig, axes = _pyplot().subplots(rows, cols, figsize=(3.4 * cols, 2.8 * rows), dpi=_DPI, squeeze=False)
+    return fig, axes, cols
+
+
+def _save_panels(
+    fig: Any, axes: Any, count: int, path: Path, title: str, legend: Mapping[str, Any] | None = None
+) -> Path:
+    """Blank the unused panels, title the figure, put ``legend`` (label -> handle) below it, write it."""
+    for ax in axes.flat[count:]:
         ax.set_axis_off()
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.legend(legend.values(), legend.keys(), loc="upper center", bbox_to_anchor=(0.5, 0.0),
-               ncol=min(4, len(legend)), fontsize="small")  # fmt: skip
+    if legend:
+        fig.legend(legend.values(), legend.keys(), loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                   ncol=min(4, len(legend)), fontsize="small")  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    _pyplot().close(fig)
     return path
 
 
@@ -254,6 +268,42 @@ def plot_grid(variants: Sequence[Variant], path: Path, title: str = "") -> Path 
     return _save(fig, ax, path, title, rate_axis=False)
 
 
+def _flag_points(
+    variants: Sequence[Variant], default: Mapping[str, Any] | None
+) -> tuple[str, list[tuple[Any, Variant]]] | None:
+    """The one numeric flag that tells ``variants`` apart and each one's (value, variant), by value.
+
+    ``default``: the flags of the variant without options (the default base), where known; without them that
+    variant is left out. ``None`` unless two or more variants differ in one numeric flag.
+    """
+    points = [
+        (json.loads(v.final.options) if v.final.options != "{}" else dict(default or {}), v)
+        for v in variants
+        if v.final.options != "{}" or default
+    ]
+    keys = {tuple(p) for p, _ in points}
+    if len(points) < 2 or len(keys) != 1 or len(next(iter(keys))) != 1:
+        return None
+    (key,) = next(iter(keys))
+    if not all(isinstance(p[key], (int, float)) and not isinstance(p[key], bool) for p, _ in points):
+        return None
+    return key, sorted(((p[key], variant) for p, variant in points), key=lambda point: point[0])
+
+
+def _draw_against_flag(ax: Axes, points: Sequence[tuple[Any, Variant]]) -> None:
+    """Mean success with its 95 % interval at each value, marked with its seeds, and each seed's as a dot."""
+    x = [value for value, _ in points]
+    means = np.array([v.final.mean.value for _, v in points])
+    bounds = np.array([_bounds(v.final) for _, v in points])  # [points, 2]
+    yerr = [means - bounds[:, 0], bounds[:, 1] - means]
+    ax.errorbar(x, means, yerr=yerr, fmt="o-", color=_BC_COLOR, capsize=4)
+    for value, v in points:
+        seeds = [row.success for row in v.final_rows]
+        ax.scatter([value] * len(seeds), seeds, s=10, color="black", alpha=0.5, zorder=3)
+        ax.annotate(f"n={v.final.n}", (value, v.final.mean.value), textcoords="offset points", xytext=(4, 4),
+                    fontsize="small")  # fmt: skip
+
+
 def plot_against_flag(
     variants: Sequence[Variant], path: Path, title: str = "", default: Mapping[str, Any] | None = None
 ) -> Path | None:
@@ -271,30 +321,51 @@ def plot_against_flag(
     Returns:
         The path written, or ``None`` unless two or more variants differ in one numeric flag.
     """
-    points = [
-        (json.loads(v.final.options) if v.final.options != "{}" else dict(default or {}), v.final)
-        for v in variants
-        if v.final.options != "{}" or default
-    ]
-    keys = {tuple(p) for p, _ in points}
-    if len(points) < 2 or len(keys) != 1 or len(next(iter(keys))) != 1:
+    found = _flag_points(variants, default)
+    if found is None:
         return None
-    (key,) = next(iter(keys))
-    if not all(isinstance(p[key], (int, float)) and not isinstance(p[key], bool) for p, _ in points):
-        return None
-    points.sort(key=lambda point: point[0][key])
-    x = [p[key] for p, _ in points]
-    means = np.array([f.mean.value for _, f in points])
-    bounds = np.array([_bounds(f) for _, f in points])  # [points, 2]
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=_FIGSIZE, dpi=_DPI)
-    yerr = [means - bounds[:, 0], bounds[:, 1] - means]
-    ax.errorbar(x, means, yerr=yerr, fmt="o-", color=_BC_COLOR, capsize=4)
-    for xi, (_, final) in zip(x, points, strict=True):
-        ax.annotate(f"n={final.n}", (xi, final.mean.value), textcoords="offset points", xytext=(4, 4))
+    key, points = found
+    fig, ax = _pyplot().subplots(figsize=_FIGSIZE, dpi=_DPI)
+    _draw_against_flag(ax, points)
     ax.set_xlabel(key)
-    ax.set_ylabel("mean success on held-out states")
+    ax.set_ylabel("mean success on held-out states (dots: seeds)")
     return _save(fig, ax, path, title)
+
+
+def plot_tasks_against_flag(
+    tasks: Sequence[tuple[str, Sequence[Variant], Mapping[str, Any] | None]], path: Path, title: str = ""
+) -> Path | None:
+    """Each task's ``plot_against_flag`` in a panel of one figure (the paper's BC against the demos).
+
+    Args:
+        tasks: per task its name, its BC variants and its default base's flags (``plot_against_flag``).
+        path: the PNG to write.
+        title: the figure title.
+
+    Returns:
+        The path written, or ``None`` unless two or more tasks have such a flag; a flag spanning ten times
+        or more (5 to 100 demos) is drawn on a log axis.
+    """
+    panels = [(task, variants, found) for task, variants, default in tasks
+              if (found := _flag_points(variants, default)) is not None]  # fmt: skip
+    if len(panels) < 2:
+        return None
+    fig, axes, cols = _panels(len(panels))
+    for i, (ax, (task, variants, (key, points))) in enumerate(zip(axes.flat, panels, strict=False)):
+        _draw_against_flag(ax, points)
+        values = [value for value, _ in points]
+        if min(values) > 0 and max(values) >= 10 * min(values):
+            ax.set_xscale("log")
+            ax.set_xticks(values, [f"{value:g}" for value in values])
+            ax.minorticks_off()
+        ax.set_title(f"{task} ({_seeds_label(variants)})", fontsize="medium")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if i % cols == 0:
+            ax.set_ylabel("BC success (held-out states)")
+        if i + cols >= len(panels):
+            ax.set_xlabel(key)
+    return _save_panels(fig, axes, len(panels), path, title)
 
 
 def plot_against_base(

@@ -72,6 +72,7 @@ from rrlfd.experiments.plots import (
     plot_final,
     plot_grid,
     plot_task_curves,
+    plot_tasks_against_flag,
 )
 from rrlfd.experiments.spec import BASE_FLAG_PREFIX
 from rrlfd.experiments.stages import NOTE as STAGES_NOTE
@@ -91,6 +92,8 @@ def curve_file(task: str) -> str:
 
 
 TASKS_CURVES = f"{FIGURES_DIR}/all_tasks_curves.png"
+TASKS_BC_GRID = f"{FIGURES_DIR}/all_tasks_bc_grid.png"
+"""BC against its one-flag grid (the demos) on every task that has one, in panels of one figure."""
 """Every task's learning curves in panels of one figure, relative to the results directory."""
 AGAINST_BASE = f"{FIGURES_DIR}/against_base.png"
 """The claims' method against its BC base, a point per seed and base, relative to the results directory."""
@@ -125,13 +128,24 @@ def _learners_and_bases(results: Results, task: str) -> tuple[list[Variant], lis
     return [v for v in variants if not v.is_bc], [v for v in variants if v.is_bc]
 
 
-def write_tasks_figure(out_dir: Path, results: Results) -> Path | None:
-    """Every task that has a learning curve, in one figure of panels (None with fewer than two such tasks)."""
+def write_tasks_figures(out_dir: Path, results: Results) -> list[tuple[Path, str]]:
+    """The figures of every task in panels, each with its alt text.
+
+    The learning curves of the tasks that have one, and BC against its one-flag grid (the demos) where two
+    tasks or more have one.
+    """
+    figures = []
     panels = [(task, *_learners_and_bases(results, task)) for task in results.tasks]
     panels = [panel for panel in panels if panel[1]]
-    if len(panels) < 2:
-        return None
-    return plot_task_curves(panels, out_dir / TASKS_CURVES, "success against frames")
+    if len(panels) >= 2:
+        path = plot_task_curves(panels, out_dir / TASKS_CURVES, "success against frames")
+        figures.append((path, "every task's curves"))
+    bases = [(task, _learners_and_bases(results, task)[1]) for task in results.tasks]
+    flags = [(task, variants, _default_base_flags(out_dir, variants)) for task, variants in bases]
+    title = "BC against its grid (the number of demos)"
+    if (path := plot_tasks_against_flag(flags, out_dir / TASKS_BC_GRID, title)) is not None:
+        figures.append((path, "BC against its grid on every task"))
+    return figures
 
 
 def _default_base_flags(out_dir: Path, bases: Sequence[Variant]) -> dict[str, Any] | None:
@@ -322,9 +336,9 @@ def write_results(
     out_dir.mkdir(parents=True, exist_ok=True)
     films = film_videos(out_dir, results) if videos is True else dict(videos or {})
     sections = [_task_section(out_dir, results, task, films.get(task)) for task in results.tasks]
-    tasks_figure = write_tasks_figure(out_dir, results)
+    tasks_figures = write_tasks_figures(out_dir, results)
     overall = [table(_HEADER, [_cells(a, markup=True) for a in results.overall])] if results.overall else []
-    overall += [image(tasks_figure, out_dir, "every task's curves")] if tasks_figure else []
+    overall += [image(path, out_dir, alt) for path, alt in tasks_figures]
     sections += [section(ALL_TASKS, "".join(overall))] if overall else []
     paired = pair_with_bc(out_dir, rows) if against_bc else []
     sections += _paired_sections(results, paired, claims_on)
@@ -333,7 +347,8 @@ def write_results(
     base_html, base_md = _against_base(out_dir, results, paired, claims_on)
     blocks = stage_blocks(out_dir, results, paired, claims_on)
     sections += [*base_html, *([_stages_section(blocks)] if blocks else [])]
-    figure = [f"![every task's curves]({TASKS_CURVES})"] if tasks_figure else []
+    images = [f"![{alt}]({path.relative_to(out_dir).as_posix()})" for path, alt in tasks_figures]
+    figure = ["\n\n".join(images)] if images else []
     stages = [*base_md, *stages_markdown(blocks)]
     md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages, figure))
     short = write_short_table(out_dir / CLAIMS_MD, short_table(results, paired, claims_on))
