@@ -36,8 +36,8 @@ lint: $(DEV_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# The README's and docs/results.md's seven-task tables and curves, and BC against the demos, from results/ (tests/test_readme.py holds the
-# tables to it): after every change to the archive.
+# The README's and docs/results.md's seven-task tables and curves, and BC against the demos, from results/
+# (tests/test_readme.py holds the tables to it): after every change to the archive.
 tables: $(STAMP)
 	$(BIN)/rrlfd results results --spec sweeps/seven_tasks.yaml --claims-on td3-fast \
 	  --claims-into README.md docs/results.md --no-videos --out runs/tables
