@@ -830,7 +830,9 @@ def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp
     )
 
 
-def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_only_where_needed(tmp_path):
+def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_only_where_needed(
+    tmp_path, capsys
+):
     spec, archive, quiet = _spec(tasks=["pick"], seeds=[0]), tmp_path / "archive", lambda line: None
     bc, residual = "cells/pick/bc/default/seed0", "cells/pick/residual/default/seed0"
     first = run_sweep(spec, tmp_path / "first", threads=1, archive=archive, say=quiet)
@@ -840,6 +842,21 @@ def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_on
     out, said = tmp_path / "out", []
     states = {s["cell"]: s["state"] for s in sweep_status(spec, out, archive)}
     assert states == {"data/pick": "archived", bc: "archived", residual: "archived"}
+    args = [
+        "sweep",
+        str(TINY),
+        "--out",
+        str(out),
+        "--tasks",
+        "pick",
+        "--seeds",
+        "0",
+        "--archive",
+        str(archive),
+    ]
+    assert main([*args, "--dry-run"]) == 0  # nothing to run
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert summary == {"spec": "tiny", "cells": 0, "dry_run": True, "archived": 3}
     second = run_sweep(spec, out, threads=1, archive=archive, say=said.append)
     assert (second["ran"], second["archived"], second["reused"]) == (0, 2, 0)
     assert said[0].startswith(f"2 cells taken from {archive}") and not (out / "data").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -73,15 +74,14 @@ def run(args: Args) -> dict[str, Any]:
         raise ConfigError(SKIP_NEEDS_ARCHIVE)
     if args.dry_run:
         cells, threads = plan_union(specs, args.out), str(cell_threads(args.threads, args.slots))
-        left = _elsewhere(specs, args.out, args.archive) if args.skip_other_machines else set()
+        left = _not_run(specs, args.out, args.archive, args.skip_other_machines)
         for cell in (cell for cell in cells if cell.id not in left):
             print(cell.id)
             for command in cell.commands:
                 print("    rrlfd " + " ".join(command).replace(THREADS, threads))
         to_run = len(cells) - len(left)
         summary: dict[str, Any] = {"spec": specs_name(specs), "cells": to_run, "dry_run": True}
-        if left:
-            summary["elsewhere"] = len(left)
+        summary.update(Counter(left.values()))
     elif args.status:
         summary = _print_status(specs, args.out, args.slots, args.archive, args.skip_other_machines)
     else:
@@ -93,11 +93,14 @@ def run(args: Args) -> dict[str, Any]:
     return summary
 
 
-def _elsewhere(specs: Any, out: Path, archive: Path | None) -> set[str]:
-    """The cells a sweep with `--skip-other-machines` would leave to another machine."""
+def _not_run(specs: Any, out: Path, archive: Path | None, skip: bool) -> dict[str, str]:
+    """The cells a sweep would not run, by why: left to another machine, or taken from the archive."""
     from rrlfd.experiments.sweep_status import sweep_status
 
-    return {s["cell"] for s in sweep_status(specs, out, archive, True) if s["state"] == "elsewhere"}
+    if archive is None:
+        return {}
+    states = sweep_status(specs, out, archive, skip)
+    return {s["cell"]: s["state"] for s in states if s["state"] in ("elsewhere", "archived")}
 
 
 _NOTHING_TO_GO = ("done", "elsewhere", "archived")
@@ -105,8 +108,6 @@ _NOTHING_TO_GO = ("done", "elsewhere", "archived")
 
 
 def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip: bool) -> dict[str, Any]:
-    from collections import Counter
-
     from rrlfd.eval.report import fmt_seconds
     from rrlfd.experiments.cells import specs_name
     from rrlfd.experiments.sweep_status import sweep_status
