@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from rrlfd.experiments.aggregates import reference_variant
-from rrlfd.experiments.table import options_in_words
+from rrlfd.experiments.table import READABLE_OPTIONS, options_in_words
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -290,6 +290,12 @@ def _flag_points(
     return key, sorted(((p[key], variant) for p, variant in points), key=lambda point: point[0])
 
 
+def _flag_label(key: str) -> str:
+    """A flag as an axis names it: ``demos (bc.data.max-episodes)``, else the flag."""
+    words = READABLE_OPTIONS.get(key)
+    return f"{words.format('').strip()} ({key})" if words else key
+
+
 def _draw_against_flag(ax: Axes, points: Sequence[tuple[Any, Variant]]) -> None:
     """Mean success with its 95 % interval at each value, marked with its seeds, and each seed's as a dot."""
     x = [value for value, _ in points]
@@ -327,7 +333,7 @@ def plot_against_flag(
     key, points = found
     fig, ax = _pyplot().subplots(figsize=_FIGSIZE, dpi=_DPI)
     _draw_against_flag(ax, points)
-    ax.set_xlabel(key)
+    ax.set_xlabel(_flag_label(key))
     ax.set_ylabel("mean success on held-out states (dots: seeds)")
     return _save(fig, ax, path, title)
 
@@ -364,7 +370,7 @@ def plot_tasks_against_flag(
         if i % cols == 0:
             ax.set_ylabel("BC success (held-out states)")
         if i + cols >= len(panels):
-            ax.set_xlabel(key)
+            ax.set_xlabel(_flag_label(key))
     return _save_panels(fig, axes, len(panels), path, title)
 
 
