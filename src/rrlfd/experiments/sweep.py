@@ -398,7 +398,8 @@ def _take_from_archive(sweep: SweepState) -> None:
     if plan.take or plan.again:
         sweep.say(
             f"{len(plan.take)} cells taken from {sweep.archive}, where they ran on this machine's kind; "
-            f"{len(plan.again)} taken earlier run again (cells to run need their weights or demos)"
+            f"{len(plan.again)} taken earlier run again (cells to run need their weights, or their commands "
+            "changed)"
         )
 
 
