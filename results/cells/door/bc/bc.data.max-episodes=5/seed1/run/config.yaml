@@ -1,8 +1,8 @@
 kind: bc
 task: door
 data:
-  path: /work/sweeps/pick/data/door/seed1/demos.h5
-  created: '2026-12-21T15:32:04+00:00'
+  path: /work/sweeps/s30/data/door/seed1/demos.h5
+  created: '2026-12-24T09:16:30+00:00'
   image_size: 84
 config:
   data:
@@ -39,6 +39,9 @@ config:
   bf16: true
   bf16_simulated: false
   channels_last: true
+  select_by: val_loss
+  select_episodes: 20
+  select_seed: 9000
   seed: 1
 preset: cpu
 rrlfd_version: 0.1.0
