@@ -1,8 +1,8 @@
 kind: bc
 task: push
 data:
-  path: /work/sweeps/pick/data/push/seed1/demos.h5
-  created: '2026-12-21T11:47:41+00:00'
+  path: /work/sweeps/s30/data/push/seed1/demos.h5
+  created: '2026-12-24T09:11:31+00:00'
   image_size: 84
 config:
   data:
@@ -39,6 +39,9 @@ config:
   bf16: true
   bf16_simulated: false
   channels_last: true
+  select_by: val_loss
+  select_episodes: 20
+  select_seed: 9000
   seed: 1
 preset: cpu
 rrlfd_version: 0.1.0
