@@ -787,6 +787,22 @@ def test_a_seed_whose_bases_ran_on_another_machine_is_left_to_it_with_demos_only
     assert left_elsewhere(cells, xeon, "here", done={"cells/pick/bc/default/seed0"}) == {}  # a base done here
 
 
+def _pick_seed0_args(out: Path, archive: Path) -> list[str]:
+    """`rrlfd sweep` of the tiny spec's Pick seed 0 into ``out``, archiving into ``archive``."""
+    return [
+        "sweep",
+        str(TINY),
+        "--out",
+        str(out),
+        "--tasks",
+        "pick",
+        "--seeds",
+        "0",
+        "--archive",
+        str(archive),
+    ]
+
+
 def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp_path, capsys):
     spec, out, archive = _spec(tasks=["pick"], seeds=[0]), tmp_path / "out", tmp_path / "archive"
     bc, residual = "cells/pick/bc/default/seed0/run", "cells/pick/residual/default/seed0/run"
@@ -801,18 +817,7 @@ def test_skip_other_machines_runs_none_of_another_machines_cells_and_says_so(tmp
     assert (summary["elsewhere"], summary["ran"], summary["failed"]) == (2, 0, 0)  # the base and its demos
     assert said[0].startswith("2 cells left to Xeon, 2 cores, AMX, where the archive's bases of them ran")
     assert not (out / "cells").exists() and not (out / "data").exists()
-    args = [
-        "sweep",
-        str(TINY),
-        "--out",
-        str(out),
-        "--tasks",
-        "pick",
-        "--seeds",
-        "0",
-        "--archive",
-        str(archive),
-    ]
+    args = _pick_seed0_args(out, archive)
     assert main([*args, "--status", "--skip-other-machines"]) == 0
     printed = capsys.readouterr().out
     assert "cells/pick/residual/default/seed0  elsewhere" in printed and "Xeon, 2 cores, AMX" in printed
@@ -842,18 +847,7 @@ def test_a_new_directory_takes_this_machines_archived_cells_and_reruns_a_base_on
     out, said = tmp_path / "out", []
     states = {s["cell"]: s["state"] for s in sweep_status(spec, out, archive)}
     assert states == {"data/pick": "archived", bc: "archived", residual: "archived"}
-    args = [
-        "sweep",
-        str(TINY),
-        "--out",
-        str(out),
-        "--tasks",
-        "pick",
-        "--seeds",
-        "0",
-        "--archive",
-        str(archive),
-    ]
+    args = _pick_seed0_args(out, archive)
     assert main([*args, "--dry-run"]) == 0  # nothing to run
     summary = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert summary == {"spec": "tiny", "cells": 0, "dry_run": True, "archived": 3}
