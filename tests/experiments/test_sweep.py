@@ -503,6 +503,33 @@ def test_status_estimates_from_an_archive_the_cells_it_holds_from_this_machines_
     assert {s["cell"]: s["left_s"] for s in sweep_status(spec, out)}[bc0.id] is None  # without the archive
 
 
+def test_status_scales_another_kinds_times_where_none_of_this_kind_predicts_a_cell(tmp_path, capsys):
+    spec, out, archive = _spec(), tmp_path / "out", tmp_path / "archive"  # pick and push, seeds 0-1
+    sweep = SweepState(plan_cells(spec, out), out, 1, lambda line: None, None)
+    xeon = "Xeon, 2 cores, AMX"
+    archived = {
+        "cells/pick/residual/default/seed0": (sweep.machine, 100.0),
+        "cells/pick/residual/default/seed1": (xeon, 200.0),  # cells like it on both kinds: here takes half
+        "cells/push/residual/default/seed0": (xeon, 300.0),
+        "cells/push/bc/default/seed0": (xeon, 50.0),  # no BC cell like another ran on both: no BC ratio
+    }
+    for cell_id, (machine, seconds) in archived.items():
+        (archive / cell_id).mkdir(parents=True)
+        record = {"status": "done", "seconds": seconds, "machine": machine}
+        runs.write_json(archive / cell_id / CELL_FILE, record)
+    states = {s["cell"]: s for s in sweep_status(spec, out, archive)}
+    push = states["cells/push/residual/default/seed1"]
+    assert (push["left_s"], push["estimated_from"]) == (150.0, xeon)
+    pick = states["cells/pick/residual/default/seed1"]
+    assert (pick["left_s"], pick["estimated_from"]) == (100.0, "")  # this kind's own cell like it first
+    assert states["cells/push/bc/default/seed1"]["left_s"] is None
+    assert main(["sweep", str(TINY), "--out", str(out), "--archive", str(archive), "--status"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()
+    assert any(line.startswith(push["cell"]) and "~2.5 min to go*" in line for line in printed)
+    assert any(line.startswith(f"* from the cells like it on {xeon}") for line in printed)
+    assert json.loads(printed[-1])["cells_estimated_elsewhere"] == 2  # push's residual on seeds 0 and 1
+
+
 def test_status_estimates_a_bc_base_and_its_residual_from_cells_of_their_demo_count(tmp_path):
     def spec_with(bc_grid):
         return _spec(

@@ -56,7 +56,8 @@ class Args:
     status: bool = False
     """Print each cell's state (done, running, interrupted, failed, pending; archived: to be taken from
     `--archive`), its results and its expected time to go (the median of the done cells like it, here and in
-    `--archive` from this machine's kind), and the total at `--slots`; run nothing."""
+    `--archive` from this machine's kind, else another kind's scaled: marked *), and the total at `--slots`;
+    run nothing."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -116,7 +117,7 @@ def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip:
     width = max((len(s["cell"]) for s in states), default=4)
     for s in states:
         time = fmt_seconds(s["seconds"]) if s["seconds"] else ""
-        left = f"~{fmt_seconds(s['left_s'])} to go" if s["left_s"] else ""
+        left = f"~{fmt_seconds(s['left_s'])} to go{'*' if s['estimated_from'] else ''}" if s["left_s"] else ""
         if (
             s["left_s"] == 0 and s["state"] not in _NOTHING_TO_GO
         ):  # it has taken longer than the cells like it
@@ -125,8 +126,15 @@ def _print_status(specs: Any, out: Path, slots: int, archive: Path | None, skip:
         print(line.rstrip())
     left = [s["left_s"] for s in states if s["state"] not in _NOTHING_TO_GO]
     known = sum(x for x in left if x is not None)
+    scaled = sorted({s["estimated_from"] for s in states if s["left_s"] and s["estimated_from"]})
+    if scaled:
+        print(
+            f"* from the cells like it on {', '.join(scaled)}, scaled by how long the cells both kinds ran "
+            "took here against there (rough: the ratio varies by task)"
+        )
     return {
         "spec": specs_name(specs), "cells": len(states), **Counter(s["state"] for s in states),
         "left_s": round(known, 1), "left_wall_s": round(known / slots, 1),
         "cells_without_estimate": sum(x is None for x in left),
+        "cells_estimated_elsewhere": sum(bool(s["estimated_from"] and s["left_s"]) for s in states),
     }  # fmt: skip

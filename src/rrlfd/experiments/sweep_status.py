@@ -107,45 +107,90 @@ def _scaled_by_demos(
     return intercept + slope * int(demos)
 
 
-def archived_seconds(cells: Sequence[Cell], archive: Path | None, machine: str) -> list[float | None]:
-    """Each cell's time as ``archive`` recorded it (``rrlfd sweep --archive``) where it ran on ``machine``.
+def archived_seconds(cells: Sequence[Cell], archive: Path | None) -> list[tuple[str, float] | None]:
+    """Each cell's machine and time as ``archive`` recorded them (``rrlfd sweep --archive``).
 
-    ``None`` where the archive has no such record: another machine's times would mislead (an AVX2 CPU trains
-    BC in fp32, several times slower than one with native bf16).
+    ``None`` where the archive holds no finished record of it.
     """
-    times: list[float | None] = []
+    times: list[tuple[str, float] | None] = []
     for cell in cells:
         path = None if archive is None else archive / cell.id / CELL_FILE
         record = runs.read_json(path) if path is not None and path.is_file() else {}
-        ran_here = record.get("status") == "done" and record.get("machine") == machine
-        times.append(float(record["seconds"]) if ran_here and "seconds" in record else None)
+        done = record.get("status") == "done" and "seconds" in record and "machine" in record
+        times.append((record["machine"], float(record["seconds"])) if done else None)
     return times
 
 
-def _seconds_left(
-    cells: Sequence[Cell], states: Sequence[dict[str, Any]], archived: Sequence[float | None] = ()
-) -> list[float | None]:
-    """Each cell's expected seconds to go (``None`` where no cell like it is done yet).
+_Times = dict[tuple[Any, ...], list[float]]
+"""Done cells' seconds by the keys of ``_peer_keys``."""
 
+
+def _speed_ratio(here: _Times, there: _Times, kind: str) -> float | None:
+    """How long this machine's kind takes against another's for cells of ``kind`` (``None``: unknown).
+
+    The median, over the cells like each other that both have done (the same task, method, budgets, demos
+    and options; other seeds), of their times' ratio. An AVX2 CPU trains BC in fp32 and one with native
+    bf16 in bf16, so BC and RL cells get a ratio each.
+    """
+    ratios = [statistics.median(here[key]) / statistics.median(there[key]) for key in there
+              if key in here and key[0] == kind and len(key) == _MOST_LIKE]  # fmt: skip
+    return statistics.median(ratios) if ratios else None
+
+
+_MOST_LIKE = 7
+"""The length of ``_peer_keys``' first key: kind, task, method, budgets, episodes, demos and options."""
+
+
+def _from_other_machines(
+    cell: Cell, cells: Mapping[str, Cell], here: _Times, elsewhere: Mapping[str, _Times]
+) -> tuple[float, str] | None:
+    """A cell's seconds from another machine kind's cells like it, times that kind's ``_speed_ratio``.
+
+    For a cell that no cell like it done on this machine's kind predicts: rough (the ratio varies from task
+    to task), and marked as such where it is printed.
+    """
+    for key in _peer_keys(cell, cells):
+        for machine, there in elsewhere.items():
+            ratio = _speed_ratio(here, there, cell.kind) if key in there else None
+            if ratio is not None:
+                return statistics.median(there[key]) * ratio, machine
+    return None
+
+
+def _seconds_left(
+    cells: Sequence[Cell],
+    states: Sequence[dict[str, Any]],
+    machine: str,
+    archived: Sequence[tuple[str, float] | None] = (),
+) -> list[tuple[float | None, str]]:
+    """Each cell's expected seconds to go (``None``: no cell like it is done), and whose cells gave it.
+
+    The second of each pair is the machine kind whose cells gave the estimate where another one's did,
+    else ``""``.
     0 when done, else the median time of the done cells like it (``_peer_keys``; a BC base of a demo count
     none has reached: ``_scaled_by_demos``) less its time so far; the cells done here count, and where a
-    cell is not, its ``archived`` time (``archived_seconds``).
+    cell is not, its ``archived`` time from this ``machine``'s kind; where none of those predicts it,
+    another kind's, scaled (``_from_other_machines``).
     """
     by_id = {cell.id: cell for cell in cells}
-    done: dict[tuple[Any, ...], list[float]] = {}
+    here: _Times = {}
+    elsewhere: dict[str, _Times] = {}
     archived = list(archived) or [None] * len(cells)
     for cell, state, before in zip(cells, states, archived, strict=True):
-        seconds = state["seconds"] if state["state"] == "done" else before
-        for key in _peer_keys(cell, by_id) if seconds is not None else ():
-            done.setdefault(key, []).append(seconds)
-    left: list[float | None] = []
+        ran = (machine, state["seconds"]) if state["state"] == "done" else before
+        times = None if ran is None else here if ran[0] == machine else elsewhere.setdefault(ran[0], {})
+        for key in _peer_keys(cell, by_id) if ran is not None else ():
+            times.setdefault(key, []).append(ran[1])
+    left: list[tuple[float | None, str]] = []
     for cell, state in zip(cells, states, strict=True):
-        times = next((done[key] for key in _peer_keys(cell, by_id) if key in done), None)
-        expected = _scaled_by_demos(cell, by_id, done) if times is None else statistics.median(times)
+        times = next((here[key] for key in _peer_keys(cell, by_id) if key in here), None)
+        expected = _scaled_by_demos(cell, by_id, here) if times is None else statistics.median(times)
+        scaled = None if expected is not None else _from_other_machines(cell, by_id, here, elsewhere)
+        expected, source = scaled if scaled is not None else (expected, "")
         if state["state"] == "done":
-            left.append(0.0)
+            left.append((0.0, ""))
         else:
-            left.append(None if expected is None else max(0.0, expected - state["seconds"]))
+            left.append((None if expected is None else max(0.0, expected - state["seconds"]), source))
     return left
 
 
@@ -162,7 +207,8 @@ def sweep_status(
     ``elsewhere``: another machine's, named in ``progress``, ``sweep.left_elsewhere``; with ``archive``,
     ``archived``: to be taken from it, ``again``: taken from it, to run again, ``sweep.reuse_plan``),
     ``seconds`` so far, ``left_s`` (expected seconds to go, from the done cells like it, here or in
-    ``archive`` from this machine's kind; ``None`` where none is done), ``attempts``, its results so far
+    ``archive`` from this machine's kind, else another kind's scaled, named in ``estimated_from``; ``None``
+    where none is done), ``attempts``, its results so far
     (``progress``: success at each budget) and its error.
     """
     out = out.resolve()
@@ -190,12 +236,14 @@ def sweep_status(
     for state in states:  # before the estimates: a cell to run again starts from nothing
         if state["cell"] in plan.again:
             state.update(state="again", seconds=0.0)
-    archived = archived_seconds(cells, archive, sweep.machine)
-    for state, seconds in zip(states, _seconds_left(cells, states, archived), strict=True):
+    archived = archived_seconds(cells, archive)
+    estimates = _seconds_left(cells, states, sweep.machine, archived)
+    for state, (seconds, source) in zip(states, estimates, strict=True):
         state["left_s"] = None if seconds is None else round(seconds, 1)
+        state["estimated_from"] = source
     for state in states:
         if state["cell"] in left:
-            state.update(state="elsewhere", progress=left[state["cell"]], left_s=None)
+            state.update(state="elsewhere", progress=left[state["cell"]], left_s=None, estimated_from="")
         elif state["cell"] in plan.take or state["cell"] in plan.idle:
             record = {} if state["cell"] in plan.idle else runs.read_json(archive / state["cell"] / CELL_FILE)
             rows = [(row["frames"], row["success"]) for row in record.get("rows", [])]
