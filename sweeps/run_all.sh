@@ -13,11 +13,11 @@ flags=(--out "$out" --archive "${ARCHIVE:-$(pwd)/results}" --skip-other-machines
 # First the BC bases of every demo count (minutes each, the residual's hours): BC against the demos on all
 # seven tasks for each seed this machine runs, and the bases the comparisons stand on.
 $rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_demos.yaml sweeps/strengths.yaml "${flags[@]}" --methods bc
-# Then in this order within a seed: the paper's comparisons (ablations, Door's) before the residual on the
-# bases of other demo counts.
+# Then the rest of the seven-task claim on every seed (the full-state residual beside it, the residual on the
+# bases of other demo counts), before the paper's comparisons (baselines, ablations, Door's) on every seed.
 $rrlfd sweep sweeps/seven_tasks.yaml sweeps/bc_inputs.yaml sweeps/full_state_residual.yaml \
-  sweeps/baselines.yaml sweeps/ablations.yaml sweeps/door.yaml sweeps/strengths.yaml sweeps/bc_demos.yaml \
-  "${flags[@]}"
+  sweeps/strengths.yaml sweeps/bc_demos.yaml "${flags[@]}"
+$rrlfd sweep sweeps/seven_tasks.yaml sweeps/baselines.yaml sweeps/ablations.yaml sweeps/door.yaml "${flags[@]}"
 # TD3 in bf16 where the CPU computes bf16 natively only: elsewhere it is emulated, several times slower.
 methods=(dmpo-fast dmpo-paper-nets)
 if grep -qE "avx512_bf16|amx_bf16" /proc/cpuinfo; then methods+=(td3-fast-bf16); fi
