@@ -246,6 +246,11 @@ CASES = [
         "needs a block of the claims table",
     ),
     (
+        "methods into a file without markers",
+        "results {ws}/table --methods-into {ws}/notes.txt",
+        "needs a block of the methods table",
+    ),
+    (
         "archive a base from another machine under archived runs",
         "archive {ws}/other_sweep --to {ws}/archive",
         "bc ran on another machine than other cpu, and 1 archived run(s) stand on it",

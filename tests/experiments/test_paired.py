@@ -29,6 +29,7 @@ from rrlfd.experiments.claims import (
     splice_claims,
     strength_summary,
 )
+from rrlfd.experiments.methods_table import METHODS_BEGIN, METHODS_END, method_rows, methods_table
 from rrlfd.experiments.paired import evaluation_dir, pair_with_bc, pair_with_method, paired_markdown
 from rrlfd.experiments.results import AGAINST_BASE, CLAIMS_MD, RESULTS_MD, write_results
 from rrlfd.experiments.table import RESULTS_FILE, ResultRow, options_json, write_rows
@@ -435,3 +436,47 @@ def test_splicing_the_claims_keeps_the_rest_and_refuses_markers_without_their_pa
     for bad in ("a\nb\n", f"{CLAIMS_END}\n{CLAIMS_BEGIN}\n", f"{CLAIMS_BEGIN}\nx\n", nested):
         with pytest.raises(DataError, match=r"R needs a block of the claims table"):
             splice_claims(bad, ["new"], ["full"], "R")
+
+
+def test_the_methods_table_has_each_rl_method_at_its_final_budget_against_the_same_seeds_bc():
+    table = [*rows(), row("residual", 0, 100, {0, 1, 2, 3}, **{"bc.data.max-episodes": 5})]
+    table.append(row("bc", 0, 0, {0}, **{"bc.data.max-episodes": 5}))
+    got = {
+        tuple(r[:2]): r for r in method_rows(aggregate(table, reps=20), pair_with_bc(None, table, successes))
+    }
+    assert list(got) == [("pick", "residual"), ("pick", "residual (5 demos)"), ("pick", "scratch-state")]
+    residual_row = got[("pick", "residual")]
+    assert residual_row[2:4] == ["3", "200"]  # its final budget, three seeds (seed 2's has no BC to pair)
+    assert residual_row[5].startswith("**60 % [") and residual_row[6] == f"9 / 0, p = {sign_p(9, 0):.2g}"
+    assert residual_row[7] == f"{(30 / 40 + 40 / 50) / 2:.2f} ×"
+    few = got[("pick", "residual (5 demos)")]  # against its own base, not the default one
+    low, high = wilson_interval(1, STATES)
+    assert (
+        few[4] == f"10 % [{100 * low:.0f}, {100 * high:.0f}]" and few[6] == f"3 / 0, p = {sign_p(3, 0):.2g}"
+    )
+    scratch = got[("pick", "scratch-state")]
+    assert (
+        scratch[5] == "0 % [0, 28]" and scratch[6] == f"0 / 3, p = {sign_p(0, 3):.2g}" and scratch[7] == "–"
+    )
+    assert methods_table(aggregate(table[:3], reps=20), []) == []  # BC alone: nothing to write
+
+
+def test_the_methods_table_is_written_between_a_files_markers_and_a_file_without_them_is_refused(
+    tmp_path, capsys
+):
+    write_rows(tmp_path / RESULTS_FILE, _budget_runs(tmp_path, "td3-fast"))
+    doc, bare = tmp_path / "doc.md", tmp_path / "bare.md"
+    doc.write_text(f"a\n{METHODS_BEGIN}\nold\n{METHODS_END}\nb\n")
+    bare.write_text("no markers\n")
+    argv = ["results", str(tmp_path), "--no-videos", "--reps", "20"]
+    assert main([*argv, "--methods-into", str(doc)]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["methods_into"] == [str(doc)]
+    lines = doc.read_text().splitlines()
+    assert lines[:2] == ["a", METHODS_BEGIN] and lines[-2:] == [METHODS_END, "b"] and "old" not in lines
+    assert (
+        "| pick | td3-fast | 1 | 200 | 10 % [2, 40] | 40 % [17, 69] | 3 / 0, p = 0.25 | 1.00 × |"
+        in "\n".join(lines)
+    )
+    assert main([*argv, "--methods-into", str(bare)]) == 2
+    assert "needs a block of the methods table" in capsys.readouterr().err
+    assert bare.read_text() == "no markers\n"

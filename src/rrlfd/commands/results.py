@@ -49,6 +49,10 @@ class Args:
     """Also write the claims table into these files, between their lines `<!-- rrlfd results --claims-into:
     begin -->` (the short table of `claims.md`, a README's) or `<!-- rrlfd results --claims-into: begin full
     -->` (the full one) and `<!-- rrlfd results --claims-into: end -->`."""
+    methods_into: tuple[Path, ...] = ()
+    """Also write every RL method against its BC at its final budget (one row each) into these files,
+    between their lines `<!-- rrlfd results --methods-into: begin -->` and `<!-- rrlfd results
+    --methods-into: end -->`."""
 
 
 def run(args: Args) -> dict[str, Any]:
@@ -56,12 +60,16 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.errors import DataError
     from rrlfd.experiments.cells import spec_rows
     from rrlfd.experiments.claims import claims_target
+    from rrlfd.experiments.methods_table import METHODS_BEGIN, METHODS_END, METHODS_TABLE
     from rrlfd.experiments.results import write_results
     from rrlfd.experiments.spec import SweepSpec
+    from rrlfd.experiments.splice import marked_file
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     for path in args.claims_into:  # a file without its markers is refused before the work
         claims_target(path)
+    for path in args.methods_into:
+        marked_file(path, "--methods-into", (METHODS_BEGIN,), METHODS_END, METHODS_TABLE)
     rows = read_rows(args.dir / RESULTS_FILE)
     if args.spec:
         rows = spec_rows([SweepSpec.from_file(path) for path in args.spec], args.dir, rows)
@@ -85,7 +93,7 @@ def run(args: Args) -> dict[str, Any]:
         rows = [dataclasses.replace(row, run=str((args.dir / row.run).resolve())) for row in rows]
     summary = write_results(
         out_dir, rows, title=args.title, videos=args.videos, reps=args.reps, against=args.against,
-        claims_on=args.claims_on, claims_into=args.claims_into,
+        claims_on=args.claims_on, claims_into=args.claims_into, methods_into=args.methods_into,
     )  # fmt: skip
     print_json_line(summary)
     return summary

@@ -23,8 +23,8 @@ from rrlfd.errors import DataError
 from rrlfd.eval.report import fmt_interval, fmt_seconds, markdown_table
 from rrlfd.experiments.aggregates import Aggregate, Results, Variant, reference_variant
 from rrlfd.experiments.paired import Paired, counts, same_machine
+from rrlfd.experiments.splice import marked_file, splice_or_refuse, write_blocks
 from rrlfd.experiments.table import base_options, options_in_words
-from rrlfd.utils import atomic_write
 
 RESIDUAL = "residual"
 """The method whose rows the claims are checked on by default."""
@@ -45,7 +45,7 @@ WHOLE_HORIZON = "successes evaluated to the whole horizon"
 """Why a length claim is unmarked where an evaluation ran every success to the horizon."""
 
 
-def _beats(pair: Paired) -> bool:
+def beats_bc(pair: Paired) -> bool:
     """The paper's first claim on one comparison: significantly more states gained than lost."""
     return pair.significant and pair.pooled.gained > pair.pooled.lost
 
@@ -61,7 +61,7 @@ def paper_claims(curve: Sequence[Paired], full_horizon: bool = False) -> dict[st
     ended where their success is decided), so where no seed's lengths tell, the length claim gets no mark.
     """
     first, last = curve[0], curve[-1]
-    beats = _beats(last)
+    beats = beats_bc(last)
     drop = first.significant and first.pooled.lost > first.pooled.gained
     ratio = last.length_ratio
     if ratio is not None:
@@ -165,10 +165,10 @@ def _claim_row(
     text = [counts(curve[-1]), f"{final.frames:,}", fmt_seconds(final.wall_s), *(claims[c] for c in CLAIMS)]
     text = [html.escape(cell) for cell in text] if markup else text
     name = html.escape(name) if markup else name
-    return [name, str(final.n), _bc_interval(bc, residual, markup), _interval(final, markup), *text]
+    return [name, str(final.n), bc_interval(bc, residual, markup), _interval(final, markup), *text]
 
 
-def _bc_interval(bc: Variant, residual: Variant, markup: bool) -> str:
+def bc_interval(bc: Variant, residual: Variant, markup: bool) -> str:
     """BC's final success on the residual's seeds and machines (a sweep under way: BC may have more).
 
     Its aggregate where the runs are the same seeds; on one seed that run's Wilson interval; else the mean.
@@ -202,7 +202,7 @@ def claims_summary(results: Results, paired: Sequence[Paired], method: str = RES
     finals = [pair.curve[-1] for pair in claim_pairs(results, paired, method)]
     if not finals:
         return ""
-    beats = sum(_beats(p) for p in finals)
+    beats = sum(beats_bc(p) for p in finals)
     text = f"Over the {len(finals)} rows: the residual beats BC on {beats} (the paper: on every task)"
     ratios = [p.length_ratio for p in finals if p.length_ratio is not None]
     if ratios:
@@ -277,8 +277,8 @@ def short_table(results: Results, paired: Sequence[Paired], method: str = RESIDU
         cells = [
             pair.name,
             str(pair.residual.final.n),
-            _bc_interval(pair.bc, pair.residual, markup=False),
-            f"**{residual}**" if _beats(pair.curve[-1]) else residual,
+            bc_interval(pair.bc, pair.residual, markup=False),
+            f"**{residual}**" if beats_bc(pair.curve[-1]) else residual,
             counts(pair.curve[-1]),
             _length_cell(pair),
         ]
@@ -316,6 +316,10 @@ def write_short_table(path: Path, short: list[str]) -> list[str]:
     return short
 
 
+CLAIMS_TABLE = "the claims table"
+"""What ``--claims-into`` writes, as its errors name it."""
+
+
 def splice_claims(text: str, short: Sequence[str], full: Sequence[str], source: str) -> str:
     """``text`` with each block between a begin marker and the next ``CLAIMS_END`` replaced by a table.
 
@@ -326,28 +330,7 @@ def splice_claims(text: str, short: Sequence[str], full: Sequence[str], source: 
         DataError: no block, or a marker without its pair (``source`` names the file).
     """
     tables = {CLAIMS_BEGIN: short, CLAIMS_BEGIN_FULL: full}
-    out: list[str] = []
-    table: Sequence[str] | None = None  # the open block's table
-    blocks = 0
-    for line in text.splitlines():
-        mark = line.strip()
-        if table is None and mark in tables:
-            table, blocks = tables[mark], blocks + 1
-        elif table is not None and mark == CLAIMS_END:
-            out += table
-            table = None
-        elif mark in tables or mark == CLAIMS_END:
-            blocks = 0  # a begin inside a block, or an end outside one
-            break
-        elif table is not None:
-            continue  # the block's old table
-        out.append(line)
-    if table is not None or blocks == 0:
-        raise DataError(
-            f"{source} needs a block of the claims table: a line `{CLAIMS_BEGIN}` (the short table) or "
-            f"`{CLAIMS_BEGIN_FULL}` (the full one), then `{CLAIMS_END}`; add them where it goes, run again."
-        )
-    return "\n".join(out) + ("\n" if text.endswith("\n") else "")
+    return splice_or_refuse(text, tables, CLAIMS_END, source, CLAIMS_TABLE)
 
 
 def claims_target(path: Path) -> str:
@@ -356,12 +339,7 @@ def claims_target(path: Path) -> str:
     Raises:
         DataError: no such file, or no block of markers in it.
     """
-    source = f"--claims-into {path}"
-    if not path.is_file():
-        raise DataError(f"{source}: no such file; name a file that holds the claims markers (a README).")
-    text = path.read_text()
-    splice_claims(text, [], [], source)
-    return text
+    return marked_file(path, "--claims-into", (CLAIMS_BEGIN, CLAIMS_BEGIN_FULL), CLAIMS_END, CLAIMS_TABLE)
 
 
 def splice_into(paths: Sequence[Path], short: Sequence[str], full: Sequence[str], method: str) -> None:
@@ -371,6 +349,5 @@ def splice_into(paths: Sequence[Path], short: Sequence[str], full: Sequence[str]
             f"--claims-into: the table has no claims to write (no `{method}` rows compared with their BC); "
             f"{', '.join(map(str, paths))} left as they were. Name the method with `--claims-on`."
         )
-    for path in paths:
-        spliced = splice_claims(claims_target(path), short, full, f"--claims-into {path}")
-        atomic_write(path, lambda tmp, text=spliced: tmp.write_text(text))
+    tables = {CLAIMS_BEGIN: short, CLAIMS_BEGIN_FULL: full}
+    write_blocks(paths, "--claims-into", tables, CLAIMS_END, CLAIMS_TABLE)

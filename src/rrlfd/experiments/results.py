@@ -54,6 +54,7 @@ from rrlfd.experiments.claims import (
     write_short_table,
 )
 from rrlfd.experiments.claims import note as claims_note
+from rrlfd.experiments.methods_table import write_methods_into
 from rrlfd.experiments.paired import (
     Paired,
     check_rl_method,
@@ -302,6 +303,7 @@ def write_results(
     against: Sequence[str] = (),
     claims_on: str = RESIDUAL,
     claims_into: Sequence[Path] = (),
+    methods_into: Sequence[Path] = (),
 ) -> dict[str, Any]:
     """Aggregate a results table and write ``results.md``, ``claims.md``, ``index.html`` and the figures.
 
@@ -318,13 +320,14 @@ def write_results(
         against: methods of the table to compare every other RL method with, on the same base and frames.
         claims_on: the method whose rows the paper's claims are checked on (``residual``, or a spec's name).
         claims_into: files to write the claims tables into, between their markers (``claims.splice_claims``).
+        methods_into: files to write every RL method against BC into (``methods_table.write_methods_into``).
 
     Returns:
         The summary: paths written, and each task's and variant's final mean success with its interval.
 
     Raises:
-        DataError: no ``results.csv`` (or an empty or damaged one); ``claims_into`` without claims to write
-            (those files stay as they were).
+        DataError: no ``results.csv`` (or an empty or damaged one); ``claims_into`` without claims to write,
+            or ``methods_into`` without an RL method (those files stay as they were).
         ConfigError: a method of ``against``, or a ``claims_on`` other than the default, that the table does
             not have.
     """
@@ -336,10 +339,8 @@ def write_results(
     out_dir.mkdir(parents=True, exist_ok=True)
     films = film_videos(out_dir, results) if videos is True else dict(videos or {})
     sections = [_task_section(out_dir, results, task, films.get(task)) for task in results.tasks]
-    tasks_figures = write_tasks_figures(out_dir, results)
-    overall = [table(_HEADER, [_cells(a, markup=True) for a in results.overall])] if results.overall else []
-    overall += [image(path, out_dir, alt) for path, alt in tasks_figures]
-    sections += [section(ALL_TASKS, "".join(overall))] if overall else []
+    all_tasks, tasks_figures = _all_tasks_section(out_dir, results)
+    sections += all_tasks
     paired = pair_with_bc(out_dir, rows) if against_bc else []
     sections += _paired_sections(results, paired, claims_on)
     sections += [_paired_table(pairs, name) for name, pairs in head_to_head.items() if pairs]
@@ -353,6 +354,7 @@ def write_results(
     md.write_text(markdown(results, title, reps, paired, head_to_head, claims_on, stages, figure))
     short = write_short_table(out_dir / CLAIMS_MD, short_table(results, paired, claims_on))
     splice_into(claims_into, short, full_table(results, paired, claims_on), claims_on)
+    write_methods_into(methods_into, results, paired)
     index = write_page(out_dir, title, html.escape(_method_note(results, reps)), [*sections, *extra_sections])
     return {
         "results_md": str(md),
@@ -363,9 +365,18 @@ def write_results(
         "videos": {task: str(film.path) for task, film in films.items()},
         **({"claims_md": str(out_dir / CLAIMS_MD)} if short else {}),
         **({"claims_into": [str(path) for path in claims_into]} if claims_into else {}),
+        **({"methods_into": [str(path) for path in methods_into]} if methods_into else {}),
         **({"against_bc": _paired_summary(paired)} if paired else {}),
         **({"against": {name: _paired_summary(p) for name, p in head_to_head.items()}} if against else {}),
     }
+
+
+def _all_tasks_section(out_dir: Path, results: Results) -> tuple[list[str], list[tuple[Path, str]]]:
+    """The all-tasks section's HTML ([] where there is nothing to show) and the figures drawn for it."""
+    tasks_figures = write_tasks_figures(out_dir, results)
+    overall = [table(_HEADER, [_cells(a, markup=True) for a in results.overall])] if results.overall else []
+    overall += [image(path, out_dir, alt) for path, alt in tasks_figures]
+    return ([section(ALL_TASKS, "".join(overall))] if overall else []), tasks_figures
 
 
 def _against_base(
