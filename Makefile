@@ -44,6 +44,9 @@ tables: $(STAMP)
 	cp runs/tables/figures/all_tasks_curves.png docs/figures/seven_tasks_curves.png
 	cp runs/tables/figures/against_base.png docs/figures/seven_tasks_against_base.png
 	$(BIN)/rrlfd results results --spec sweeps/bc_demos.yaml --no-videos --out runs/bc_demos
+	$(BIN)/rrlfd results results --spec sweeps/seven_tasks.yaml sweeps/full_state_residual.yaml \
+	  sweeps/strengths.yaml sweeps/baselines.yaml sweeps/ablations.yaml sweeps/door.yaml \
+	  --methods-into docs/results.md --no-videos --out runs/methods
 	cp runs/bc_demos/figures/all_tasks_bc_grid.png docs/figures/bc_demos.png
 
 clean:

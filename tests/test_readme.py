@@ -7,8 +7,10 @@ from rrlfd.cli import main
 from rrlfd.experiments.aggregates import aggregate
 from rrlfd.experiments.cells import spec_rows
 from rrlfd.experiments.claims import full_table, short_table, splice_claims
+from rrlfd.experiments.methods_table import METHODS_BEGIN, METHODS_END, methods_table
 from rrlfd.experiments.paired import pair_with_bc
 from rrlfd.experiments.spec import SweepSpec
+from rrlfd.experiments.splice import splice_or_refuse
 from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
 README = Path(__file__).resolve().parents[1] / "README.md"
@@ -48,3 +50,20 @@ def test_the_claims_tables_are_the_ones_rrlfd_results_writes_from_the_archive():
             "results --spec sweeps/seven_tasks.yaml --claims-on td3-fast --claims-into README.md "
             "docs/results.md)"
         )
+
+
+METHODS_SPECS = ("seven_tasks", "full_state_residual", "strengths", "baselines", "ablations", "door")
+"""The specs whose methods docs/results.md's methods table holds (the Makefile's `tables`)."""
+
+
+def test_the_methods_table_of_the_docs_is_the_one_rrlfd_results_writes_from_the_archive():
+    root = README.parent
+    specs = [SweepSpec.from_file(root / "sweeps" / f"{name}.yaml") for name in METHODS_SPECS]
+    rows = spec_rows(specs, root / "results", read_rows(root / "results" / RESULTS_FILE))
+    table = methods_table(aggregate(rows), pair_with_bc(root / "results", rows))
+    assert len(table) > 10
+    path = root / "docs" / "results.md"
+    text = path.read_text()
+    assert (
+        splice_or_refuse(text, {METHODS_BEGIN: table}, METHODS_END, path.name, "the methods table") == text
+    ), "docs/results.md's methods table is not results/'s; regenerate it: `make tables`"
