@@ -165,12 +165,11 @@ def _seconds_left(
 ) -> list[tuple[float | None, str]]:
     """Each cell's expected seconds to go (``None``: no cell like it is done), and whose cells gave it.
 
-    The second of each pair is the machine kind whose cells gave the estimate where another one's did,
-    else ``""``.
-    0 when done, else the median time of the done cells like it (``_peer_keys``; a BC base of a demo count
-    none has reached: ``_scaled_by_demos``) less its time so far; the cells done here count, and where a
-    cell is not, its ``archived`` time from this ``machine``'s kind; where none of those predicts it,
-    another kind's, scaled (``_from_other_machines``).
+    The seconds: 0 when done, else the median time of the done cells like it (``_peer_keys``; a BC base of
+    a demo count none has reached: ``_scaled_by_demos``) less its time so far; the cells done here count,
+    and where a cell is not, its ``archived`` time from this ``machine``'s kind; where none of those
+    predicts it, another kind's, scaled (``_from_other_machines``), whose name is the pair's second (else
+    ``""``).
     """
     by_id = {cell.id: cell for cell in cells}
     here: _Times = {}
