@@ -616,6 +616,17 @@ def test_specs_sharing_a_directory_share_their_bases_and_agree_on_common_cells(t
         assert all(first[cell] == second[cell] for cell in common)
 
 
+def test_bowls_extra_seeds_are_the_seven_task_specs_bowl_cells_at_seeds_3_and_4(tmp_path):
+    seven = yaml.safe_load((TINY.parent / "seven_tasks.yaml").read_text())
+    seven.update(
+        name="bowl-seeds", tasks=["bowl"], seeds=[3, 4], per_task={"bowl": seven["per_task"]["bowl"]}
+    )
+    extra = SweepSpec.from_file(TINY.parent / "bowl_seeds.yaml")
+    assert {c.id: c.commands for c in plan_cells(extra, tmp_path)} == {
+        c.id: c.commands for c in plan_cells(SweepSpec.from_dict(seven), tmp_path)
+    }
+
+
 def test_several_specs_plan_each_shared_cell_once_and_refuse_a_cell_planned_two_ways(tmp_path):
     first = _spec(name="first", methods={})
     second = _spec(name="second", seeds=[1], bc_grid={"bc.data.max-episodes": [1]})
