@@ -1,8 +1,8 @@
 kind: bc
 task: bowl
 data:
-  path: /work/sweeps/pick/data/bowl/seed2/demos.h5
-  created: '2026-12-21T17:58:15+00:00'
+  path: /work/sweeps/s30/data/bowl/seed2/demos.h5
+  created: '2026-12-24T10:09:26+00:00'
   image_size: 84
 config:
   data:

@@ -1,8 +1,8 @@
 kind: bc
 task: pick
 data:
-  path: /work/sweeps/pick/data/pick/seed2/demos.h5
-  created: '2026-12-21T17:45:53+00:00'
+  path: /work/sweeps/s30/data/pick/seed2/demos.h5
+  created: '2026-12-24T10:07:08+00:00'
   image_size: 64
 config:
   data:
@@ -39,6 +39,9 @@ config:
   bf16: true
   bf16_simulated: false
   channels_last: true
+  select_by: val_loss
+  select_episodes: 20
+  select_seed: 9000
   seed: 2
 preset: cpu
 rrlfd_version: 0.1.0

@@ -1,8 +1,8 @@
 kind: bc
 task: push
 data:
-  path: /work/sweeps/pick/data/push/seed2/demos.h5
-  created: '2026-12-21T21:14:09+00:00'
+  path: /work/sweeps/s30/data/push/seed2/demos.h5
+  created: '2026-12-24T10:14:00+00:00'
   image_size: 84
 config:
   data:
