@@ -60,16 +60,15 @@ def run(args: Args) -> dict[str, Any]:
     from rrlfd.errors import DataError
     from rrlfd.experiments.cells import spec_rows
     from rrlfd.experiments.claims import claims_target
-    from rrlfd.experiments.methods_table import METHODS_BEGIN, METHODS_END, METHODS_TABLE
+    from rrlfd.experiments.methods_table import methods_target
     from rrlfd.experiments.results import write_results
     from rrlfd.experiments.spec import SweepSpec
-    from rrlfd.experiments.splice import marked_file
     from rrlfd.experiments.table import RESULTS_FILE, read_rows
 
     for path in args.claims_into:  # a file without its markers is refused before the work
         claims_target(path)
     for path in args.methods_into:
-        marked_file(path, "--methods-into", (METHODS_BEGIN,), METHODS_END, METHODS_TABLE)
+        methods_target(path)
     rows = read_rows(args.dir / RESULTS_FILE)
     if args.spec:
         rows = spec_rows([SweepSpec.from_file(path) for path in args.spec], args.dir, rows)

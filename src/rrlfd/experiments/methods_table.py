@@ -16,7 +16,7 @@ from rrlfd.eval.report import fmt_interval, fmt_seconds, markdown_table
 from rrlfd.experiments.aggregates import Results, Variant, reference_variant
 from rrlfd.experiments.claims import bc_interval, beats_bc
 from rrlfd.experiments.paired import Paired, counts
-from rrlfd.experiments.splice import write_blocks
+from rrlfd.experiments.splice import marked_file, write_blocks
 from rrlfd.experiments.table import base_options, options_in_words
 
 METHODS_BEGIN = "<!-- rrlfd results --methods-into: begin -->"
@@ -71,6 +71,15 @@ def methods_table(results: Results, paired: Sequence[Paired]) -> list[str]:
     """The markdown lines of the methods table with its note ([] without an RL variant)."""
     rows = method_rows(results, paired)
     return [NOTE, "", *markdown_table(HEADER, rows)] if rows else []
+
+
+def methods_target(path: Path) -> str:
+    """The text of a file to write the methods table into, checked for its markers (before any work).
+
+    Raises:
+        DataError: no such file, or no block of markers in it.
+    """
+    return marked_file(path, "--methods-into", (METHODS_BEGIN,), METHODS_END, METHODS_TABLE)
 
 
 def write_methods_into(paths: Sequence[Path], results: Results, paired: Sequence[Paired]) -> None:
